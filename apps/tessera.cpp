@@ -1,0 +1,67 @@
+// tessera — command-line front end. Parses, calls the library, prints. It owns stderr
+// and the exit codes: 0 success, 1 bad input or failed run, 2 bad command line.
+
+#include <cstdio>
+#include <exception>
+#include <memory>
+#include <new>
+
+#include "cli.hpp"
+#include "tessera/core/error.hpp"
+#include "tessera/core/version.hpp"
+
+int main(int argc, char** argv) {
+  using namespace tessera::cli;
+  CLI::App app{"tessera — surface reconstruction from point clouds (LDT and kernel miniball)", "tessera"};
+  app.set_version_flag("--version", std::string(tessera::version()));
+  app.require_subcommand(1);
+  app.fallthrough();
+  app.footer(
+      "Examples:\n"
+      "  tessera sample torus -n 20000 -o torus.ply --truth torus_truth.ply\n"
+      "  tessera stats torus_truth.ply --json\n"
+      "  tessera convert scan.ply scan.obj\n"
+      "Run 'tessera COMMAND --help' for a command's options.");
+
+  GlobalOptions global;
+  app.add_flag("-q,--quiet", global.quiet, "No progress output");
+  app.add_flag("--json", global.json, "Print a machine-readable summary on stdout");
+  app.add_option("--report", global.report, "Also write the JSON summary to this file");
+  app.add_option("--threads", global.threads, "Worker threads (0 = all cores)")->check(CLI::Range(0, 1024));
+
+  std::vector<std::pair<CLI::App*, Runner>> runners;
+  for (const Command& command : registered_commands()) {
+    CLI::App* sub = app.add_subcommand(command.name, command.description);
+    runners.emplace_back(sub, command.setup(*sub));
+  }
+
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::CallForHelp& e) {
+    return app.exit(e);
+  } catch (const CLI::CallForAllHelp& e) {
+    return app.exit(e);
+  } catch (const CLI::CallForVersion& e) {
+    return app.exit(e);
+  } catch (const CLI::ParseError& e) {
+    std::fprintf(stderr, "tessera: error: %s (see 'tessera --help')\n", e.what());
+    return 2;
+  }
+
+  try {
+    for (auto& [sub, run] : runners) {
+      if (sub->parsed()) return run(global);
+    }
+  } catch (const tessera::Error& e) {
+    std::fflush(stdout);
+    std::fprintf(stderr, "tessera: error: %s\n", e.what());
+    return 1;
+  } catch (const std::bad_alloc&) {
+    std::fprintf(stderr, "tessera: error: out of memory\n");
+    return 1;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "tessera: error: %s\n", e.what());
+    return 1;
+  }
+  return 2;
+}

@@ -1,0 +1,23 @@
+# Each bench/<name>/ folder is one benchmark program. A folder with its own CMakeLists.txt
+# (to link peers such as PCL or CGAL when they are installed) is added as a subdirectory;
+# otherwise its *.cpp files become bench_<name> linked with tessera and Google Benchmark.
+find_package(benchmark REQUIRED)
+file(GLOB _dirs LIST_DIRECTORIES true CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*)
+foreach(dir IN LISTS _dirs)
+  get_filename_component(name ${dir} NAME)
+  if(NOT IS_DIRECTORY ${dir})
+    continue()
+  endif()
+  if(EXISTS ${dir}/CMakeLists.txt)
+    add_subdirectory(${dir})
+    continue()
+  endif()
+  file(GLOB _srcs CONFIGURE_DEPENDS ${dir}/*.cpp)
+  if(NOT _srcs)
+    continue()
+  endif()
+  add_executable(bench_${name} ${_srcs})
+  set_target_properties(bench_${name} PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR}/bin)
+  target_include_directories(bench_${name} PRIVATE ${PROJECT_SOURCE_DIR}/src)
+  target_link_libraries(bench_${name} PRIVATE tessera::tessera benchmark::benchmark TBB::tbb)
+endforeach()

@@ -1,0 +1,6 @@
+#pragma once
+
+namespace tessera {
+/// Library version, "MAJOR.MINOR.PATCH".
+const char* version() noexcept;
+}  // namespace tessera

@@ -1,0 +1,61 @@
+#pragma once
+// The spatial index shared by every stage: k-nearest-neighbour and radius queries on a
+// fixed 3D point set. Wraps nanoflann's kd-tree (src/neighbors/knn_index.cpp is the only
+// file that includes it). All distances in and out are *squared* except `radius`.
+
+#include <Eigen/Core>
+#include <cstddef>
+#include <cstdint>
+#include <memory>
+#include <vector>
+
+namespace tessera {
+
+class KnnIndex {
+ public:
+  /// Builds the index over a copy of `points` (3 × n). n may be 0 (queries return nothing).
+  explicit KnnIndex(const Eigen::Matrix3Xd& points);
+  ~KnnIndex();
+  KnnIndex(KnnIndex&&) noexcept;
+  KnnIndex& operator=(KnnIndex&&) noexcept;
+  KnnIndex(const KnnIndex&) = delete;
+  KnnIndex& operator=(const KnnIndex&) = delete;
+
+  std::size_t size() const noexcept;
+  const Eigen::Matrix3Xd& points() const noexcept;
+
+  /// The min(k, n) points nearest to `query`, ascending by squared distance, ties by index.
+  /// A point of the set equal to `query` is included. Thread-safe (const).
+  void knn(const Eigen::Vector3d& query, std::size_t k, std::vector<std::uint32_t>& indices,
+           std::vector<double>& dist_sq) const;
+
+  /// All points with ‖p − query‖ ≤ radius (radius NOT squared here), ascending by squared
+  /// distance, ties by index. Thread-safe (const).
+  void radius(const Eigen::Vector3d& query, double radius, std::vector<std::uint32_t>& indices,
+              std::vector<double>& dist_sq) const;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+/// k nearest *other* points of every point, as a flat n × k array (CSR with fixed stride):
+/// neighbours of point i are indices[i*k .. i*k+k), ascending by distance, ties by index.
+/// When n − 1 < k the graph has stride n − 1.
+struct KnnGraph {
+  std::size_t k = 0;
+  std::vector<std::uint32_t> indices;
+  std::vector<double> dist_sq;
+  std::size_t size() const noexcept { return k == 0 ? 0 : indices.size() / k; }
+};
+
+struct KnnGraphOptions {
+  std::size_t k = 15;  ///< neighbours per point, ≥ 1
+  int threads = 0;     ///< 0 = all cores; the result does not depend on it
+};
+
+/// Computes the kNN graph of the index's own points (self excluded by index; an exact
+/// duplicate of a point is a neighbour at distance 0). Parallel over points.
+KnnGraph knn_graph(const KnnIndex& index, const KnnGraphOptions& options = {});
+
+}  // namespace tessera

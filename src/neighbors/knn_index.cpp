@@ -1,0 +1,141 @@
+#include "tessera/neighbors/knn_index.hpp"
+
+#include <tbb/parallel_for.h>
+
+#include <algorithm>
+#include <nanoflann.hpp>
+#include <numeric>
+
+#include "core/parallel.hpp"
+#include "tessera/core/error.hpp"
+
+namespace tessera {
+
+namespace {
+
+struct MatrixAdaptor {
+  const Eigen::Matrix3Xd* points;
+  std::size_t kdtree_get_point_count() const { return static_cast<std::size_t>(points->cols()); }
+  double kdtree_get_pt(std::size_t idx, std::size_t dim) const {
+    return (*points)(static_cast<Eigen::Index>(dim), static_cast<Eigen::Index>(idx));
+  }
+  template <class Box>
+  bool kdtree_get_bbox(Box&) const {
+    return false;
+  }
+};
+
+using Tree = nanoflann::KDTreeSingleIndexAdaptor<nanoflann::L2_Simple_Adaptor<double, MatrixAdaptor>,
+                                                 MatrixAdaptor, 3, std::uint32_t>;
+
+// Sorts (dist, index) pairs so equal distances come out by ascending index: results then
+// never depend on the tree's internal visiting order.
+void sort_by_distance_then_index(std::vector<std::uint32_t>& indices, std::vector<double>& dist_sq) {
+  const std::size_t n = indices.size();
+  bool sorted = true;
+  for (std::size_t i = 1; i < n && sorted; ++i) {
+    sorted = dist_sq[i - 1] < dist_sq[i] || (dist_sq[i - 1] == dist_sq[i] && indices[i - 1] < indices[i]);
+  }
+  if (sorted) return;
+  std::vector<std::pair<double, std::uint32_t>> tmp(n);
+  for (std::size_t i = 0; i < n; ++i) tmp[i] = {dist_sq[i], indices[i]};
+  std::sort(tmp.begin(), tmp.end());
+  for (std::size_t i = 0; i < n; ++i) {
+    dist_sq[i] = tmp[i].first;
+    indices[i] = tmp[i].second;
+  }
+}
+
+}  // namespace
+
+struct KnnIndex::Impl {
+  Eigen::Matrix3Xd points;
+  MatrixAdaptor adaptor;
+  std::unique_ptr<Tree> tree;
+};
+
+KnnIndex::KnnIndex(const Eigen::Matrix3Xd& points) : impl_(std::make_unique<Impl>()) {
+  if (points.cols() > static_cast<Eigen::Index>(UINT32_MAX)) {
+    throw Error(ErrorCode::kInvalidArgument, "KnnIndex: more than 2^32 points");
+  }
+  impl_->points = points;
+  impl_->adaptor.points = &impl_->points;
+  if (points.cols() > 0) {
+    impl_->tree = std::make_unique<Tree>(3, impl_->adaptor, nanoflann::KDTreeSingleIndexAdaptorParams(16));
+    impl_->tree->buildIndex();
+  }
+}
+
+KnnIndex::~KnnIndex() = default;
+KnnIndex::KnnIndex(KnnIndex&&) noexcept = default;
+KnnIndex& KnnIndex::operator=(KnnIndex&&) noexcept = default;
+
+std::size_t KnnIndex::size() const noexcept { return static_cast<std::size_t>(impl_->points.cols()); }
+const Eigen::Matrix3Xd& KnnIndex::points() const noexcept { return impl_->points; }
+
+void KnnIndex::knn(const Eigen::Vector3d& query, std::size_t k, std::vector<std::uint32_t>& indices,
+                   std::vector<double>& dist_sq) const {
+  k = std::min(k, size());
+  indices.resize(k);
+  dist_sq.resize(k);
+  if (k == 0) return;
+  nanoflann::KNNResultSet<double, std::uint32_t, std::size_t> result(k);
+  result.init(indices.data(), dist_sq.data());
+  impl_->tree->findNeighbors(result, query.data(), nanoflann::SearchParams());
+  const std::size_t found = result.size();
+  indices.resize(found);
+  dist_sq.resize(found);
+  sort_by_distance_then_index(indices, dist_sq);
+}
+
+void KnnIndex::radius(const Eigen::Vector3d& query, double radius, std::vector<std::uint32_t>& indices,
+                      std::vector<double>& dist_sq) const {
+  indices.clear();
+  dist_sq.clear();
+  if (size() == 0 || !(radius >= 0.0)) return;
+  // nanoflann's radius search takes the SQUARED radius.
+  std::vector<std::pair<std::uint32_t, double>> matches;
+  nanoflann::SearchParams params;
+  params.sorted = false;
+  impl_->tree->radiusSearch(query.data(), radius * radius, matches, params);
+  indices.resize(matches.size());
+  dist_sq.resize(matches.size());
+  for (std::size_t i = 0; i < matches.size(); ++i) {
+    indices[i] = matches[i].first;
+    dist_sq[i] = matches[i].second;
+  }
+  sort_by_distance_then_index(indices, dist_sq);
+}
+
+KnnGraph knn_graph(const KnnIndex& index, const KnnGraphOptions& options) {
+  if (options.k == 0) throw Error(ErrorCode::kInvalidArgument, "knn_graph: k must be at least 1");
+  const std::size_t n = index.size();
+  KnnGraph graph;
+  if (n < 2) return graph;
+  const std::size_t k = std::min(options.k, n - 1);
+  graph.k = k;
+  graph.indices.resize(n * k);
+  graph.dist_sq.resize(n * k);
+  const Eigen::Matrix3Xd& pts = index.points();
+  detail::with_threads(options.threads, [&] {
+    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 256), [&](const tbb::blocked_range<std::size_t>& r) {
+      std::vector<std::uint32_t> idx;
+      std::vector<double> d2;
+      for (std::size_t i = r.begin(); i != r.end(); ++i) {
+        index.knn(pts.col(static_cast<Eigen::Index>(i)), k + 1, idx, d2);
+        std::size_t out = i * k;
+        const std::size_t end = out + k;
+        for (std::size_t j = 0; j < idx.size() && out < end; ++j) {
+          if (idx[j] == i) continue;
+          graph.indices[out] = idx[j];
+          graph.dist_sq[out] = d2[j];
+          ++out;
+        }
+        // If i was not among its own k+1 results (≥ k+1 exact duplicates), drop the farthest.
+      }
+    });
+  });
+  return graph;
+}
+
+}  // namespace tessera
