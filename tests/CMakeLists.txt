@@ -28,6 +28,10 @@ foreach(dir IN LISTS _dirs)
   if(name STREQUAL "cli" AND TARGET tessera_cli)
     add_dependencies(test_${name} tessera_cli)
   endif()
+  # A stage may add test-only dependencies (e.g. LIBSVM as an oracle) in tests/<stage>/extra.cmake.
+  if(EXISTS ${dir}/extra.cmake)
+    include(${dir}/extra.cmake)
+  endif()
   gtest_discover_tests(test_${name} DISCOVERY_TIMEOUT 60 PROPERTIES LABELS ${name}
                        ENVIRONMENT "TESSERA_SOURCE_DIR=${PROJECT_SOURCE_DIR}")
 endforeach()
