@@ -46,9 +46,33 @@ struct MeshStats {
   std::vector<ComponentStats> per_component;  ///< sorted by descending face count, ties by lowest vertex
 };
 
-struct MeshStatsOptions {};
+struct MeshStatsOptions {
+  int threads = 0;  ///< worker threads, 0 = all cores; the result does not depend on it
+};
 
-/// Topology and quality of `mesh`. Deterministic. Throws Error on invalid indices.
+/// Topology and quality of `mesh`. Deterministic for any thread count.
+///
+/// Conventions (what each count means when the mesh is not a clean manifold):
+/// - A face with a repeated index is degenerate and takes no part in topology (it has no
+///   three proper edges). A zero-area face with three distinct indices is degenerate too
+///   but does take part in topology (it is combinatorially valid); it is left out of the
+///   angle statistics. Duplicate faces (same vertex set as an earlier face, either
+///   orientation) are counted and kept in topology, so they show up as non-manifold edges
+///   or an inconsistent orientation, as they would for any consumer of the mesh.
+/// - Fans: a vertex's faces are grouped by shared edges at that vertex (any number of
+///   faces per edge); more than one group is a non-manifold vertex (a pinch). So three
+///   faces on one edge give one non-manifold edge and no non-manifold vertex.
+/// - Boundary loops: the one-face edges at each vertex are paired within the vertex's fan
+///   group, in edge order; chains that cannot close (next to a non-manifold edge) count as
+///   one loop each.
+/// - Orientation is propagated across edges with exactly two faces; edges with three or
+///   more faces constrain nothing. `consistently_oriented` means no directed edge is used
+///   by two faces (so every two-face edge is used once in each direction).
+/// - `euler_characteristic` and `genus` are sums over components; unreferenced vertices
+///   are not in any component. genus = ⌊(2 − χ − b)/2⌋ per component.
+/// - Angles: degrees, over faces with three distinct indices and non-zero area; the 1st
+///   percentile is the per-face minimum at rank ⌊0.01·(n−1)⌋ in ascending order.
+/// Throws Error(kInvalidArgument) on an out-of-range index or NaN/Inf vertex.
 MeshStats mesh_stats(const TriangleMesh& mesh, const MeshStatsOptions& options = {});
 
 }  // namespace tessera
