@@ -1,0 +1,10 @@
+# LIBSVM (Debian libsvm-dev) is the test-only oracle for the SVDD solver: one-class SVM, -s 2.
+find_library(SVM_LIB svm)
+find_path(SVM_INCLUDE libsvm/svm.h)
+if(SVM_LIB AND SVM_INCLUDE)
+  target_link_libraries(test_${name} PRIVATE ${SVM_LIB})
+  target_include_directories(test_${name} PRIVATE ${SVM_INCLUDE})
+  target_compile_definitions(test_${name} PRIVATE TESSERA_HAVE_LIBSVM=1)
+else()
+  message(STATUS "libsvm not found: the LIBSVM oracle test of test_kernel is skipped")
+endif()
