@@ -1,0 +1,114 @@
+#pragma once
+// Localized Delaunay Triangulation (DESIGN.md §2; Gopi's dissertation ch. 4, §6.7, §7.3.1).
+//
+// Every sample is triangulated from its own neighbourhood, independently of all others:
+//   1. spacing L_p (nearest sample, or a robust median of the nearest few),
+//   2. candidates P_p (Euclidean ‖q−p‖ ≤ m·L_p, or anisotropic Q_p(q) ≤ m²·L_p² with
+//      Q_p(q) = ‖q−p‖² + (n_p·(q−p))², optional eq. 6.23 pruning), made symmetric,
+//   3. projection by rotation onto p's tangent plane (distances from p preserved),
+//   4. exact angular order, 5. the Delaunay-neighbour pass with backtracking (open cell ⇒
+//      boundary where the angular gap is ≥ π),
+//   6. triangles kept where all three vertices' fans agree (§4.6, §7.3.1),
+// then the local answers are reconciled into an oriented 2-manifold by a deterministic,
+// serial repair pass (see src/ldt/repair.cpp for its design).
+//
+// Output vertices are exactly the input samples (same indices); duplicates and points that
+// end in no triangle stay as unreferenced vertices and are reported in `status`.
+// Results are bit-identical for any `threads`.
+
+#include <cstddef>
+#include <cstdint>
+#include <string>
+#include <string_view>
+#include <utility>
+#include <vector>
+
+#include "tessera/core/point_cloud.hpp"
+#include "tessera/core/progress.hpp"
+#include "tessera/core/triangle_mesh.hpp"
+
+namespace tessera {
+
+/// Distance used for the spacing L_p and the candidate test (dissertation §6.7).
+enum class LdtMetric : std::uint8_t {
+  kEuclidean,    ///< ‖q−p‖ ≤ m·L_p (paper: m = 2)
+  kAnisotropic,  ///< Q_p(q) ≤ m²·L_p² (paper: m² = 5.83); uses the normals
+};
+
+/// How L_p is computed.
+enum class SpacingRule : std::uint8_t {
+  kNearest,  ///< distance to the single nearest other sample (the paper)
+  kMedian,   ///< the ⌈s/2⌉-th smallest of the s nearest (robust to "prohibited" close pairs)
+};
+
+enum class PointStatus : std::uint8_t {
+  kInterior = 0,  ///< vertex with a closed fan of triangles
+  kBoundary = 1,  ///< vertex on a boundary edge of the output
+  kIsolated = 2,  ///< in no output triangle
+  kDuplicate = 3, ///< coincides (within tolerance) with a lower-index sample; skipped
+  kDegenerate = 4,///< fewer than two usable projected candidates; in no triangle
+};
+
+struct LdtOptions {
+  LdtMetric metric = LdtMetric::kAnisotropic;
+  SpacingRule spacing = SpacingRule::kMedian;
+  std::size_t spacing_neighbors = 6;  ///< s for kMedian, ≥ 1
+  /// Candidate multiplier m (> 1). 0 = default for the metric (chosen by measurement,
+  /// docs/ldt.md): 2.5 for both metrics. Paper values: 2 (Euclidean), √5.83 (anisotropic).
+  double multiplier = 0.0;
+  /// Eq. 6.23: also reject q when Q_p(q) > L_q² + L_q² sin²θ + 1.5 L_p² + 2 L_p L_q (sinθ + cosθ),
+  /// θ = angle between the normals. Only with kAnisotropic.
+  bool normal_angle_pruning = false;
+  std::size_t knn = 20;              ///< neighbours fetched per point before the radius test, ≥ 2
+  std::size_t max_candidates = 32;   ///< cap on |P_p| before symmetrisation, ≥ 2
+  /// Samples closer than this × their robust spacing (or exactly equal) to a lower-index
+  /// sample are duplicates, in [0, 0.5).
+  double duplicate_tolerance = 1e-3;
+  bool repair = true;                ///< add back triangles seen by 1–2 vertices, fill holes
+  std::size_t max_hole_edges = 12;   ///< small holes up to this many edges are filled, ≥ 3
+  int threads = 0;                   ///< 0 = all cores; the result does not depend on it
+  ProgressCallback progress;         ///< stages "ldt.knn", "ldt.candidates", "ldt.fans", "ldt.triangles", "ldt.repair"
+};
+
+struct LdtStats {
+  std::size_t points = 0;
+  std::size_t duplicates = 0;
+  std::size_t degenerate = 0;
+  std::size_t isolated = 0;              ///< non-duplicate, non-degenerate points in no triangle
+  std::size_t interior = 0;
+  std::size_t boundary = 0;
+  std::size_t open_cells = 0;            ///< points whose local Voronoi cell was open (gap ≥ π)
+  std::size_t candidates = 0;            ///< Σ |P_p| after symmetrisation
+  std::size_t truncated_candidates = 0;  ///< points whose candidate set hit max_candidates
+  std::size_t triangles_seen_by_3 = 0;   ///< the consistency rule (§4.6)
+  std::size_t triangles_seen_by_2 = 0;
+  std::size_t triangles_seen_by_1 = 0;
+  std::size_t added_back = 0;            ///< triangles seen by 1–2 vertices kept by the repair
+  std::size_t three_edge_holes = 0;      ///< closed by one triangle (Fig. 7.3)
+  std::size_t holes_filled = 0;          ///< small holes (> 3 edges) triangulated
+  std::size_t hole_triangles = 0;
+  std::size_t removed_nonmanifold = 0;   ///< triangles removed to make every vertex one fan
+  std::size_t faces = 0;
+  std::size_t boundary_edges = 0;
+};
+
+struct LdtResult {
+  TriangleMesh mesh;                 ///< vertices = input positions, normals = input normals
+  std::vector<PointStatus> status;   ///< per input point
+  std::vector<std::uint32_t> representative;  ///< per point: itself, or the sample it duplicates
+  LdtStats stats;
+  double multiplier = 0.0;           ///< the m actually used
+  std::vector<std::pair<std::string, double>> stage_seconds;  ///< wall time per stage, in order
+};
+
+/// Reconstructs a triangle mesh from `cloud`, which must carry oriented unit normals
+/// (estimate and orient them first, e.g. with estimate_normals + orient_normals).
+/// Throws Error(kInvalidArgument) when normals are missing, an option is out of range or the
+/// cloud fails validate(); Error(kDegenerate) for fewer than 3 points.
+LdtResult reconstruct_ldt(const PointCloud& cloud, const LdtOptions& options = {});
+
+std::string_view to_string(PointStatus status);
+std::string_view to_string(LdtMetric metric);
+std::string_view to_string(SpacingRule rule);
+
+}  // namespace tessera

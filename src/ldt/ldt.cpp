@@ -1,0 +1,423 @@
+// Localized Delaunay Triangulation: the per-point stages (dissertation ch. 4) in parallel,
+// then the serial reconciliation in repair.cpp.
+
+#include "tessera/ldt/ldt.hpp"
+
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <limits>
+#include <string>
+
+#include "core/parallel.hpp"
+#include "ldt/local_delaunay.hpp"
+#include "ldt/repair.hpp"
+#include "tessera/core/error.hpp"
+#include "tessera/neighbors/knn_index.hpp"
+
+namespace tessera {
+
+std::string_view to_string(PointStatus status) {
+  switch (status) {
+    case PointStatus::kInterior: return "interior";
+    case PointStatus::kBoundary: return "boundary";
+    case PointStatus::kIsolated: return "isolated";
+    case PointStatus::kDuplicate: return "duplicate";
+    case PointStatus::kDegenerate: return "degenerate";
+  }
+  return "unknown";
+}
+
+std::string_view to_string(LdtMetric metric) {
+  return metric == LdtMetric::kEuclidean ? "euclidean" : "anisotropic";
+}
+
+std::string_view to_string(SpacingRule rule) { return rule == SpacingRule::kNearest ? "nearest" : "median"; }
+
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+constexpr std::uint8_t kFlagDuplicate = 1;
+constexpr std::uint8_t kFlagDegenerate = 2;
+constexpr std::uint8_t kFlagOpen = 4;
+
+template <class F>
+void parallel_points(std::size_t n, F&& body) {
+  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 512),
+                    [&](const tbb::blocked_range<std::size_t>& r) { body(r.begin(), r.end()); });
+}
+
+class StageClock {
+ public:
+  StageClock(const ProgressCallback& cb, LdtResult& result) : cb_(cb), result_(result) {}
+  void begin(const char* name) {
+    name_ = name;
+    start_ = Clock::now();
+    report(cb_, name_, 0.0);
+  }
+  void end() {
+    report(cb_, name_, 1.0);
+    result_.stage_seconds.emplace_back(name_, std::chrono::duration<double>(Clock::now() - start_).count());
+  }
+
+ private:
+  const ProgressCallback& cb_;
+  LdtResult& result_;
+  std::string name_;
+  Clock::time_point start_;
+};
+
+void check_options(const LdtOptions& o) {
+  auto bad = [](const std::string& what) { throw Error(ErrorCode::kInvalidArgument, "reconstruct_ldt: " + what); };
+  if (o.multiplier != 0.0 && !(o.multiplier > 1.0 && o.multiplier <= 10.0)) {
+    bad("multiplier must be 0 (default) or in (1, 10], got " + std::to_string(o.multiplier));
+  }
+  if (o.spacing_neighbors < 1 || o.spacing_neighbors > 64) bad("spacing_neighbors must be in [1, 64]");
+  if (o.knn < 2 || o.knn > 256) bad("knn must be in [2, 256]");
+  if (o.max_candidates < 2 || o.max_candidates > 1024) bad("max_candidates must be in [2, 1024]");
+  if (!(o.duplicate_tolerance >= 0.0 && o.duplicate_tolerance < 0.5)) bad("duplicate_tolerance must be in [0, 0.5)");
+  if (o.max_hole_edges < 3 || o.max_hole_edges > 1000) bad("max_hole_edges must be in [3, 1000]");
+  if (o.threads < 0) bad("threads must be ≥ 0");
+}
+
+/// Deterministic tangent frame of a unit normal.
+inline void tangent_frame(const Eigen::Vector3d& n, Eigen::Vector3d& u, Eigen::Vector3d& v) {
+  u = n.unitOrthogonal();
+  v = n.cross(u);
+}
+
+}  // namespace
+
+LdtResult reconstruct_ldt(const PointCloud& cloud, const LdtOptions& options) {
+  validate(cloud, "reconstruct_ldt input");
+  check_options(options);
+  if (cloud.size() < 3) throw Error(ErrorCode::kDegenerate, "reconstruct_ldt: need at least 3 points");
+  if (!cloud.has_normals()) {
+    throw Error(ErrorCode::kInvalidArgument,
+                "reconstruct_ldt: the cloud has no normals (estimate and orient them first)");
+  }
+  if (cloud.size() >= std::numeric_limits<std::uint32_t>::max() / 2) {
+    throw Error(ErrorCode::kInvalidArgument, "reconstruct_ldt: too many points");
+  }
+
+  const std::size_t n = cloud.size();
+  const Eigen::Matrix3Xd& P = cloud.positions;
+  Eigen::Matrix3Xd N = cloud.normals;
+  for (Eigen::Index i = 0; i < N.cols(); ++i) {
+    const double len = N.col(i).norm();
+    N.col(i) = len > 0.0 ? Eigen::Vector3d(N.col(i) / len) : Eigen::Vector3d::UnitZ();
+  }
+  const bool anisotropic = options.metric == LdtMetric::kAnisotropic;
+  const double m = options.multiplier > 0.0 ? options.multiplier : 2.5;
+  const double m_sq = m * m;
+
+  LdtResult result;
+  result.multiplier = m;
+  StageClock clock(options.progress, result);
+  const double diag = (P.rowwise().maxCoeff() - P.rowwise().minCoeff()).norm();
+  const double abs_eps_sq = (1e-12 * diag) * (1e-12 * diag);
+
+  std::vector<std::uint8_t> flags(n, 0);
+  std::vector<std::uint32_t> rep(n);
+  std::vector<double> spacing_sq(n, 0.0);
+  const std::size_t maxc = options.max_candidates;
+  std::vector<std::uint32_t> cand(n * maxc);
+  std::vector<std::uint32_t> cand_count(n, 0);
+  std::vector<std::uint8_t> truncated(n, 0);
+  detail::CandidateGraph graph;
+  std::vector<std::uint32_t> fan_b, fan_c, fan_count(n, 0);
+  std::vector<std::uint8_t> seen_code;
+
+  detail::with_threads(options.threads, [&] {
+    // ---- step 1: neighbours, duplicates, spacing L_p --------------------------------------
+    clock.begin("ldt.knn");
+    const KnnIndex index(P);
+    const KnnGraph knn = knn_graph(index, {.k = std::min(options.knn, n - 1), .threads = options.threads});
+    const std::size_t k = knn.k;
+    const std::size_t s_rank = std::min<std::size_t>((options.spacing_neighbors + 1) / 2, k) - 1;
+    parallel_points(n, [&](std::size_t lo, std::size_t hi) {
+      for (std::size_t p = lo; p < hi; ++p) {
+        rep[p] = static_cast<std::uint32_t>(p);
+        const double* d = &knn.dist_sq[p * k];
+        const std::uint32_t* idx = &knn.indices[p * k];
+        const double robust_sq = d[std::min(options.spacing_neighbors, k) / 2];
+        const double tol_sq = std::max(options.duplicate_tolerance * options.duplicate_tolerance * robust_sq, abs_eps_sq);
+        for (std::size_t j = 0; j < k && d[j] <= tol_sq; ++j) {
+          if (idx[j] < rep[p]) rep[p] = idx[j];
+        }
+        if (rep[p] != p) flags[p] |= kFlagDuplicate;
+      }
+    });
+    parallel_points(n, [&](std::size_t lo, std::size_t hi) {
+      std::vector<double> vals;
+      for (std::size_t p = lo; p < hi; ++p) {
+        if (flags[p] & kFlagDuplicate) continue;
+        const Eigen::Vector3d pp = P.col(static_cast<Eigen::Index>(p));
+        const Eigen::Vector3d np = N.col(static_cast<Eigen::Index>(p));
+        vals.clear();
+        for (std::size_t j = 0; j < k; ++j) {
+          const std::uint32_t q = knn.indices[p * k + j];
+          if (flags[q] & kFlagDuplicate || rep[q] == rep[p]) continue;
+          double v = knn.dist_sq[p * k + j];
+          if (anisotropic) {
+            const double h = np.dot(P.col(q) - pp);
+            v += h * h;
+          }
+          vals.push_back(v);
+        }
+        if (vals.empty()) {
+          flags[p] |= kFlagDegenerate;
+          continue;
+        }
+        if (options.spacing == SpacingRule::kNearest) {
+          spacing_sq[p] = *std::min_element(vals.begin(), vals.end());
+        } else {
+          const std::size_t r = std::min(s_rank, vals.size() - 1);
+          std::nth_element(vals.begin(), vals.begin() + static_cast<std::ptrdiff_t>(r), vals.end());
+          spacing_sq[p] = vals[r];
+        }
+      }
+    });
+    clock.end();
+
+    // ---- step 2: candidates P_p (§6.7), then symmetric ------------------------------------
+    clock.begin("ldt.candidates");
+    parallel_points(n, [&](std::size_t lo, std::size_t hi) {
+      std::vector<std::uint32_t> ridx;
+      std::vector<double> rd;
+      for (std::size_t p = lo; p < hi; ++p) {
+        if (flags[p] & (kFlagDuplicate | kFlagDegenerate)) continue;
+        const Eigen::Vector3d pp = P.col(static_cast<Eigen::Index>(p));
+        const Eigen::Vector3d np = N.col(static_cast<Eigen::Index>(p));
+        const double lp_sq = spacing_sq[p];
+        const double limit = m_sq * lp_sq;
+        std::uint32_t* out = &cand[p * maxc];
+        std::uint32_t count = 0;
+        bool reached_limit = false;  // saw a neighbour beyond the Euclidean bound
+        auto consider = [&](std::uint32_t q, double d_sq) {
+          if (q == p || (flags[q] & (kFlagDuplicate | kFlagDegenerate))) return;
+          double v = d_sq;
+          const Eigen::Vector3d dq = P.col(q) - pp;
+          if (anisotropic) {
+            const double h = np.dot(dq);
+            v += h * h;
+          }
+          if (v > limit) return;
+          if (anisotropic && options.normal_angle_pruning) {
+            // Eq. 6.23 with θ the angle between the normals.
+            const double c = std::clamp(np.dot(N.col(q)), -1.0, 1.0);
+            const double sn = std::sqrt(std::max(0.0, 1.0 - c * c));
+            const double lq_sq = spacing_sq[q];
+            const double lp = std::sqrt(lp_sq), lq = std::sqrt(lq_sq);
+            const double bound = lq_sq + lq_sq * sn * sn + 1.5 * lp_sq + 2.0 * lp * lq * (sn + c);
+            if (v > bound) return;
+          }
+          if (count < maxc) {
+            out[count++] = q;
+          } else {
+            truncated[p] = 1;
+          }
+        };
+        for (std::size_t j = 0; j < k; ++j) {
+          const double d_sq = knn.dist_sq[p * k + j];
+          if (d_sq > limit) {
+            reached_limit = true;
+            break;
+          }
+          consider(knn.indices[p * k + j], d_sq);
+        }
+        if (!reached_limit && k == options.knn) {
+          // The kNN list ended inside the candidate ball: ask for the whole ball.
+          count = 0;
+          index.radius(pp, std::sqrt(limit), ridx, rd);
+          for (std::size_t j = 0; j < ridx.size(); ++j) consider(ridx[j], rd[j]);
+        }
+        cand_count[p] = count;
+        std::sort(out, out + count);
+      }
+    });
+    // Symmetrise: q ∈ P_p ⇒ p ∈ P_q. Counting with atomics, filling, then sorting each row
+    // makes the result independent of the schedule.
+    std::vector<std::atomic<std::uint32_t>> extra(n);
+    for (auto& e : extra) e.store(0, std::memory_order_relaxed);
+    auto has = [&](std::size_t q, std::uint32_t p) {
+      const std::uint32_t* row = &cand[q * maxc];
+      return std::binary_search(row, row + cand_count[q], p);
+    };
+    parallel_points(n, [&](std::size_t lo, std::size_t hi) {
+      for (std::size_t p = lo; p < hi; ++p) {
+        for (std::uint32_t j = 0; j < cand_count[p]; ++j) {
+          const std::uint32_t q = cand[p * maxc + j];
+          if (!has(q, static_cast<std::uint32_t>(p))) extra[q].fetch_add(1, std::memory_order_relaxed);
+        }
+      }
+    });
+    graph.offsets.assign(n + 1, 0);
+    for (std::size_t p = 0; p < n; ++p) graph.offsets[p + 1] = graph.offsets[p] + cand_count[p] + extra[p].load();
+    graph.indices.resize(graph.offsets[n]);
+    std::vector<std::atomic<std::uint64_t>> cursor(n);
+    parallel_points(n, [&](std::size_t lo, std::size_t hi) {
+      for (std::size_t p = lo; p < hi; ++p) {
+        std::copy_n(&cand[p * maxc], cand_count[p], &graph.indices[graph.offsets[p]]);
+        cursor[p].store(graph.offsets[p] + cand_count[p], std::memory_order_relaxed);
+      }
+    });
+    parallel_points(n, [&](std::size_t lo, std::size_t hi) {
+      for (std::size_t p = lo; p < hi; ++p) {
+        for (std::uint32_t j = 0; j < cand_count[p]; ++j) {
+          const std::uint32_t q = cand[p * maxc + j];
+          if (!has(q, static_cast<std::uint32_t>(p))) {
+            graph.indices[cursor[q].fetch_add(1, std::memory_order_relaxed)] = static_cast<std::uint32_t>(p);
+          }
+        }
+      }
+    });
+    parallel_points(n, [&](std::size_t lo, std::size_t hi) {
+      for (std::size_t p = lo; p < hi; ++p) {
+        std::sort(graph.indices.begin() + static_cast<std::ptrdiff_t>(graph.offsets[p]),
+                  graph.indices.begin() + static_cast<std::ptrdiff_t>(graph.offsets[p + 1]));
+      }
+    });
+    std::vector<std::uint32_t>().swap(cand);
+    clock.end();
+
+    // ---- steps 3–5: rotation projection, angular order, Delaunay neighbours ---------------
+    clock.begin("ldt.fans");
+    fan_b.resize(graph.indices.size());
+    fan_c.resize(graph.indices.size());
+    parallel_points(n, [&](std::size_t lo, std::size_t hi) {
+      std::vector<Eigen::Vector2d> pts;
+      std::vector<std::uint32_t> ids;
+      detail::LocalFanScratch scratch;
+      detail::LocalFan fan;
+      for (std::size_t p = lo; p < hi; ++p) {
+        if (flags[p] & (kFlagDuplicate | kFlagDegenerate)) continue;
+        const Eigen::Vector3d pp = P.col(static_cast<Eigen::Index>(p));
+        Eigen::Vector3d u, v;
+        tangent_frame(N.col(static_cast<Eigen::Index>(p)), u, v);
+        pts.clear();
+        ids.clear();
+        for (std::uint64_t s = graph.offsets[p]; s < graph.offsets[p + 1]; ++s) {
+          const std::uint32_t q = graph.indices[s];
+          const Eigen::Vector3d d = P.col(q) - pp;
+          const double x = d.dot(u), y = d.dot(v);
+          const double t_sq = x * x + y * y;
+          const double r_sq = d.squaredNorm();
+          if (!(t_sq > 1e-12 * r_sq) || r_sq == 0.0) continue;  // straight along the normal
+          // Rotation onto the tangent plane: keep the direction, restore the length (§4.3).
+          const double scale = std::sqrt(r_sq / t_sq);
+          pts.emplace_back(x * scale, y * scale);
+          ids.push_back(q);
+        }
+        if (pts.size() < 2) {
+          flags[p] |= kFlagDegenerate;
+          continue;
+        }
+        detail::local_delaunay(pts, scratch, fan);
+        if (fan.open) flags[p] |= kFlagOpen;
+        std::uint32_t c = 0;
+        const std::size_t kk = fan.neighbors.size();
+        for (std::size_t i = 0; i < kk; ++i) {
+          if (!fan.closes[i]) continue;
+          fan_b[graph.offsets[p] + c] = ids[fan.neighbors[i]];
+          fan_c[graph.offsets[p] + c] = ids[fan.neighbors[(i + 1) % kk]];
+          ++c;
+        }
+        fan_count[p] = c;
+      }
+    });
+    clock.end();
+
+    // ---- step 6: the consistency rule (§4.6) --------------------------------------------
+    clock.begin("ldt.triangles");
+    seen_code.assign(graph.indices.size(), 0);
+    auto fan_has = [&](std::uint32_t x, std::uint32_t b, std::uint32_t c) {
+      const std::uint64_t o = graph.offsets[x];
+      for (std::uint32_t j = 0; j < fan_count[x]; ++j) {
+        if (fan_b[o + j] == b && fan_c[o + j] == c) return true;
+      }
+      return false;
+    };
+    parallel_points(n, [&](std::size_t lo, std::size_t hi) {
+      for (std::size_t p = lo; p < hi; ++p) {
+        const auto pu = static_cast<std::uint32_t>(p);
+        const std::uint64_t o = graph.offsets[p];
+        for (std::uint32_t j = 0; j < fan_count[p]; ++j) {
+          const std::uint32_t b = fan_b[o + j], c = fan_c[o + j];
+          // (p, b, c) counter-clockwise at p is (b, c, p) at b and (c, p, b) at c.
+          const bool seen_b = fan_has(b, c, pu);
+          const bool seen_c = fan_has(c, pu, b);
+          std::uint32_t owner = pu;
+          if (seen_b) owner = std::min(owner, b);
+          if (seen_c) owner = std::min(owner, c);
+          if (owner == pu) seen_code[o + j] = static_cast<std::uint8_t>(1 + (seen_b ? 1 : 0) + (seen_c ? 1 : 0));
+        }
+      }
+    });
+  });
+  std::vector<detail::FanTriangle> tris;
+  for (std::size_t p = 0; p < n; ++p) {
+    const std::uint64_t o = graph.offsets[p];
+    for (std::uint32_t j = 0; j < fan_count[p]; ++j) {
+      const std::uint8_t code = seen_code[o + j];
+      if (code == 0) continue;
+      tris.push_back({static_cast<std::uint32_t>(p), fan_b[o + j], fan_c[o + j], code});
+      if (code == 3) ++result.stats.triangles_seen_by_3;
+      else if (code == 2) ++result.stats.triangles_seen_by_2;
+      else ++result.stats.triangles_seen_by_1;
+    }
+  }
+  std::vector<std::uint32_t>().swap(fan_b);
+  std::vector<std::uint32_t>().swap(fan_c);
+  std::vector<std::uint8_t>().swap(seen_code);
+  clock.end();
+
+  // ---- reconciliation: oriented 2-manifold (repair.cpp) ----------------------------------
+  clock.begin("ldt.repair");
+  std::vector<std::uint8_t> open_cell(n);
+  for (std::size_t p = 0; p < n; ++p) open_cell[p] = (flags[p] & kFlagOpen) ? 1 : 0;
+  detail::RepairOutcome rep_out = detail::repair_mesh(
+      graph, tris, P, N, open_cell, {.add_back = options.repair, .max_hole_edges = options.max_hole_edges});
+  clock.end();
+
+  LdtStats& st = result.stats;
+  st.points = n;
+  st.added_back = rep_out.added_back;
+  st.three_edge_holes = rep_out.three_edge_holes;
+  st.holes_filled = rep_out.holes_filled;
+  st.hole_triangles = rep_out.hole_triangles;
+  st.removed_nonmanifold = rep_out.removed_nonmanifold;
+  st.candidates = graph.indices.size();
+  result.status.resize(n);
+  result.representative = std::move(rep);
+  std::size_t open_edges = 0;
+  for (std::size_t p = 0; p < n; ++p) {
+    PointStatus s;
+    if (flags[p] & kFlagDuplicate) s = PointStatus::kDuplicate, ++st.duplicates;
+    else if (flags[p] & kFlagDegenerate) s = PointStatus::kDegenerate, ++st.degenerate;
+    else if (rep_out.vertex_faces[p] == 0) s = PointStatus::kIsolated, ++st.isolated;
+    else if (rep_out.vertex_open[p] > 0) s = PointStatus::kBoundary, ++st.boundary;
+    else s = PointStatus::kInterior, ++st.interior;
+    result.status[p] = s;
+    if (flags[p] & kFlagOpen) ++st.open_cells;
+    if (truncated[p]) ++st.truncated_candidates;
+    open_edges += rep_out.vertex_open[p];
+  }
+  st.boundary_edges = open_edges / 2;
+  st.faces = rep_out.triangles.size();
+
+  result.mesh.vertices = P;
+  result.mesh.normals = std::move(N);
+  result.mesh.triangles = std::move(rep_out.triangles);
+  std::vector<double> status_attr(n);
+  for (std::size_t p = 0; p < n; ++p) status_attr[p] = static_cast<double>(result.status[p]);
+  result.mesh.vertex_attributes["ldt_status"] = std::move(status_attr);
+  return result;
+}
+
+}  // namespace tessera

@@ -1,0 +1,122 @@
+// The per-point Delaunay-neighbour pass of LDT (dissertation §4.4–4.5).
+
+#include "ldt/local_delaunay.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+
+namespace tessera::detail {
+
+double pseudo_angle(double x, double y) {
+  // Diamond angle: piecewise-rational, strictly monotone in the polar angle, no trig —
+  // the same idea as the dissertation's per-quadrant sin² ordering (§4.4).
+  if (y >= 0.0) return x >= 0.0 ? y / (x + y) : 1.0 - x / (-x + y);
+  return x < 0.0 ? 2.0 - y / (-x - y) : 3.0 + x / (x - y);
+}
+
+namespace {
+inline double cross(const Eigen::Vector2d& a, const Eigen::Vector2d& b) { return a.x() * b.y() - a.y() * b.x(); }
+}  // namespace
+
+void local_delaunay(std::span<const Eigen::Vector2d> points, LocalFanScratch& scratch, LocalFan& out) {
+  out.neighbors.clear();
+  out.closes.clear();
+  out.open = false;
+  const std::size_t n = points.size();
+  if (n == 0) return;
+
+  // Step 4: angular order; ties (same direction) keep the nearest, ties of that by index.
+  auto& key = scratch.key;
+  auto& order = scratch.order;
+  key.resize(n);
+  order.resize(n);
+  for (std::size_t i = 0; i < n; ++i) {
+    key[i] = pseudo_angle(points[i].x(), points[i].y());
+    order[i] = static_cast<std::uint32_t>(i);
+  }
+  std::sort(order.begin(), order.end(), [&](std::uint32_t a, std::uint32_t b) {
+    if (key[a] != key[b]) return key[a] < key[b];
+    const double da = points[a].squaredNorm(), db = points[b].squaredNorm();
+    if (da != db) return da < db;
+    return a < b;
+  });
+  std::size_t m = 0;
+  for (std::size_t i = 0; i < n; ++i) {
+    if (m > 0 && key[order[i]] == key[order[m - 1]]) continue;
+    order[m++] = order[i];
+  }
+  order.resize(m);
+
+  if (m == 1) {
+    out.open = true;
+    out.neighbors.push_back(order[0]);
+    out.closes.push_back(0);
+    return;
+  }
+
+  // Open cell (§7.3.1): an angular gap ≥ π between consecutive candidates. Take the widest.
+  std::size_t gap = m;  // position k: gap between order[k] and order[k+1 mod m]
+  double widest = -1.0;
+  for (std::size_t k = 0; k < m; ++k) {
+    const auto& u = points[order[k]];
+    const auto& v = points[order[(k + 1) % m]];
+    if (cross(u, v) <= 0.0) {
+      double width = key[order[(k + 1) % m]] - key[order[k]];
+      if (width <= 0.0) width += 4.0;
+      if (width > widest) {
+        widest = width;
+        gap = k;
+      }
+    }
+  }
+
+  // Dual points a = q/‖q‖²: q's bisector is {x : x·a = 1/2}, so q is a Delaunay neighbour
+  // iff a is a strict vertex of conv({a_i} ∪ {0}).
+  constexpr std::uint32_t kOrigin = std::numeric_limits<std::uint32_t>::max();
+  auto dual = [&](std::uint32_t i) -> Eigen::Vector2d {
+    if (i == kOrigin) return Eigen::Vector2d::Zero();
+    return points[i] / points[i].squaredNorm();
+  };
+  auto& stack = scratch.stack;
+  stack.clear();
+  auto push = [&](std::uint32_t c) {
+    const Eigen::Vector2d ac = dual(c);
+    // Backtracking: pop B while A→B→C is not a strict left turn (B's bisector misses the cell).
+    while (stack.size() >= 2) {
+      const Eigen::Vector2d aa = dual(stack[stack.size() - 2]);
+      const Eigen::Vector2d ab = dual(stack.back());
+      if (cross(ab - aa, ac - ab) > 0.0) break;
+      stack.pop_back();
+    }
+    stack.push_back(c);
+  };
+
+  if (gap < m) {
+    out.open = true;
+    stack.push_back(kOrigin);
+    for (std::size_t t = 1; t <= m; ++t) push(order[(gap + t) % m]);
+    push(kOrigin);
+    for (std::size_t t = 1; t + 1 < stack.size(); ++t) out.neighbors.push_back(stack[t]);
+  } else {
+    // Closed cell: the nearest candidate has the longest dual vector, so it is a hull
+    // vertex; it starts and ends the scan (§4.5).
+    std::size_t start = 0;
+    for (std::size_t k = 1; k < m; ++k) {
+      if (points[order[k]].squaredNorm() < points[order[start]].squaredNorm()) start = k;
+    }
+    stack.push_back(order[start]);
+    for (std::size_t t = 1; t <= m; ++t) push(order[(start + t) % m]);
+    for (std::size_t t = 0; t + 1 < stack.size(); ++t) out.neighbors.push_back(stack[t]);
+  }
+
+  const std::size_t k = out.neighbors.size();
+  out.closes.resize(k);
+  for (std::size_t i = 0; i < k; ++i) {
+    const auto& u = points[out.neighbors[i]];
+    const auto& v = points[out.neighbors[(i + 1) % k]];
+    out.closes[i] = (k >= 2 && cross(u, v) > 0.0 && !(out.open && i + 1 == k)) ? 1 : 0;
+  }
+}
+
+}  // namespace tessera::detail

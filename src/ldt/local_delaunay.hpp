@@ -1,0 +1,42 @@
+#pragma once
+// Private: the per-point 2D step of LDT (dissertation §4.4–4.5, DESIGN.md §2 steps 4–5).
+// Given p's candidates projected into its tangent plane (p at the origin), return its
+// Delaunay neighbours in counter-clockwise order.
+
+#include <Eigen/Core>
+#include <cstdint>
+#include <span>
+#include <vector>
+
+namespace tessera::detail {
+
+struct LocalFan {
+  /// Indices into the input span, counter-clockwise around the origin.
+  std::vector<std::uint32_t> neighbors;
+  /// true when the Voronoi cell of the origin is unbounded: some angular gap between
+  /// consecutive neighbours is ≥ π, and the origin lies on a boundary there.
+  bool open = false;
+  /// For each i, whether (neighbors[i], neighbors[i+1 mod k]) spans a triangle with the
+  /// origin, i.e. the angular gap from one to the next is in (0, π).
+  std::vector<std::uint8_t> closes;
+};
+
+/// Scratch buffers reused across calls by one thread.
+struct LocalFanScratch {
+  std::vector<double> key;
+  std::vector<std::uint32_t> order;
+  std::vector<std::uint32_t> stack;
+};
+
+/// Diamond pseudo-angle in [0, 4): monotone in the polar angle of (x, y), (x, y) ≠ 0.
+double pseudo_angle(double x, double y);
+
+/// Delaunay neighbours of the origin among `points` (none at the origin). Points in the same
+/// direction keep only the nearest. Among cocircular configurations the pass drops a point
+/// whose bisector only touches the cell in a vertex. The pass is Graham's scan on the dual
+/// points q/‖q‖² in angular order: B survives between A and C iff the bisectors of A and C
+/// meet at a point closer to B than to the origin (§4.5), which is exactly a strict left
+/// turn A→B→C in the dual; a failing B is popped and its predecessor re-tested.
+void local_delaunay(std::span<const Eigen::Vector2d> points, LocalFanScratch& scratch, LocalFan& out);
+
+}  // namespace tessera::detail

@@ -1,0 +1,394 @@
+// Reconciling the local LDT fans into an oriented 2-manifold.
+//
+// Design. Every candidate edge (a, b) of the symmetric candidate graph owns two directed
+// slots, a→b in a's row and b→a in b's row; a slot holds the one face that uses that directed
+// edge, or none. A face set is an oriented 2-manifold (with boundary) exactly when
+//   (1) every directed edge is used by at most one face — then an undirected edge has at most
+//       two faces and, if two, they traverse it in opposite directions (consistent
+//       orientation; two overlapping "folded" triangles from a contended quad always repeat a
+//       directed edge, so this also rejects overlaps), and
+//   (2) the faces around every vertex form one fan (one path or one cycle in its link).
+// The fans of §4.6 are oriented counter-clockwise about each vertex's normal, so the
+// triangles that all three vertices see (the consistency rule) already satisfy (1); only
+// (2) can fail there, where a neighbourhood disagreed.
+// The pass is serial and greedy in a fixed order, hence deterministic:
+//   A. add every triangle seen by all three vertices (§4.6, §7.3.1);
+//   E. make every vertex one fan: keep its largest fan (ties: lowest face id), drop the
+//      faces of the others, repeat on the vertices that touched;
+//   B/C. add back triangles seen by two, then by one vertex, in the order of the lowest vertex
+//      that sees them (the dissertation's contention rule: the lowest index wins), when they
+//      keep (1) and (2): no used directed edge, no vertex whose fan is already closed, and at
+//      a vertex that has faces the new triangle must share one of its two edges there;
+//   D. trace boundary loops; a 3-edge loop gets its triangle (Fig. 7.3); a loop of up to
+//      max_hole_edges edges whose samples mostly had closed local cells (so it is a hole left
+//      by inconsistent neighbourhoods, not a sampled boundary) is ear-clipped in the plane of
+//      its mean normal, using only diagonals that are candidate edges (mutual candidates);
+//   then B, C, D, E twice more, since removals open room for new triangles.
+// Anything still open is reported as boundary.
+
+#include "ldt/repair.hpp"
+
+#include <algorithm>
+#include <array>
+#include <cassert>
+#include <cmath>
+#include <cstdint>
+#include <limits>
+
+namespace tessera::detail {
+namespace {
+
+constexpr std::uint32_t kNone = std::numeric_limits<std::uint32_t>::max();
+constexpr std::uint64_t kNoSlot = std::numeric_limits<std::uint64_t>::max();
+
+class Repair {
+ public:
+  Repair(const CandidateGraph& graph, const Eigen::Matrix3Xd& positions, const Eigen::Matrix3Xd& normals,
+         std::span<const std::uint8_t> open_cell)
+      : g_(graph), pos_(positions), nrm_(normals), open_cell_(open_cell) {
+    const std::size_t n = g_.size();
+    slot_face_.assign(g_.indices.size(), kNone);
+    vface_.assign(n, 0);
+    vopen_.assign(n, 0);
+  }
+
+  std::uint64_t slot(std::uint32_t a, std::uint32_t b) const {
+    const auto begin = g_.indices.begin() + static_cast<std::ptrdiff_t>(g_.offsets[a]);
+    const auto end = g_.indices.begin() + static_cast<std::ptrdiff_t>(g_.offsets[a + 1]);
+    const auto it = std::lower_bound(begin, end, b);
+    if (it == end || *it != b) return kNoSlot;
+    return static_cast<std::uint64_t>(it - g_.indices.begin());
+  }
+
+  std::uint32_t face_on(std::uint32_t a, std::uint32_t b) const {
+    const std::uint64_t s = slot(a, b);
+    return s == kNoSlot ? kNone : slot_face_[s];
+  }
+
+  bool edge_has_face(std::uint32_t a, std::uint32_t b) const {
+    return face_on(a, b) != kNone || face_on(b, a) != kNone;
+  }
+
+  /// strict: also require that the triangle attaches to the existing fan at each vertex.
+  bool try_add(std::uint32_t a, std::uint32_t b, std::uint32_t c, bool strict) {
+    if (a == b || b == c || c == a) return false;
+    const std::uint32_t v[3] = {a, b, c};
+    std::uint64_t s[3], r[3];
+    for (int i = 0; i < 3; ++i) {
+      s[i] = slot(v[i], v[(i + 1) % 3]);
+      r[i] = slot(v[(i + 1) % 3], v[i]);
+      if (s[i] == kNoSlot || r[i] == kNoSlot) return false;
+      if (slot_face_[s[i]] != kNone) return false;  // condition (1)
+    }
+    for (int i = 0; i < 3; ++i) {
+      const std::uint32_t x = v[i];
+      if (vface_[x] == 0) continue;
+      if (vopen_[x] == 0) return false;  // its fan is a closed disc already
+      if (strict) {
+        // Edges at x: (x, next) is s[i]/r[i]; (prev, x) is s[(i+2)%3]/r[(i+2)%3].
+        const int j = (i + 2) % 3;
+        const bool shares = slot_face_[r[i]] != kNone || slot_face_[r[j]] != kNone;
+        if (!shares) return false;  // would start a second fan at x
+      }
+    }
+    const std::uint32_t f = static_cast<std::uint32_t>(faces_.size());
+    faces_.push_back({a, b, c});
+    alive_.push_back(1);
+    for (int i = 0; i < 3; ++i) {
+      const bool had = slot_face_[r[i]] != kNone;
+      slot_face_[s[i]] = f;
+      const std::uint32_t x = v[i], y = v[(i + 1) % 3];
+      if (had) {
+        --vopen_[x];
+        --vopen_[y];
+      } else {
+        ++vopen_[x];
+        ++vopen_[y];
+      }
+      ++vface_[x];
+    }
+    return true;
+  }
+
+  void remove(std::uint32_t f) {
+    if (!alive_[f]) return;
+    alive_[f] = 0;
+    const Triangle& t = faces_[f];
+    for (int i = 0; i < 3; ++i) {
+      const std::uint32_t x = t[static_cast<std::size_t>(i)], y = t[static_cast<std::size_t>((i + 1) % 3)];
+      slot_face_[slot(x, y)] = kNone;
+      const bool other = face_on(y, x) != kNone;
+      if (other) {
+        ++vopen_[x];
+        ++vopen_[y];
+      } else {
+        --vopen_[x];
+        --vopen_[y];
+      }
+      --vface_[x];
+    }
+  }
+
+  /// Condition (2) at vertex v: keep the largest fan. Returns the faces removed.
+  std::size_t fix_vertex(std::uint32_t v, std::vector<std::uint32_t>& touched) {
+    if (vface_[v] == 0) return 0;
+    // Faces at v = the faces of v's outgoing directed edges.
+    fan_faces_.clear();
+    for (std::uint64_t s = g_.offsets[v]; s < g_.offsets[v + 1]; ++s) {
+      if (slot_face_[s] != kNone) fan_faces_.push_back(slot_face_[s]);
+    }
+    if (fan_faces_.size() <= 1) return 0;
+    std::sort(fan_faces_.begin(), fan_faces_.end());
+    // next(f) across edge (v, x_f), where f = (v, w_f, x_f).
+    auto corner = [&](std::uint32_t f, std::uint32_t& w, std::uint32_t& x) {
+      const Triangle& t = faces_[f];
+      const int i = t[0] == v ? 0 : (t[1] == v ? 1 : 2);
+      w = t[static_cast<std::size_t>((i + 1) % 3)];
+      x = t[static_cast<std::size_t>((i + 2) % 3)];
+    };
+    fan_id_.assign(fan_faces_.size(), kNone);
+    auto index_of = [&](std::uint32_t f) {
+      return static_cast<std::size_t>(std::lower_bound(fan_faces_.begin(), fan_faces_.end(), f) - fan_faces_.begin());
+    };
+    std::uint32_t fans = 0;
+    fan_size_.clear();
+    for (std::size_t i = 0; i < fan_faces_.size(); ++i) {
+      if (fan_id_[i] != kNone) continue;
+      // Walk back to the start of this path (or around the cycle), then forward.
+      std::uint32_t start = fan_faces_[i];
+      for (std::size_t guard = 0; guard < fan_faces_.size(); ++guard) {
+        std::uint32_t w, x;
+        corner(start, w, x);
+        const std::uint32_t prev = face_on(w, v);
+        if (prev == kNone || prev == fan_faces_[i]) break;
+        start = prev;
+      }
+      std::uint32_t f = start;
+      std::uint32_t size = 0;
+      for (std::size_t guard = 0; guard <= fan_faces_.size(); ++guard) {
+        const std::size_t k = index_of(f);
+        if (fan_id_[k] != kNone) break;
+        fan_id_[k] = fans;
+        ++size;
+        std::uint32_t w, x;
+        corner(f, w, x);
+        const std::uint32_t next = face_on(v, x);
+        if (next == kNone) break;
+        f = next;
+      }
+      fan_size_.push_back(size);
+      ++fans;
+    }
+    if (fans <= 1) return 0;
+    // Largest fan; ties: the fan whose lowest face id is smallest (first discovered).
+    std::uint32_t keep = 0;
+    for (std::uint32_t k = 1; k < fans; ++k) {
+      if (fan_size_[k] > fan_size_[keep]) keep = k;
+    }
+    std::size_t removed = 0;
+    for (std::size_t i = 0; i < fan_faces_.size(); ++i) {
+      if (fan_id_[i] == keep) continue;
+      const std::uint32_t f = fan_faces_[i];
+      for (std::uint32_t x : faces_[f]) touched.push_back(x);
+      remove(f);
+      ++removed;
+    }
+    return removed;
+  }
+
+  std::size_t fix_all_vertices() {
+    std::size_t removed = 0;
+    std::vector<std::uint32_t> work(g_.size());
+    for (std::uint32_t v = 0; v < work.size(); ++v) work[v] = v;
+    std::vector<std::uint32_t> touched;
+    while (!work.empty()) {
+      touched.clear();
+      for (std::uint32_t v : work) removed += fix_vertex(v, touched);
+      std::sort(touched.begin(), touched.end());
+      touched.erase(std::unique(touched.begin(), touched.end()), touched.end());
+      work.swap(touched);
+    }
+    return removed;
+  }
+
+  /// Step D over all boundary loops.
+  void fill_holes(std::size_t max_edges, RepairOutcome& out) {
+    const std::size_t n = g_.size();
+    std::vector<std::uint8_t> visited(g_.indices.size(), 0);
+    std::vector<std::uint32_t> loop;
+    for (std::uint32_t a = 0; a < n; ++a) {
+      if (vface_[a] == 0 || vopen_[a] == 0) continue;
+      for (std::uint64_t s = g_.offsets[a]; s < g_.offsets[a + 1]; ++s) {
+        // Hole half-edge a→b: unused, while b→a has a face.
+        if (slot_face_[s] != kNone || visited[s]) continue;
+        const std::uint32_t b = g_.indices[s];
+        if (face_on(b, a) == kNone) continue;
+        visited[s] = 1;
+        loop.assign({a});
+        std::uint32_t cur = b;
+        bool ok = true;
+        while (cur != a) {
+          loop.push_back(cur);
+          if (loop.size() > max_edges) {
+            ok = false;  // too long to be a small hole; later starts stop at visited slots
+            break;
+          }
+          std::uint64_t next_slot = kNoSlot;
+          int count = 0;
+          for (std::uint64_t t = g_.offsets[cur]; t < g_.offsets[cur + 1]; ++t) {
+            if (slot_face_[t] != kNone) continue;
+            if (face_on(g_.indices[t], cur) == kNone) continue;
+            ++count;
+            next_slot = t;
+          }
+          if (count != 1 || visited[next_slot]) {
+            ok = false;  // pinched vertex or a walk into another loop: leave it
+            break;
+          }
+          visited[next_slot] = 1;
+          cur = g_.indices[next_slot];
+        }
+        if (!ok || loop.size() < 3 || loop.size() > max_edges) continue;
+        {
+          std::vector<std::uint32_t> sorted = loop;
+          std::sort(sorted.begin(), sorted.end());
+          if (std::adjacent_find(sorted.begin(), sorted.end()) != sorted.end()) continue;
+        }
+        if (loop.size() == 3) {
+          if (try_add(loop[0], loop[1], loop[2], false)) ++out.three_edge_holes;
+          continue;
+        }
+        std::size_t open = 0;
+        for (std::uint32_t v : loop) open += open_cell_[v] ? 1 : 0;
+        if (2 * open >= loop.size()) continue;  // a sampled boundary: keep it open
+        const std::size_t added = clip_ears(loop);
+        if (added > 0) {
+          ++out.holes_filled;
+          out.hole_triangles += added;
+        }
+      }
+    }
+  }
+
+  /// Ear clipping of a loop whose half-edges v_i→v_{i+1} are unused (the hole runs
+  /// counter-clockwise about the mean normal). All-or-nothing.
+  std::size_t clip_ears(std::vector<std::uint32_t> loop) {
+    Eigen::Vector3d mean = Eigen::Vector3d::Zero();
+    Eigen::Vector3d centre = Eigen::Vector3d::Zero();
+    for (std::uint32_t v : loop) {
+      mean += nrm_.col(v);
+      centre += pos_.col(v);
+    }
+    if (mean.norm() < 1e-12) return 0;
+    mean.normalize();
+    centre /= static_cast<double>(loop.size());
+    const Eigen::Vector3d u = mean.unitOrthogonal();
+    const Eigen::Vector3d w = mean.cross(u);
+    auto p2 = [&](std::uint32_t v) {
+      const Eigen::Vector3d d = pos_.col(v) - centre;
+      return Eigen::Vector2d(d.dot(u), d.dot(w));
+    };
+    auto cross2 = [](const Eigen::Vector2d& a, const Eigen::Vector2d& b) { return a.x() * b.y() - a.y() * b.x(); };
+    std::vector<std::array<std::uint32_t, 3>> planned;
+    // Diagonals planned but not yet in the mesh, to refuse using one twice.
+    std::vector<std::pair<std::uint32_t, std::uint32_t>> diagonals;
+    while (loop.size() > 3) {
+      const std::size_t k = loop.size();
+      std::size_t best = k;
+      double best_score = -1.0;
+      for (std::size_t i = 0; i < k; ++i) {
+        const std::uint32_t a = loop[(i + k - 1) % k], b = loop[i], c = loop[(i + 1) % k];
+        const Eigen::Vector2d pa = p2(a), pb = p2(b), pc = p2(c);
+        if (cross2(pb - pa, pc - pb) <= 0.0) continue;  // reflex vertex
+        if (slot(c, a) == kNoSlot || edge_has_face(a, c)) continue;  // not a mutual candidate / exists
+        const auto key = std::minmax(a, c);
+        if (std::find(diagonals.begin(), diagonals.end(), std::pair{key.first, key.second}) != diagonals.end()) continue;
+        bool empty = true;
+        for (std::size_t j = 0; j < k && empty; ++j) {
+          const std::uint32_t x = loop[j];
+          if (x == a || x == b || x == c) continue;
+          const Eigen::Vector2d px = p2(x);
+          if (cross2(pb - pa, px - pa) >= 0.0 && cross2(pc - pb, px - pb) >= 0.0 && cross2(pa - pc, px - pc) >= 0.0) {
+            empty = false;
+          }
+        }
+        if (!empty) continue;
+        // Prefer the best-shaped ear: the largest smallest angle (via normalised area).
+        const double area = cross2(pb - pa, pc - pa);
+        const double perim_sq = (pb - pa).squaredNorm() + (pc - pb).squaredNorm() + (pa - pc).squaredNorm();
+        const double score = area / perim_sq;
+        if (score > best_score) {
+          best_score = score;
+          best = i;
+        }
+      }
+      if (best == k) return 0;
+      const std::uint32_t a = loop[(best + k - 1) % k], b = loop[best], c = loop[(best + 1) % k];
+      planned.push_back({a, b, c});
+      const auto key = std::minmax(a, c);
+      diagonals.emplace_back(key.first, key.second);
+      loop.erase(loop.begin() + static_cast<std::ptrdiff_t>(best));
+    }
+    planned.push_back({loop[0], loop[1], loop[2]});
+    const std::size_t first = faces_.size();
+    for (const auto& t : planned) {
+      if (!try_add(t[0], t[1], t[2], false)) {
+        // Roll back: a planned triangle conflicted after all.
+        for (std::size_t f = first; f < faces_.size(); ++f) remove(static_cast<std::uint32_t>(f));
+        return 0;
+      }
+    }
+    return planned.size();
+  }
+
+  RepairOutcome finish(RepairOutcome out) {
+    for (std::size_t f = 0; f < faces_.size(); ++f) {
+      if (alive_[f]) out.triangles.push_back(faces_[f]);
+    }
+    out.vertex_faces = vface_;
+    out.vertex_open = vopen_;
+    return out;
+  }
+
+  std::size_t faces_total() const { return faces_.size(); }
+
+ private:
+  const CandidateGraph& g_;
+  const Eigen::Matrix3Xd& pos_;
+  const Eigen::Matrix3Xd& nrm_;
+  std::span<const std::uint8_t> open_cell_;
+  std::vector<std::uint32_t> slot_face_;
+  std::vector<Triangle> faces_;
+  std::vector<std::uint8_t> alive_;
+  std::vector<std::uint32_t> vface_, vopen_;
+  std::vector<std::uint32_t> fan_faces_, fan_id_, fan_size_;
+};
+
+}  // namespace
+
+RepairOutcome repair_mesh(const CandidateGraph& graph, std::span<const FanTriangle> candidates,
+                          const Eigen::Matrix3Xd& positions, const Eigen::Matrix3Xd& normals,
+                          std::span<const std::uint8_t> open_cell, const RepairSettings& settings) {
+  Repair r(graph, positions, normals, open_cell);
+  RepairOutcome out;
+  for (const FanTriangle& t : candidates) {
+    if (t.seen == 3) r.try_add(t.a, t.b, t.c, false);
+  }
+  out.removed_nonmanifold += r.fix_all_vertices();
+  if (settings.add_back) {
+    for (int round = 0; round < 3; ++round) {
+      for (std::uint8_t want : {std::uint8_t{2}, std::uint8_t{1}}) {
+        for (const FanTriangle& t : candidates) {
+          if (t.seen == want && r.try_add(t.a, t.b, t.c, true)) ++out.added_back;
+        }
+      }
+      r.fill_holes(std::max<std::size_t>(settings.max_hole_edges, 3), out);
+      const std::size_t removed = r.fix_all_vertices();
+      out.removed_nonmanifold += removed;
+      if (removed == 0 && round > 0) break;
+    }
+  }
+  return r.finish(std::move(out));
+}
+
+}  // namespace tessera::detail

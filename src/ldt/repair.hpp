@@ -1,0 +1,52 @@
+#pragma once
+// Private: reconciliation of the per-point LDT fans into an oriented 2-manifold
+// (design in repair.cpp).
+
+#include <Eigen/Core>
+#include <cstddef>
+#include <cstdint>
+#include <span>
+#include <vector>
+
+#include "tessera/core/triangle_mesh.hpp"
+
+namespace tessera::detail {
+
+/// A triangle of some vertex's fan, oriented counter-clockwise about that vertex's normal,
+/// with the number of its vertices (1–3) whose fans contain it with that orientation.
+struct FanTriangle {
+  std::uint32_t a, b, c;
+  std::uint8_t seen;
+};
+
+/// Symmetric candidate graph in CSR form; every row sorted by index. All mesh edges the
+/// repair may create are edges of this graph.
+struct CandidateGraph {
+  std::vector<std::uint64_t> offsets;  ///< n + 1
+  std::vector<std::uint32_t> indices;
+  std::size_t size() const { return offsets.empty() ? 0 : offsets.size() - 1; }
+};
+
+struct RepairSettings {
+  bool add_back = true;
+  std::size_t max_hole_edges = 12;
+};
+
+struct RepairOutcome {
+  std::vector<Triangle> triangles;
+  std::vector<std::uint32_t> vertex_faces;  ///< per vertex: incident faces
+  std::vector<std::uint32_t> vertex_open;   ///< per vertex: incident boundary edges
+  std::size_t added_back = 0;
+  std::size_t three_edge_holes = 0;
+  std::size_t holes_filled = 0;
+  std::size_t hole_triangles = 0;
+  std::size_t removed_nonmanifold = 0;
+};
+
+/// `candidates` in the order they were produced (by lowest seeing vertex, then fan order).
+/// `open_cell[v]` marks samples whose local Voronoi cell was open (boundary samples).
+RepairOutcome repair_mesh(const CandidateGraph& graph, std::span<const FanTriangle> candidates,
+                          const Eigen::Matrix3Xd& positions, const Eigen::Matrix3Xd& normals,
+                          std::span<const std::uint8_t> open_cell, const RepairSettings& settings);
+
+}  // namespace tessera::detail

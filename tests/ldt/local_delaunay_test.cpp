@@ -1,0 +1,143 @@
+// Oracle test for the Delaunay-neighbour pass (dissertation §4.5): on random tangent-plane
+// neighbourhoods, the Graham-style pass must return exactly the points whose bisector with
+// the origin bounds the origin's Voronoi cell by a segment of positive length, found by
+// brute force (an empty circle through the origin and q exists).
+
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdint>
+#include <random>
+#include <vector>
+
+#include "ldt/local_delaunay.hpp"
+
+namespace {
+
+using tessera::detail::local_delaunay;
+using tessera::detail::LocalFan;
+using tessera::detail::LocalFanScratch;
+using tessera::detail::pseudo_angle;
+
+/// Brute force: q_i is a Delaunay neighbour of the origin iff the part of its bisector line
+/// {x : x·q_i = |q_i|²/2} that is at least as close to the origin as to every other q_j has
+/// positive length. Parametrise x = q_i/2 + t·perp(q_i) and intersect the 1D constraints.
+std::vector<std::uint32_t> brute_force_neighbors(const std::vector<Eigen::Vector2d>& q) {
+  std::vector<std::uint32_t> out;
+  for (std::size_t i = 0; i < q.size(); ++i) {
+    const Eigen::Vector2d base = q[i] / 2.0;
+    const Eigen::Vector2d dir(-q[i].y(), q[i].x());
+    double lo = -1e300, hi = 1e300;
+    for (std::size_t j = 0; j < q.size() && lo < hi; ++j) {
+      if (j == i) continue;
+      // x·q_j ≤ |q_j|²/2  ⇔  t·(dir·q_j) ≤ |q_j|²/2 − base·q_j
+      const double a = dir.dot(q[j]);
+      const double b = q[j].squaredNorm() / 2.0 - base.dot(q[j]);
+      if (a > 0) hi = std::min(hi, b / a);
+      else if (a < 0) lo = std::max(lo, b / a);
+      else if (b < 0) hi = lo - 1.0;  // parallel and excluded
+    }
+    if (hi - lo > 1e-12) out.push_back(static_cast<std::uint32_t>(i));
+  }
+  return out;
+}
+
+/// Is the origin's cell unbounded: do all points fit in a closed half-plane through it?
+bool brute_force_open(const std::vector<Eigen::Vector2d>& q) {
+  for (const auto& a : q) {
+    // Candidate half-plane boundaries: lines through the origin and a point.
+    for (int side : {1, -1}) {
+      bool all = true;
+      for (const auto& b : q) {
+        const double c = side * (a.x() * b.y() - a.y() * b.x());
+        if (c < 0) {
+          all = false;
+          break;
+        }
+      }
+      if (all) return true;
+    }
+  }
+  return q.size() <= 1;
+}
+
+TEST(LocalDelaunay, PseudoAngleIsMonotone) {
+  double prev = -1.0;
+  for (int i = 0; i < 3600; ++i) {
+    const double a = i * (2.0 * M_PI / 3600.0);
+    const double key = pseudo_angle(std::cos(a), std::sin(a));
+    EXPECT_GT(key, prev) << "at angle " << a;
+    EXPECT_GE(key, 0.0);
+    EXPECT_LT(key, 4.0);
+    prev = key;
+  }
+}
+
+TEST(LocalDelaunay, MatchesBruteForceEmptyCircle) {
+  const std::uint64_t seed = 20261214;
+  std::printf("seed %llu\n", static_cast<unsigned long long>(seed));
+  std::mt19937_64 rng(seed);
+  LocalFanScratch scratch;
+  LocalFan fan;
+  int open_cases = 0, closed_cases = 0;
+  for (int trial = 0; trial < 4000; ++trial) {
+    const int n = 1 + static_cast<int>(rng() % 40);
+    std::vector<Eigen::Vector2d> q;
+    const int kind = trial % 4;
+    std::uniform_real_distribution<double> u(-1.0, 1.0);
+    while (static_cast<int>(q.size()) < n) {
+      Eigen::Vector2d p(u(rng), u(rng));
+      if (kind == 1 && p.y() < 0.05) continue;            // half-plane: a boundary point
+      if (kind == 2 && p.norm() < 0.3) continue;          // an annulus, like a real neighbourhood
+      if (kind == 3) p *= 1.0 + 20.0 * (rng() % 2);      // two scales
+      if (p.squaredNorm() < 1e-6) continue;
+      q.push_back(p);
+    }
+    local_delaunay(q, scratch, fan);
+    std::vector<std::uint32_t> got = fan.neighbors;
+    std::sort(got.begin(), got.end());
+    const auto want = brute_force_neighbors(q);
+    ASSERT_EQ(got, want) << "trial " << trial << " n " << n;
+    ASSERT_EQ(fan.open, brute_force_open(q)) << "trial " << trial;
+    (fan.open ? open_cases : closed_cases)++;
+    // Neighbours come counter-clockwise; consecutive ones close a triangle unless the gap is ≥ π.
+    const std::size_t k = fan.neighbors.size();
+    std::size_t open_gaps = 0;
+    for (std::size_t i = 0; i < k; ++i) {
+      const auto& a = q[fan.neighbors[i]];
+      const auto& b = q[fan.neighbors[(i + 1) % k]];
+      const double cr = a.x() * b.y() - a.y() * b.x();
+      if (fan.closes[i]) EXPECT_GT(cr, 0.0);
+      else ++open_gaps;
+    }
+    EXPECT_EQ(open_gaps > 0, fan.open) << "trial " << trial;
+  }
+  EXPECT_GT(open_cases, 500);
+  EXPECT_GT(closed_cases, 500);
+}
+
+TEST(LocalDelaunay, SameDirectionKeepsNearest) {
+  std::vector<Eigen::Vector2d> q = {{1, 0}, {2, 0}, {0, 1}, {-1, 0}, {0, -1}};
+  LocalFanScratch scratch;
+  LocalFan fan;
+  local_delaunay(q, scratch, fan);
+  std::vector<std::uint32_t> got = fan.neighbors;
+  std::sort(got.begin(), got.end());
+  EXPECT_EQ(got, (std::vector<std::uint32_t>{0, 2, 3, 4}));
+  EXPECT_FALSE(fan.open);
+  for (auto c : fan.closes) EXPECT_TRUE(c);
+}
+
+TEST(LocalDelaunay, EmptyAndSingle) {
+  LocalFanScratch scratch;
+  LocalFan fan;
+  local_delaunay({}, scratch, fan);
+  EXPECT_TRUE(fan.neighbors.empty());
+  std::vector<Eigen::Vector2d> one = {{0.5, 0.5}};
+  local_delaunay(one, scratch, fan);
+  EXPECT_EQ(fan.neighbors.size(), 1u);
+  EXPECT_TRUE(fan.open);
+}
+
+}  // namespace
