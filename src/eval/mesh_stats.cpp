@@ -4,9 +4,9 @@
 
 #include "tessera/eval/mesh_stats.hpp"
 
-#include <Eigen/Geometry>
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
+#include <Eigen/Geometry>
 
 #include <algorithm>
 #include <cmath>
@@ -27,6 +27,14 @@ constexpr std::uint32_t kNone = std::numeric_limits<std::uint32_t>::max();
 constexpr double kZeroAreaRelative = 1e-14;
 constexpr double kRadToDeg = 180.0 / std::numbers::pi;
 
+// Half-edge record in the bucket of its lower endpoint.
+constexpr std::uint32_t kForwardBit = 1u << 31;  // set in `h` when the half-edge runs lower → upper
+struct HalfEdge {
+  VertexIndex hi;   // upper endpoint
+  std::uint32_t h;  // 3·face + corner, | kForwardBit
+  VertexIndex opp;  // the face's third vertex
+};
+
 enum FaceStatus : std::uint8_t { kGood = 0, kRepeatedIndex = 1, kZeroArea = 2 };
 
 // Union–find whose root is always the smallest index of its set, so roots (and hence
@@ -46,24 +54,18 @@ class MinRootUnionFind {
   void unite(std::uint32_t a, std::uint32_t b) {
     a = find(a);
     b = find(b);
-    if (a < b) parent_[b] = a;
-    else if (b < a) parent_[a] = b;
+    if (a < b)
+      parent_[b] = a;
+    else if (b < a)
+      parent_[a] = b;
   }
 
  private:
   std::vector<std::uint32_t> parent_;
 };
 
-long floor_div2(long x) { return x >= 0 ? x / 2 : -((-x + 1) / 2); }
-
-// Position of the directed edge {u,w} in face t: corner k such that the edge (t[k], t[k+1])
-// has endpoints {u, w}.
-int corner_of_edge(const Triangle& t, VertexIndex u, VertexIndex w) {
-  for (int k = 0; k < 3; ++k) {
-    const VertexIndex a = t[k], b = t[(k + 1) % 3];
-    if ((a == u && b == w) || (a == w && b == u)) return k;
-  }
-  return -1;
+long floor_div2(long x) {
+  return x >= 0 ? x / 2 : -((-x + 1) / 2);
 }
 
 }  // namespace
@@ -72,9 +74,9 @@ MeshStats mesh_stats(const TriangleMesh& mesh, const MeshStatsOptions& options) 
   validate(mesh, "mesh_stats");
   const std::size_t nv = mesh.num_vertices();
   const std::size_t nf = mesh.num_triangles();
-  if (nf > (std::numeric_limits<std::uint32_t>::max() - 1) / 3 || nv >= kNone) {
-    throw Error(ErrorCode::kInvalidArgument, "mesh_stats: " + std::to_string(nf) +
-                                                 " faces exceed the 32-bit half-edge index range");
+  if (nf >= kForwardBit / 3 || nv >= kNone) {
+    throw Error(ErrorCode::kInvalidArgument,
+                "mesh_stats: " + std::to_string(nf) + " faces exceed the 32-bit half-edge index range");
   }
   const auto& tris = mesh.triangles;
   const auto& pos = mesh.vertices;
@@ -85,7 +87,7 @@ MeshStats mesh_stats(const TriangleMesh& mesh, const MeshStatsOptions& options) 
 
   // ---- per-face status and smallest angle (parallel, one slot per face) ----
   std::vector<std::uint8_t> status(nf);
-  std::vector<double> min_angle_rad(nf, 0.0);
+  std::vector<double> min_angle_tan(nf, 0.0);  // tan of the face's smallest angle
   detail::with_threads(options.threads, [&] {
     tbb::parallel_for(tbb::blocked_range<std::size_t>(0, nf, 4096), [&](const auto& range) {
       for (std::size_t f = range.begin(); f != range.end(); ++f) {
@@ -97,17 +99,24 @@ MeshStats mesh_stats(const TriangleMesh& mesh, const MeshStatsOptions& options) 
         const Eigen::Vector3d a = pos.col(t[0]), b = pos.col(t[1]), c = pos.col(t[2]);
         const Eigen::Vector3d ab = b - a, bc = c - b, ca = a - c;
         const double twice_area = ab.cross(-ca).norm();
-        const double longest_sq = std::max({ab.squaredNorm(), bc.squaredNorm(), ca.squaredNorm()});
-        if (!(twice_area > kZeroAreaRelative * longest_sq)) {
+        const double ab_sq = ab.squaredNorm(), bc_sq = bc.squaredNorm(), ca_sq = ca.squaredNorm();
+        if (!(twice_area > kZeroAreaRelative * std::max({ab_sq, bc_sq, ca_sq}))) {
           status[f] = kZeroArea;
           continue;
         }
-        // All three corners share |cross| = 2·area, so each angle is atan2(2A, dot).
-        const double at_a = std::atan2(twice_area, ab.dot(-ca));
-        const double at_b = std::atan2(twice_area, bc.dot(-ab));
-        const double at_c = std::atan2(twice_area, ca.dot(-bc));
+        // The smallest angle is opposite the shortest edge and is at most 60°, so its
+        // tangent 2A / (dot of the two edges at that corner) is positive and monotone in
+        // the angle: store it and take atan only for the reported quantiles (atan2 per
+        // face dominated the whole function).
+        double dot;
+        if (bc_sq <= ca_sq && bc_sq <= ab_sq)
+          dot = ab.dot(-ca);  // corner a
+        else if (ca_sq <= ab_sq)
+          dot = bc.dot(-ab);  // corner b
+        else
+          dot = ca.dot(-bc);  // corner c
         status[f] = kGood;
-        min_angle_rad[f] = std::min({at_a, at_b, at_c});
+        min_angle_tan[f] = twice_area / dot;
       }
     });
   });
@@ -122,25 +131,16 @@ MeshStats mesh_stats(const TriangleMesh& mesh, const MeshStatsOptions& options) 
   // Faces that take part in topology: three distinct indices.
   auto is_topo = [&](std::size_t f) { return status[f] != kRepeatedIndex; };
 
-  // ---- vertex → face CSR (faces in index order within each vertex) ----
-  std::vector<std::uint32_t> vf_offset(nv + 1, 0);
+  std::vector<std::uint8_t> in_topology(nv, 0);  // referenced by a face with distinct indices
   for (std::size_t f = 0; f < nf; ++f) {
-    if (!is_topo(f)) continue;
-    for (VertexIndex v : tris[f]) ++vf_offset[v + 1];
-  }
-  for (std::size_t v = 0; v < nv; ++v) vf_offset[v + 1] += vf_offset[v];
-  const std::size_t n_corners = vf_offset[nv];
-  std::vector<std::uint32_t> vf_face(n_corners);
-  {
-    std::vector<std::uint32_t> cursor(vf_offset.begin(), vf_offset.end() - 1);
-    for (std::size_t f = 0; f < nf; ++f) {
-      if (!is_topo(f)) continue;
-      for (VertexIndex v : tris[f]) vf_face[cursor[v]++] = static_cast<std::uint32_t>(f);
+    if (is_topo(f)) {
+      for (VertexIndex v : tris[f]) in_topology[v] = 1;
     }
   }
 
   // ---- half-edges bucketed by lower endpoint, sorted by (upper endpoint, half-edge) ----
-  // Half-edge h = 3f + k runs from tris[f][k] to tris[f][k+1]. Key = upper << 32 | h.
+  // Half-edge h = 3f + k runs from tris[f][k] to tris[f][k+1]. Each record carries what the
+  // edge scan needs (direction, third vertex) so the scan never goes back to `tris`.
   std::vector<std::uint32_t> he_offset(nv + 1, 0);
   for (std::size_t f = 0; f < nf; ++f) {
     if (!is_topo(f)) continue;
@@ -148,69 +148,80 @@ MeshStats mesh_stats(const TriangleMesh& mesh, const MeshStatsOptions& options) 
     for (int k = 0; k < 3; ++k) ++he_offset[std::min(t[k], t[(k + 1) % 3]) + 1];
   }
   for (std::size_t v = 0; v < nv; ++v) he_offset[v + 1] += he_offset[v];
-  std::vector<std::uint64_t> he_key(he_offset[nv]);
+  std::vector<HalfEdge> he(he_offset[nv]);
   {
     std::vector<std::uint32_t> cursor(he_offset.begin(), he_offset.end() - 1);
     for (std::size_t f = 0; f < nf; ++f) {
       if (!is_topo(f)) continue;
       const Triangle& t = tris[f];
-      for (int k = 0; k < 3; ++k) {
+      for (std::uint32_t k = 0; k < 3; ++k) {
         const VertexIndex u = t[k], w = t[(k + 1) % 3];
-        const std::uint64_t h = 3 * f + static_cast<std::size_t>(k);
-        he_key[cursor[std::min(u, w)]++] = (static_cast<std::uint64_t>(std::max(u, w)) << 32) | h;
+        const auto h = static_cast<std::uint32_t>(3 * f + k);
+        he[cursor[std::min(u, w)]++] = {std::max(u, w), u < w ? h | kForwardBit : h, t[(k + 2) % 3]};
       }
     }
   }
   detail::with_threads(options.threads, [&] {
     tbb::parallel_for(tbb::blocked_range<std::size_t>(0, nv, 1024), [&](const auto& range) {
       for (std::size_t v = range.begin(); v != range.end(); ++v) {
-        std::sort(he_key.begin() + he_offset[v], he_key.begin() + he_offset[v + 1]);
+        std::sort(he.begin() + he_offset[v], he.begin() + he_offset[v + 1],
+                  [](const HalfEdge& x, const HalfEdge& y) {
+                    return x.hi != y.hi ? x.hi < y.hi : (x.h & ~kForwardBit) < (y.h & ~kForwardBit);
+                  });
       }
     });
   });
 
   // ---- edges: one linear scan over runs of equal (lower, upper) ----
-  std::vector<std::uint32_t> twin(3 * nf, kNone);  // the other half-edge of a two-face edge
-  std::vector<std::uint32_t> edge_first_face;      // a face of each edge (for its component)
+  // twin[h] = the other half-edge of a two-face edge, with kForwardBit set when both faces
+  // run along the edge in the same direction; kNone for other edges.
+  std::vector<std::uint32_t> twin(3 * nf, kNone);
+  std::vector<std::uint32_t> edge_first_face;  // a face of each edge (for its component)
   std::vector<std::uint8_t> duplicate(nf, 0);
   std::vector<std::pair<VertexIndex, std::uint32_t>> third;  // (third vertex, face) of a run
   std::vector<std::uint32_t> boundary_he;                    // the half-edge of each one-face edge
   bool consistent = true;
+  // Corner c = 3f + k is face f at vertex tris[f][k]. Corners of faces that share an edge
+  // are joined at both endpoints, so the groups at a vertex are its fans.
+  MinRootUnionFind corner_sets(3 * nf);
+  auto corner_at_start = [](std::uint32_t h) { return h; };
+  auto corner_at_end = [](std::uint32_t h) { return h - h % 3 + (h % 3 + 1) % 3; };
   for (std::size_t lo = 0; lo < nv; ++lo) {
     const std::size_t end = he_offset[lo + 1];
     for (std::size_t i = he_offset[lo]; i < end;) {
-      const std::uint64_t hi = he_key[i] >> 32;
+      const VertexIndex hi = he[i].hi;
       std::size_t j = i + 1;
-      while (j < end && (he_key[j] >> 32) == hi) ++j;
+      while (j < end && he[j].hi == hi) ++j;
       const std::size_t count = j - i;
-      edge_first_face.push_back(static_cast<std::uint32_t>(he_key[i] & 0xffffffffu) / 3);
-      int forward = 0, backward = 0;
-      for (std::size_t r = i; r < j; ++r) {
-        const auto h = static_cast<std::uint32_t>(he_key[r] & 0xffffffffu);
-        if (tris[h / 3][h % 3] == lo) ++forward;
-        else ++backward;
-      }
+      edge_first_face.push_back((he[i].h & ~kForwardBit) / 3);
+      std::size_t forward = 0;
+      for (std::size_t r = i; r < j; ++r) forward += (he[r].h & kForwardBit) ? 1 : 0;
       // A directed edge used by two faces breaks consistency (with three or more faces on
       // an edge this always happens).
-      if (forward > 1 || backward > 1) consistent = false;
+      if (forward > 1 || count - forward > 1) consistent = false;
+      for (std::size_t r = i + 1; r < j; ++r) {
+        const std::uint32_t h0 = he[i].h & ~kForwardBit, h1 = he[r].h & ~kForwardBit;
+        const bool f0 = (he[i].h & kForwardBit) != 0, f1 = (he[r].h & kForwardBit) != 0;
+        // The corner at `lo` is the start of a forward half-edge, the end of a backward one.
+        corner_sets.unite(f0 ? corner_at_start(h0) : corner_at_end(h0),
+                          f1 ? corner_at_start(h1) : corner_at_end(h1));
+        corner_sets.unite(f0 ? corner_at_end(h0) : corner_at_start(h0),
+                          f1 ? corner_at_end(h1) : corner_at_start(h1));
+      }
       if (count == 1) {
-        boundary_he.push_back(static_cast<std::uint32_t>(he_key[i] & 0xffffffffu));
+        boundary_he.push_back(he[i].h & ~kForwardBit);
       } else if (count == 2) {
-        const auto h0 = static_cast<std::uint32_t>(he_key[i] & 0xffffffffu);
-        const auto h1 = static_cast<std::uint32_t>(he_key[i + 1] & 0xffffffffu);
-        twin[h0] = h1;
-        twin[h1] = h0;
+        const std::uint32_t h0 = he[i].h & ~kForwardBit, h1 = he[i + 1].h & ~kForwardBit;
+        const std::uint32_t same = ((he[i].h ^ he[i + 1].h) & kForwardBit) ? 0 : kForwardBit;
+        twin[h0] = h1 | same;
+        twin[h1] = h0 | same;
+        // Faces with the same vertex set share every edge, so they meet in a run with the
+        // same third vertex; the later one (higher index) is the duplicate.
+        if (he[i].opp == he[i + 1].opp) duplicate[std::max(h0, h1) / 3] = 1;
       } else {
         ++stats.nonmanifold_edges;
-      }
-      if (count >= 2) {
-        // Faces with the same vertex set share every edge, so they meet in this run with
-        // the same third vertex; the later ones (higher index) are duplicates.
         third.clear();
-        for (std::size_t r = i; r < j; ++r) {
-          const auto h = static_cast<std::uint32_t>(he_key[r] & 0xffffffffu);
-          third.emplace_back(tris[h / 3][(h % 3 + 2) % 3], h / 3);
-        }
+        for (std::size_t r = i; r < j; ++r) third.emplace_back(he[r].opp, (he[r].h & ~kForwardBit) / 3);
         std::sort(third.begin(), third.end());
         for (std::size_t r = 1; r < third.size(); ++r) {
           if (third[r].first == third[r - 1].first) duplicate[third[r].second] = 1;
@@ -223,7 +234,7 @@ MeshStats mesh_stats(const TriangleMesh& mesh, const MeshStatsOptions& options) 
   stats.boundary_edges = boundary_he.size();
   stats.duplicate_faces = static_cast<std::size_t>(std::count(duplicate.begin(), duplicate.end(), 1));
   stats.consistently_oriented = consistent;
-  he_key = {};
+  he = {};
 
   // ---- components: faces connected through shared vertices ----
   MinRootUnionFind vertex_sets(nv);
@@ -233,78 +244,43 @@ MeshStats mesh_stats(const TriangleMesh& mesh, const MeshStatsOptions& options) 
     vertex_sets.unite(tris[f][0], tris[f][2]);
   }
 
-  // ---- fans and boundary pairing at each vertex (parallel, slots in the vertex's CSR) ----
-  // pair_a/pair_b[vf_offset[v] + i] hold the i-th pair of boundary half-edges joined at v.
-  std::vector<std::uint8_t> pinched(nv, 0);
-  std::vector<std::uint32_t> pair_a(n_corners, kNone), pair_b(n_corners, kNone);
-  detail::with_threads(options.threads, [&] {
-    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, nv, 256), [&](const auto& range) {
-      std::vector<std::pair<VertexIndex, std::uint32_t>> spokes;  // (other vertex, local face)
-      std::vector<std::uint32_t> local_parent;
-      std::vector<std::pair<std::uint32_t, std::uint32_t>> boundary;  // (group, half-edge)
-      for (std::size_t v = range.begin(); v != range.end(); ++v) {
-        const std::uint32_t first = vf_offset[v];
-        const std::uint32_t m = vf_offset[v + 1] - first;
-        if (m == 0) continue;
-        spokes.clear();
-        for (std::uint32_t i = 0; i < m; ++i) {
-          const Triangle& t = tris[vf_face[first + i]];
-          for (VertexIndex w : t) {
-            if (w != v) spokes.emplace_back(w, i);
-          }
-        }
-        std::sort(spokes.begin(), spokes.end());
-        local_parent.resize(m);
-        for (std::uint32_t i = 0; i < m; ++i) local_parent[i] = i;
-        auto find = [&](std::uint32_t x) {
-          while (local_parent[x] != x) x = local_parent[x] = local_parent[local_parent[x]];
-          return x;
-        };
-        // Faces that share an edge (v, w) belong to the same fan group.
-        for (std::size_t s = 1; s < spokes.size(); ++s) {
-          if (spokes[s].first != spokes[s - 1].first) continue;
-          const std::uint32_t a = find(spokes[s].second), b = find(spokes[s - 1].second);
-          if (a < b) local_parent[b] = a;
-          else if (b < a) local_parent[a] = b;
-        }
-        std::uint32_t groups = 0;
-        for (std::uint32_t i = 0; i < m; ++i) groups += find(i) == i ? 1 : 0;
-        pinched[v] = groups > 1 ? 1 : 0;
-        // A spoke seen once is a one-face (boundary) edge at v.
-        boundary.clear();
-        for (std::size_t s = 0; s < spokes.size(); ++s) {
-          const bool single = (s == 0 || spokes[s].first != spokes[s - 1].first) &&
-                              (s + 1 == spokes.size() || spokes[s].first != spokes[s + 1].first);
-          if (!single) continue;
-          const std::uint32_t f = vf_face[first + spokes[s].second];
-          const int k = corner_of_edge(tris[f], static_cast<VertexIndex>(v), spokes[s].first);
-          boundary.emplace_back(find(spokes[s].second), 3 * f + static_cast<std::uint32_t>(k));
-        }
-        std::sort(boundary.begin(), boundary.end());
-        std::uint32_t slot = first;
-        for (std::size_t b = 0; b + 1 < boundary.size();) {
-          if (boundary[b].first == boundary[b + 1].first) {
-            pair_a[slot] = boundary[b].second;
-            pair_b[slot] = boundary[b + 1].second;
-            ++slot;
-            b += 2;
-          } else {
-            ++b;  // an unpaired end: the loop stays open here
-          }
-        }
+  // ---- fans: corner groups per vertex; more than one is a pinch ----
+  {
+    std::vector<std::uint32_t> fans(nv, 0);
+    for (std::size_t f = 0; f < nf; ++f) {
+      if (!is_topo(f)) continue;
+      for (std::uint32_t k = 0; k < 3; ++k) {
+        const auto c = static_cast<std::uint32_t>(3 * f + k);
+        if (corner_sets.find(c) == c) ++fans[tris[f][k]];
       }
-    });
-  });
-  stats.nonmanifold_vertices = static_cast<std::size_t>(std::count(pinched.begin(), pinched.end(), 1));
+    }
+    stats.nonmanifold_vertices = static_cast<std::size_t>(
+        std::count_if(fans.begin(), fans.end(), [](std::uint32_t n) { return n > 1; }));
+  }
   stats.manifold = stats.nonmanifold_edges == 0 && stats.nonmanifold_vertices == 0;
 
-  // ---- boundary loops: connected groups of boundary half-edges under the pairing ----
-  MinRootUnionFind loop_sets(3 * nf);
-  for (std::size_t s = 0; s < n_corners; ++s) {
-    if (pair_a[s] != kNone) loop_sets.unite(pair_a[s], pair_b[s]);
+  // ---- boundary loops: pair the one-face edges within each fan, then follow the pairs ----
+  // At a manifold vertex the fan has exactly two boundary edges; at a pinch each fan pairs
+  // its own, and leftovers (next to non-manifold edges) pair in edge order or stay open.
+  MinRootUnionFind loop_sets(boundary_he.size());
+  {
+    std::vector<std::pair<std::uint32_t, std::uint32_t>> ends;  // (fan = corner root, boundary edge)
+    ends.reserve(2 * boundary_he.size());
+    for (std::size_t b = 0; b < boundary_he.size(); ++b) {
+      const std::uint32_t h = boundary_he[b];
+      ends.emplace_back(corner_sets.find(corner_at_start(h)), static_cast<std::uint32_t>(b));
+      ends.emplace_back(corner_sets.find(corner_at_end(h)), static_cast<std::uint32_t>(b));
+    }
+    std::sort(ends.begin(), ends.end());
+    for (std::size_t e = 0; e + 1 < ends.size();) {
+      if (ends[e].first == ends[e + 1].first) {
+        loop_sets.unite(ends[e].second, ends[e + 1].second);
+        e += 2;
+      } else {
+        ++e;
+      }
+    }
   }
-  pair_a = {};
-  pair_b = {};
 
   // ---- per-component accumulation ----
   // Component label = root vertex (the smallest vertex of the component).
@@ -328,10 +304,10 @@ MeshStats mesh_stats(const TriangleMesh& mesh, const MeshStatsOptions& options) 
   }
   for (std::uint32_t f : edge_first_face) ++acc[comp_of_face(f)].edges;
   for (std::size_t v = 0; v < nv; ++v) {
-    if (vf_offset[v + 1] > vf_offset[v]) ++acc[comp_of_root[vertex_sets.find(static_cast<std::uint32_t>(v))]].vertices;
+    if (in_topology[v]) ++acc[comp_of_root[vertex_sets.find(static_cast<std::uint32_t>(v))]].vertices;
   }
-  for (std::uint32_t h : boundary_he) {
-    if (loop_sets.find(h) == h) ++acc[comp_of_face(h / 3)].loops;
+  for (std::size_t b = 0; b < boundary_he.size(); ++b) {
+    if (loop_sets.find(static_cast<std::uint32_t>(b)) == b) ++acc[comp_of_face(boundary_he[b] / 3)].loops;
   }
 
   // ---- orientability: propagate a flip bit across two-face edges (breadth first) ----
@@ -346,10 +322,11 @@ MeshStats mesh_stats(const TriangleMesh& mesh, const MeshStatsOptions& options) 
       for (std::size_t q = 0; q < queue.size(); ++q) {
         const std::uint32_t f = queue[q];
         for (std::uint32_t k = 0; k < 3; ++k) {
-          const std::uint32_t h = 3 * f + k, g = twin[h];
-          if (g == kNone) continue;
+          const std::uint32_t t = twin[3 * f + k];
+          if (t == kNone) continue;
+          const std::uint32_t g = t & ~kForwardBit;
           // Two faces agree when they run along their shared edge in opposite directions.
-          const bool same_direction = tris[f][k] == tris[g / 3][g % 3];
+          const bool same_direction = (t & kForwardBit) != 0;
           const std::int8_t want = static_cast<std::int8_t>(flip[f] ^ (same_direction ? 1 : 0));
           if (flip[g / 3] < 0) {
             flip[g / 3] = want;
@@ -374,7 +351,8 @@ MeshStats mesh_stats(const TriangleMesh& mesh, const MeshStatsOptions& options) 
     c.vertices = a.vertices;
     c.edges = a.edges;
     c.faces = a.faces;
-    c.euler_characteristic = static_cast<long>(a.vertices) - static_cast<long>(a.edges) + static_cast<long>(a.faces);
+    c.euler_characteristic =
+        static_cast<long>(a.vertices) - static_cast<long>(a.edges) + static_cast<long>(a.faces);
     c.boundary_loops = a.loops;
     c.genus = floor_div2(2 - c.euler_characteristic - static_cast<long>(a.loops));
     c.orientable = a.orientable;
@@ -385,21 +363,22 @@ MeshStats mesh_stats(const TriangleMesh& mesh, const MeshStatsOptions& options) 
     stats.per_component.push_back(c);
   }
 
-  // ---- angle statistics over good faces ----
-  std::vector<double> angles;
-  angles.reserve(nf);
+  // ---- angle statistics over good faces (on tangents, which order like the angles) ----
+  std::vector<double> tangents;
+  tangents.reserve(nf);
   for (std::size_t f = 0; f < nf; ++f) {
-    if (status[f] == kGood) angles.push_back(min_angle_rad[f]);
+    if (status[f] == kGood) tangents.push_back(min_angle_tan[f]);
   }
-  if (!angles.empty()) {
-    const double ten_deg_rad = 10.0 / kRadToDeg;
-    stats.min_angle_deg = *std::min_element(angles.begin(), angles.end()) * kRadToDeg;
+  if (!tangents.empty()) {
+    const double tan_10deg = std::tan(10.0 / kRadToDeg);
+    stats.min_angle_deg = std::atan(*std::min_element(tangents.begin(), tangents.end())) * kRadToDeg;
     stats.share_min_angle_under_10deg =
-        static_cast<double>(std::count_if(angles.begin(), angles.end(), [&](double a) { return a < ten_deg_rad; })) /
-        static_cast<double>(angles.size());
-    const auto rank = static_cast<std::size_t>(0.01 * static_cast<double>(angles.size() - 1));
-    std::nth_element(angles.begin(), angles.begin() + static_cast<std::ptrdiff_t>(rank), angles.end());
-    stats.min_angle_p01_deg = angles[rank] * kRadToDeg;
+        static_cast<double>(
+            std::count_if(tangents.begin(), tangents.end(), [&](double t) { return t < tan_10deg; })) /
+        static_cast<double>(tangents.size());
+    const auto rank = static_cast<std::size_t>(0.01 * static_cast<double>(tangents.size() - 1));
+    std::nth_element(tangents.begin(), tangents.begin() + static_cast<std::ptrdiff_t>(rank), tangents.end());
+    stats.min_angle_p01_deg = std::atan(tangents[rank]) * kRadToDeg;
   }
   return stats;
 }

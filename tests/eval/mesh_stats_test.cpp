@@ -340,7 +340,8 @@ Oracle brute_force(const TriangleMesh& m) {
   };
   o.components = count_components(adj);
   o.loops = count_components(boundary_graph);
-  o.euler = static_cast<long>(used.size()) - static_cast<long>(o.edges) + static_cast<long>(m.triangles.size());
+  o.euler =
+      static_cast<long>(used.size()) - static_cast<long>(o.edges) + static_cast<long>(m.triangles.size());
   return o;
 }
 
@@ -387,7 +388,8 @@ TEST(MeshStats, InvariantUnderVertexRelabeling) {
   std::shuffle(perm.begin(), perm.end(), rng);
   TriangleMesh r;
   r.vertices.resize(3, m.vertices.cols());
-  for (std::size_t v = 0; v < perm.size(); ++v) r.vertices.col(perm[v]) = m.vertices.col(static_cast<Eigen::Index>(v));
+  for (std::size_t v = 0; v < perm.size(); ++v)
+    r.vertices.col(perm[v]) = m.vertices.col(static_cast<Eigen::Index>(v));
   for (const auto& t : m.triangles) r.triangles.push_back({perm[t[0]], perm[t[1]], perm[t[2]]});
   const auto after = mesh_stats(r);
   EXPECT_EQ(after.edges, before.edges);

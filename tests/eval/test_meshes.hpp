@@ -31,7 +31,8 @@ inline TriangleMesh cube(const Eigen::Vector3d& offset = Eigen::Vector3d::Zero()
   std::vector<Eigen::Vector3d> p;
   for (int i = 0; i < 8; ++i) p.push_back(offset + Eigen::Vector3d(i & 1, (i >> 1) & 1, (i >> 2) & 1));
   // Quads listed counter-clockwise seen from outside; each split along its first diagonal.
-  const int quads[6][4] = {{0, 2, 3, 1}, {4, 5, 7, 6}, {0, 1, 5, 4}, {2, 6, 7, 3}, {0, 4, 6, 2}, {1, 3, 7, 5}};
+  const int quads[6][4] = {{0, 2, 3, 1}, {4, 5, 7, 6}, {0, 1, 5, 4},
+                           {2, 6, 7, 3}, {0, 4, 6, 2}, {1, 3, 7, 5}};
   std::vector<Triangle> t;
   for (const auto& q : quads) {
     t.push_back({VertexIndex(q[0]), VertexIndex(q[1]), VertexIndex(q[2])});
@@ -46,7 +47,8 @@ inline TriangleMesh torus_grid(int nu, int nv) {
   for (int i = 0; i < nu; ++i) {
     for (int j = 0; j < nv; ++j) {
       const double u = 2 * std::numbers::pi * i / nu, v = 2 * std::numbers::pi * j / nv;
-      p.emplace_back((2 + 0.7 * std::cos(v)) * std::cos(u), (2 + 0.7 * std::cos(v)) * std::sin(u), 0.7 * std::sin(v));
+      p.emplace_back((2 + 0.7 * std::cos(v)) * std::cos(u), (2 + 0.7 * std::cos(v)) * std::sin(u),
+                     0.7 * std::sin(v));
     }
   }
   auto id = [&](int i, int j) { return VertexIndex(((i % nu + nu) % nu) * nv + (j % nv + nv) % nv); };
@@ -97,7 +99,8 @@ inline TriangleMesh mobius(int n) {
     const double u = 2 * std::numbers::pi * i / n;
     for (int s = -1; s <= 1; s += 2) {
       const double w = 0.3 * s;
-      p.emplace_back((1 + w * std::cos(u / 2)) * std::cos(u), (1 + w * std::cos(u / 2)) * std::sin(u), w * std::sin(u / 2));
+      p.emplace_back((1 + w * std::cos(u / 2)) * std::cos(u), (1 + w * std::cos(u / 2)) * std::sin(u),
+                     w * std::sin(u / 2));
     }
   }
   std::vector<Triangle> t;
@@ -114,11 +117,11 @@ inline TriangleMesh mobius(int n) {
 /// Icosahedron subdivided `levels` times, vertices pushed onto the sphere of `radius`.
 inline TriangleMesh icosphere(int levels, double radius = 1.0) {
   const double g = (1 + std::sqrt(5.0)) / 2;
-  std::vector<Eigen::Vector3d> p{{-1, g, 0}, {1, g, 0}, {-1, -g, 0}, {1, -g, 0}, {0, -1, g}, {0, 1, g},
-                                 {0, -1, -g}, {0, 1, -g}, {g, 0, -1}, {g, 0, 1}, {-g, 0, -1}, {-g, 0, 1}};
-  std::vector<Triangle> t{{0, 11, 5}, {0, 5, 1},  {0, 1, 7},   {0, 7, 10}, {0, 10, 11}, {1, 5, 9}, {5, 11, 4},
+  std::vector<Eigen::Vector3d> p{{-1, g, 0},  {1, g, 0},  {-1, -g, 0}, {1, -g, 0}, {0, -1, g},  {0, 1, g},
+                                 {0, -1, -g}, {0, 1, -g}, {g, 0, -1},  {g, 0, 1},  {-g, 0, -1}, {-g, 0, 1}};
+  std::vector<Triangle> t{{0, 11, 5},  {0, 5, 1},  {0, 1, 7},  {0, 7, 10}, {0, 10, 11}, {1, 5, 9}, {5, 11, 4},
                           {11, 10, 2}, {10, 7, 6}, {7, 1, 8},  {3, 9, 4},  {3, 4, 2},   {3, 2, 6}, {3, 6, 8},
-                          {3, 8, 9},  {4, 9, 5},  {2, 4, 11}, {6, 2, 10}, {8, 6, 7},   {9, 8, 1}};
+                          {3, 8, 9},   {4, 9, 5},  {2, 4, 11}, {6, 2, 10}, {8, 6, 7},   {9, 8, 1}};
   for (int l = 0; l < levels; ++l) {
     std::map<std::pair<VertexIndex, VertexIndex>, VertexIndex> mid;
     auto midpoint = [&](VertexIndex a, VertexIndex b) {
