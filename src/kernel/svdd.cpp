@@ -131,28 +131,152 @@ SvddSolution solve_svdd(const Eigen::Matrix3Xd& points, const SvddOptions& optio
   return solve_svdd(index, options);
 }
 
-SvddSolution solve_svdd(const KnnIndex& index, const SvddOptions& options) {
-  const std::size_t n = index.size();
+namespace {
+
+// Morton (Z-order) permutation: neighbours in space get nearby indices, so a kernel row
+// touches few blocks of the selection structure below. Ties by original index.
+std::vector<std::uint32_t> morton_order(const Eigen::Matrix3Xd& p) {
+  const std::size_t n = static_cast<std::size_t>(p.cols());
+  const Eigen::Vector3d lo = p.rowwise().minCoeff();
+  const double extent = std::max((p.rowwise().maxCoeff() - lo).maxCoeff(), 1e-300);
+  auto spread = [](std::uint64_t v) {  // 21 bits → every third bit
+    v &= 0x1fffff;
+    v = (v | v << 32) & 0x1f00000000ffffULL;
+    v = (v | v << 16) & 0x1f0000ff0000ffULL;
+    v = (v | v << 8) & 0x100f00f00f00f00fULL;
+    v = (v | v << 4) & 0x10c30c30c30c30c3ULL;
+    v = (v | v << 2) & 0x1249249249249249ULL;
+    return v;
+  };
+  std::vector<std::pair<std::uint64_t, std::uint32_t>> key(n);
+  for (std::size_t i = 0; i < n; ++i) {
+    std::uint64_t c = 0;
+    for (int d = 0; d < 3; ++d) {
+      const double u = (p(d, static_cast<Eigen::Index>(i)) - lo[d]) / extent;
+      c |= spread(static_cast<std::uint64_t>(std::clamp(u, 0.0, 1.0) * 2097151.0)) << d;
+    }
+    key[i] = {c, static_cast<std::uint32_t>(i)};
+  }
+  std::sort(key.begin(), key.end());
+  std::vector<std::uint32_t> order(n);
+  for (std::size_t i = 0; i < n; ++i) order[i] = key[i].second;
+  return order;
+}
+
+// Two-level tournament over the variables: per block of 16 and per group of 64 blocks, the
+// minimum of G over {α < C} (candidates for i) and the maximum over {α > 0} (for the
+// violation and j's first-order fallback), ties by lowest index. A pair update changes G only
+// on two kernel rows, so only the blocks those rows touch are recomputed.
+class Tournament {
+ public:
+  static constexpr std::size_t kShift = 4;   // 16 variables per block
+  static constexpr std::size_t kGroupShift = 6;  // 64 blocks per group
+  Tournament(const std::vector<double>& g, const std::vector<double>& a, const std::vector<char>& active, double c)
+      : g_(g), a_(a), active_(active), c_(c), n_(g.size()) {
+    nb_ = (n_ + (std::size_t{1} << kShift) - 1) >> kShift;
+    ng_ = (nb_ + (std::size_t{1} << kGroupShift) - 1) >> kGroupShift;
+    blk_.resize(nb_);
+    grp_.resize(ng_);
+    bdirty_.assign(nb_, 0);
+    gdirty_.assign(ng_, 0);
+    rebuild();
+  }
+  struct Best {
+    double up = std::numeric_limits<double>::infinity();
+    std::int64_t up_arg = -1;
+    double low = -std::numeric_limits<double>::infinity();
+    std::int64_t low_arg = -1;
+    void take(const Best& o) {
+      if (o.up < up) up = o.up, up_arg = o.up_arg;
+      if (o.low > low) low = o.low, low_arg = o.low_arg;
+    }
+  };
+  void rebuild() {
+    for (std::size_t b = 0; b < nb_; ++b) block(b);
+    for (std::size_t q = 0; q < ng_; ++q) group(q);
+  }
+  // Marks t's block for a full recompute (α_t changed, so its eligibility may have).
+  void touch(std::uint32_t t) {
+    const std::size_t b = t >> kShift;
+    if (!bdirty_[b]) {
+      bdirty_[b] = 1;
+      dirty_.push_back(b);
+    }
+  }
+  void update() {
+    for (std::size_t b : dirty_) {
+      block(b);
+      bdirty_[b] = 0;
+      const std::size_t q = b >> kGroupShift;
+      if (!gdirty_[q]) {
+        gdirty_[q] = 1;
+        gdirty_list_.push_back(q);
+      }
+    }
+    dirty_.clear();
+    for (std::size_t q : gdirty_list_) {
+      group(q);
+      gdirty_[q] = 0;
+    }
+    gdirty_list_.clear();
+  }
+  Best best() const {
+    Best r;
+    for (const Best& q : grp_) r.take(q);
+    return r;
+  }
+
+ private:
+  void block(std::size_t b) {
+    Best r;
+    const std::size_t end = std::min(n_, (b + 1) << kShift);
+    for (std::size_t t = b << kShift; t < end; ++t) {
+      if (!active_[t]) continue;
+      const double g = g_[t];
+      if (a_[t] < c_ && g < r.up) r.up = g, r.up_arg = static_cast<std::int64_t>(t);
+      if (a_[t] > 0.0 && g > r.low) r.low = g, r.low_arg = static_cast<std::int64_t>(t);
+    }
+    blk_[b] = r;
+  }
+  void group(std::size_t q) {
+    Best r;
+    const std::size_t end = std::min(nb_, (q + 1) << kGroupShift);
+    for (std::size_t b = q << kGroupShift; b < end; ++b) r.take(blk_[b]);
+    grp_[q] = r;
+  }
+  const std::vector<double>& g_;
+  const std::vector<double>& a_;
+  const std::vector<char>& active_;
+  double c_;
+  std::size_t n_, nb_ = 0, ng_ = 0;
+  std::vector<Best> blk_, grp_;
+  std::vector<char> bdirty_, gdirty_;
+  std::vector<std::size_t> dirty_, gdirty_list_;
+};
+
+}  // namespace
+
+SvddSolution solve_svdd(const KnnIndex& original_index, const SvddOptions& options) {
+  const std::size_t n = original_index.size();
   check_options(n, options);
   const double C = std::min(options.C, 1.0);  // C ≥ 1 never binds when Σα = 1
   const double eps = options.kkt_tolerance;
   const double cutoff = detail::cutoff_radius(options.gamma, options.kernel_tolerance);
   const std::size_t max_iter = options.max_iterations != 0 ? options.max_iterations : 100 * n + 1000000;
 
-  SvddSolution sol;
-  sol.gamma = options.gamma;
-  sol.C = options.C;
-  sol.cutoff_radius = cutoff;
-  sol.alpha.assign(n, 0.0);
-  sol.gradient.assign(n, 0.0);
-  std::vector<double>& alpha = sol.alpha;
-  std::vector<double>& grad = sol.gradient;
+  // Work in Morton order on an index of the permuted points; map back at the end.
+  const std::vector<std::uint32_t> order = morton_order(original_index.points());
+  Eigen::Matrix3Xd permuted(3, static_cast<Eigen::Index>(n));
+  for (std::size_t k = 0; k < n; ++k) permuted.col(static_cast<Eigen::Index>(k)) = original_index.points().col(order[k]);
+  const KnnIndex index(permuted);
 
+  std::vector<double> alpha(n, 0.0);
+  std::vector<double> grad(n, 0.0);
   RowCache cache(index, options.gamma, cutoff, options.cache_mb << 20);
   report(options.progress, "solve", 0.0);
 
   // Start like LIBSVM's one-class solver (mass C on ⌈1/C⌉ points) but spread the points evenly
-  // over the index range instead of taking the first ones.
+  // over the Morton order, i.e. over space, instead of taking the first ones.
   {
     const std::size_t m = std::min<std::size_t>(n, static_cast<std::size_t>(std::ceil(1.0 / C - 1e-9)));
     double left = 1.0;
@@ -166,83 +290,87 @@ SvddSolution solve_svdd(const KnnIndex& index, const SvddOptions& options) {
     }
   }
 
-  std::vector<std::uint32_t> active(n);
-  for (std::size_t t = 0; t < n; ++t) active[t] = static_cast<std::uint32_t>(t);
-  std::vector<double> dense_row(n, 0.0);  // scatter of row i for the a_t lookup
+  std::vector<char> active(n, 1);
+  std::size_t active_count = n;
+  Tournament tour(grad, alpha, active, C);
   const std::size_t shrink_period = std::min<std::size_t>(n, 1000);
   std::size_t shrink_counter = shrink_period;
   bool unshrunk = false;
   constexpr double kTau = 1e-12;  // LIBSVM's guard for a non-positive curvature a_t
   double first_gap = -1.0;
   double gap = std::numeric_limits<double>::infinity();
+  auto reactivate_all = [&] {
+    std::fill(active.begin(), active.end(), 1);
+    active_count = n;
+    tour.rebuild();
+  };
 
+  bool converged = false;
   std::size_t iter = 0;
   while (true) {
-    // --- selection of i and the violation on the active set (first order) ---
-    double g_up = std::numeric_limits<double>::infinity();
-    double g_low = -std::numeric_limits<double>::infinity();
-    std::int64_t i = -1;
-    for (std::uint32_t t : active) {
-      const double g = grad[t];
-      if (alpha[t] < C && g < g_up) {
-        g_up = g;
-        i = t;
-      }
-      if (alpha[t] > 0.0 && g > g_low) g_low = g;
-    }
+    const Tournament::Best top = tour.best();
+    const double g_up = top.up;
+    const double g_low = top.low;
     gap = g_low - g_up;
     if (first_gap < 0.0 && std::isfinite(gap)) first_gap = std::max(gap, eps);
-    if (options.shrinking && !unshrunk && gap <= 10.0 * eps && active.size() < n) {
+    if (options.shrinking && !unshrunk && gap <= 10.0 * eps && active_count < n) {
       // LIBSVM reactivates everything once when close, so the final iterations see all points.
       unshrunk = true;
-      active.resize(n);
-      for (std::size_t t = 0; t < n; ++t) active[t] = static_cast<std::uint32_t>(t);
+      reactivate_all();
       continue;
     }
-    if (!(gap > eps) || i < 0) {
-      if (active.size() < n) {
-        active.resize(n);
-        for (std::size_t t = 0; t < n; ++t) active[t] = static_cast<std::uint32_t>(t);
+    if (!(gap > eps) || top.up_arg < 0 || top.low_arg < 0) {
+      if (active_count < n) {
+        reactivate_all();
         continue;
       }
-      sol.converged = true;
+      converged = true;
       break;
     }
     if (iter >= max_iter) break;
 
-    // --- second-order selection of j ---
-    const auto ui = static_cast<std::uint32_t>(i);
-    const detail::KernelRow& row_i_tmp = cache.get(ui);
-    for (std::size_t q = 0; q < row_i_tmp.index.size(); ++q) dense_row[row_i_tmp.index[q]] = row_i_tmp.value[q];
+    // Second-order choice of j. Off row i, K̃_it = 0 and a_t = 2, so the best candidate there
+    // is the largest G over {α > 0}, i.e. top.low_arg: scanning row i plus that one point is
+    // the exact WSS 2 choice over all variables.
+    const auto ui = static_cast<std::uint32_t>(top.up_arg);
+    const auto t_low = static_cast<std::uint32_t>(top.low_arg);
     std::int64_t j = -1;
     double best = std::numeric_limits<double>::infinity();
-    for (std::uint32_t t : active) {
-      if (!(alpha[t] > 0.0)) continue;
-      const double b = grad[t] - g_up;
-      if (!(b > 0.0)) continue;
-      double a = 2.0 - 2.0 * dense_row[t];
-      if (a <= 0.0) a = kTau;
-      const double v = -(b * b) / a;
-      if (v < best) {
-        best = v;
-        j = t;
+    double kij = 0.0;
+    bool low_seen = false;
+    {
+      const detail::KernelRow& row = cache.get(ui);
+      for (std::size_t q = 0; q < row.index.size(); ++q) {
+        const std::uint32_t t = row.index[q];
+        low_seen |= (t == t_low);
+        if (!active[t] || !(alpha[t] > 0.0)) continue;
+        const double b = grad[t] - g_up;
+        if (!(b > 0.0)) continue;
+        double a = 2.0 - 2.0 * row.value[q];
+        if (a <= 0.0) a = kTau;
+        const double v = -(b * b) / a;
+        if (v < best || (v == best && t < j)) {
+          best = v;
+          j = t;
+          kij = row.value[q];
+        }
       }
     }
-    for (std::size_t q = 0; q < row_i_tmp.index.size(); ++q) dense_row[row_i_tmp.index[q]] = 0.0;
-    if (j < 0) {  // cannot happen when gap > 0 (g_low's point qualifies); keep the invariant honest
-      throw Error(ErrorCode::kInternal, "svdd: no working pair although the KKT gap is positive");
+    if (!low_seen) {
+      const double b = g_low - g_up;
+      const double v = -(b * b) / 2.0;
+      if (v < best || (v == best && t_low < j)) {
+        best = v;
+        j = t_low;
+        kij = 0.0;
+      }
     }
+    if (j < 0) throw Error(ErrorCode::kInternal, "svdd: no working pair although the KKT gap is positive");
     const auto uj = static_cast<std::uint32_t>(j);
 
     const detail::KernelRow* ri = nullptr;
     const detail::KernelRow* rj = nullptr;
     cache.fetch_pair(ui, uj, ri, rj);
-    double kij = 0.0;
-    for (std::size_t q = 0; q < ri->index.size(); ++q)
-      if (ri->index[q] == uj) {
-        kij = ri->value[q];
-        break;
-      }
     double a = 2.0 - 2.0 * kij;
     if (a <= 0.0) a = kTau;
     double delta = (grad[uj] - grad[ui]) / a;
@@ -257,7 +385,7 @@ SvddSolution solve_svdd(const KnnIndex& index, const SvddOptions& options) {
       } else {
         delta = room_j;
         alpha[uj] = 0.0;
-        alpha[ui] += delta;
+        alpha[ui] = std::min(C, alpha[ui] + delta);
       }
     } else {
       alpha[ui] += delta;
@@ -265,19 +393,27 @@ SvddSolution solve_svdd(const KnnIndex& index, const SvddOptions& options) {
     }
     for (std::size_t q = 0; q < ri->index.size(); ++q) grad[ri->index[q]] += delta * ri->value[q];
     for (std::size_t q = 0; q < rj->index.size(); ++q) grad[rj->index[q]] -= delta * rj->value[q];
+    tour.touch(ui);
+    tour.touch(uj);
+    for (std::uint32_t t : ri->index) tour.touch(t);
+    for (std::uint32_t t : rj->index) tour.touch(t);
     ++iter;
 
-    // --- shrinking (LIBSVM's rule for y = +1, thresholds from the current violation) ---
+    // Shrinking (LIBSVM's rule for y = +1): a variable at a bound whose gradient says it would
+    // only move further into the bound leaves the selection until the final check.
     if (options.shrinking && --shrink_counter == 0) {
       shrink_counter = shrink_period;
-      std::size_t w = 0;
-      for (std::uint32_t t : active) {
-        const bool at_upper = alpha[t] >= C;
-        const bool at_lower = alpha[t] <= 0.0;
-        const bool drop = (at_upper && grad[t] < g_up) || (at_lower && grad[t] > g_low);
-        if (!drop) active[w++] = t;
+      for (std::size_t t = 0; t < n; ++t) {
+        if (!active[t]) continue;
+        const bool drop = (alpha[t] >= C && grad[t] < g_up) || (alpha[t] <= 0.0 && grad[t] > g_low);
+        if (drop) {
+          active[t] = 0;
+          --active_count;
+        }
       }
-      active.resize(w);
+      tour.rebuild();
+    } else {
+      tour.update();
     }
     if (options.progress && iter % 1000 == 0 && first_gap > eps) {
       const double f = std::log(first_gap / std::max(gap, eps)) / std::log(first_gap / eps);
@@ -285,15 +421,25 @@ SvddSolution solve_svdd(const KnnIndex& index, const SvddOptions& options) {
     }
   }
 
+  SvddSolution sol;
+  sol.gamma = options.gamma;
+  sol.C = options.C;
+  sol.cutoff_radius = cutoff;
+  sol.converged = converged;
   sol.iterations = iter;
   sol.kkt_violation = std::max(gap, 0.0);
+  sol.alpha.assign(n, 0.0);
+  sol.gradient.assign(n, 0.0);
   sol.status.assign(n, SvddStatus::kInside);
   double objective = 0.0;
-  for (std::size_t t = 0; t < n; ++t) {
-    objective += alpha[t] * grad[t];
-    if (alpha[t] > 1e-12 * C) {
+  for (std::size_t k = 0; k < n; ++k) {
+    const std::uint32_t t = order[k];
+    sol.alpha[t] = alpha[k];
+    sol.gradient[t] = grad[k];
+    objective += alpha[k] * grad[k];
+    if (alpha[k] > 1e-12 * C) {
       ++sol.support_vectors;
-      if (alpha[t] >= C * (1.0 - 1e-12)) {
+      if (alpha[k] >= C * (1.0 - 1e-12)) {
         sol.status[t] = SvddStatus::kOutlier;
         ++sol.outliers;
       } else {
