@@ -1,0 +1,32 @@
+#pragma once
+// Graphs derived from a kNN graph: the symmetrised (undirected) edge set used by normal
+// orientation (DESIGN.md §1) and anything else that needs "i and j are neighbours when
+// either lists the other".
+
+#include <cstddef>
+#include <cstdint>
+#include <vector>
+
+#include "tessera/neighbors/knn_index.hpp"
+
+namespace tessera {
+
+/// Undirected edges as two parallel arrays: edge e joins u[e] < v[e]. Every unordered pair
+/// {i, j} with j ∈ N(i) or i ∈ N(j) appears exactly once. Order: by the row that emits it
+/// (the smaller index when j ∈ N(i) for i < j, else the larger one), then by neighbour rank
+/// in that row — deterministic and independent of the thread count.
+struct UndirectedEdges {
+  std::vector<std::uint32_t> u;
+  std::vector<std::uint32_t> v;
+  std::size_t size() const noexcept { return u.size(); }
+};
+
+struct SymmetricEdgesOptions {
+  int threads = 0;  ///< 0 = all cores; the result does not depend on it
+};
+
+/// The symmetrised edge set of `graph`. Self loops (possible only with ≥ k+1 exact
+/// duplicates) are dropped.
+UndirectedEdges symmetric_edges(const KnnGraph& graph, const SymmetricEdgesOptions& options = {});
+
+}  // namespace tessera

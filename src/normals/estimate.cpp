@@ -1,0 +1,204 @@
+// PCA normal estimation (DESIGN.md §1; dissertation §4.2, "minimise the variance of the
+// dot products" = smallest principal axis of the neighbourhood covariance).
+
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+
+#include <Eigen/Eigenvalues>
+#include <Eigen/Geometry>
+#include <algorithm>
+#include <cmath>
+#include <string>
+
+#include "core/parallel.hpp"
+#include "normals/normals_detail.hpp"
+#include "tessera/core/error.hpp"
+
+namespace tessera {
+
+namespace detail {
+
+Eigen::Vector3d any_perpendicular(const Eigen::Vector3d& dir) {
+  Eigen::Index axis = 0;
+  dir.cwiseAbs().minCoeff(&axis);
+  return dir.cross(Eigen::Vector3d::Unit(axis)).normalized();
+}
+
+void smallest_eigenvector(const Eigen::Matrix3d& cov, Eigen::Vector3d& vector, Eigen::Vector3d& values,
+                          bool& used_fallback) {
+  Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> solver;
+  solver.computeDirect(cov);
+  values = solver.eigenvalues();
+  vector = solver.eigenvectors().col(0);
+  // The closed form loses accuracy when eigenvalues nearly coincide; its eigenvector is
+  // then checked by its residual against the matrix scale and redone iteratively if poor.
+  const double scale = std::max(std::abs(values(0)), std::abs(values(2)));
+  const double residual = (cov * vector - values(0) * vector).norm();
+  used_fallback = !(vector.allFinite() && std::abs(vector.norm() - 1.0) < 1e-9 && residual <= 1e-10 * scale);
+  if (used_fallback) {
+    solver.compute(cov);
+    values = solver.eigenvalues();
+    vector = solver.eigenvectors().col(0);
+  }
+}
+
+PcaNormal pca_normal(const Eigen::Matrix3Xd& points, std::uint32_t self, const std::uint32_t* neighbours,
+                     std::size_t count) {
+  const Eigen::Vector3d p = points.col(self);
+  // Pass 1: centroid of the offsets q − p (the point itself contributes 0).
+  Eigen::Vector3d mean = Eigen::Vector3d::Zero();
+  for (std::size_t t = 0; t < count; ++t) mean += points.col(neighbours[t]) - p;
+  const double m = static_cast<double>(count + 1);
+  mean /= m;
+  // Pass 2: covariance about the centroid (upper triangle).
+  double xx = mean.x() * mean.x(), xy = mean.x() * mean.y(), xz = mean.x() * mean.z();
+  double yy = mean.y() * mean.y(), yz = mean.y() * mean.z(), zz = mean.z() * mean.z();
+  for (std::size_t t = 0; t < count; ++t) {
+    const Eigen::Vector3d d = points.col(neighbours[t]) - p - mean;
+    xx += d.x() * d.x();
+    xy += d.x() * d.y();
+    xz += d.x() * d.z();
+    yy += d.y() * d.y();
+    yz += d.y() * d.z();
+    zz += d.z() * d.z();
+  }
+  Eigen::Matrix3d cov;
+  cov << xx, xy, xz, xy, yy, yz, xz, yz, zz;
+  cov /= m;
+
+  PcaNormal out;
+  const double trace = xx + yy + zz;
+  // Coincident: the spread is at rounding level of the coordinates.
+  const double coord = 1.0 + p.cwiseAbs().maxCoeff();
+  if (!(trace / m > (1e-12 * coord) * (1e-12 * coord))) {
+    out.normal = Eigen::Vector3d::UnitZ();
+    out.status = NormalStatus::kCoincident;
+    return out;
+  }
+  Eigen::Vector3d vec, values;
+  bool fallback = false;
+  smallest_eigenvector(cov, vec, values, fallback);
+  const double lmin = std::max(0.0, values(0));
+  const double lmid = std::max(0.0, values(1));
+  const double lmax = std::max(0.0, values(2));
+  if (lmid <= kCollinearRatio * lmax) {
+    // The line direction is the principal axis; any perpendicular is as good as another.
+    Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> solver(cov);
+    out.normal = any_perpendicular(solver.eigenvectors().col(2).normalized());
+    out.status = NormalStatus::kCollinear;
+    return out;
+  }
+  out.normal = vec.normalized();
+  const double sum = lmin + lmid + lmax;
+  out.confidence = std::clamp(1.0 - 3.0 * lmin / sum, 0.0, 1.0);
+  return out;
+}
+
+}  // namespace detail
+
+namespace {
+
+constexpr double kOutlierCos = 0.5;         // > 60° from the consensus
+constexpr double kConsensusStrength = 0.7;  // λ_max / trace of Σ n_j n_jᵀ
+constexpr double kQuickAgreement = 0.8;     // mean |n_i·n_j| above this: clearly no outlier
+
+// Consensus of the neighbours' unoriented normals: the principal axis of Σ n_j n_jᵀ (sign
+// free, so it runs before orientation). A PCA normal far from a strong consensus is an
+// estimation outlier; its neighbours know the surface better than its own thin patch.
+void replace_outliers(const KnnGraph& graph, NormalResult& result) {
+  const std::size_t n = result.status.size();
+  const std::size_t k = graph.k;
+  // Read-only copies: every point sees the PCA result only, so the pass is order-free.
+  const Eigen::Matrix3Xd pca = result.normals;
+  const std::vector<NormalStatus> pca_status = result.status;
+  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 1024), [&](const tbb::blocked_range<std::size_t>& r) {
+    for (std::size_t i = r.begin(); i != r.end(); ++i) {
+      if (pca_status[i] != NormalStatus::kOk) continue;
+      const Eigen::Vector3d ni = pca.col(static_cast<Eigen::Index>(i));
+      const std::uint32_t* nb = graph.indices.data() + i * k;
+      double agree = 0.0;
+      for (std::size_t t = 0; t < k; ++t) agree += std::abs(ni.dot(pca.col(nb[t])));
+      if (agree >= kQuickAgreement * static_cast<double>(k)) continue;
+      Eigen::Matrix3d tensor = Eigen::Matrix3d::Zero();
+      std::size_t used = 0;
+      for (std::size_t t = 0; t < k; ++t) {
+        if (pca_status[nb[t]] != NormalStatus::kOk) continue;
+        const Eigen::Vector3d nj = pca.col(nb[t]);
+        tensor += nj * nj.transpose();
+        ++used;
+      }
+      if (used < 3) continue;
+      Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> solver;
+      solver.computeDirect(tensor);
+      const double trace = tensor.trace();
+      const Eigen::Vector3d axis = solver.eigenvectors().col(2).normalized();
+      if (!(solver.eigenvalues()(2) >= kConsensusStrength * trace) || !axis.allFinite()) continue;
+      if (std::abs(axis.dot(ni)) >= kOutlierCos) continue;
+      result.normals.col(static_cast<Eigen::Index>(i)) = axis;
+      result.status[i] = NormalStatus::kOutlier;
+    }
+  });
+}
+
+}  // namespace
+
+NormalResult estimate_normals_with_graph(const PointCloud& cloud, const KnnGraph& graph, const NormalOptions& options) {
+  const std::size_t n = cloud.size();
+  if (n < 3) {
+    throw Error(ErrorCode::kInvalidArgument,
+                "estimate_normals: need at least 3 points, got " + std::to_string(n));
+  }
+  if (graph.size() != n) {
+    throw Error(ErrorCode::kInvalidArgument, "estimate_normals: kNN graph has " + std::to_string(graph.size()) +
+                                                 " rows for " + std::to_string(n) + " points");
+  }
+  if (graph.k < 2) {
+    throw Error(ErrorCode::kInvalidArgument,
+                "estimate_normals: k must be at least 2, got " + std::to_string(graph.k));
+  }
+  NormalResult result;
+  result.normals.resize(3, static_cast<Eigen::Index>(n));
+  result.confidence.assign(n, 0.0);
+  result.status.assign(n, NormalStatus::kOk);
+  report(options.progress, "pca", 0.0);
+  const std::size_t k = graph.k;
+  detail::with_threads(options.threads, [&] {
+    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 1024), [&](const tbb::blocked_range<std::size_t>& r) {
+      for (std::size_t i = r.begin(); i != r.end(); ++i) {
+        const auto pca = detail::pca_normal(cloud.positions, static_cast<std::uint32_t>(i),
+                                            graph.indices.data() + i * k, k);
+        result.normals.col(static_cast<Eigen::Index>(i)) = pca.normal;
+        result.confidence[i] = pca.confidence;
+        result.status[i] = pca.status;
+      }
+    });
+  });
+  if (options.replace_outliers) detail::with_threads(options.threads, [&] { replace_outliers(graph, result); });
+  for (NormalStatus s : result.status) {
+    result.coincident += s == NormalStatus::kCoincident ? 1 : 0;
+    result.collinear += s == NormalStatus::kCollinear ? 1 : 0;
+    result.outliers += s == NormalStatus::kOutlier ? 1 : 0;
+  }
+  result.flagged = result.coincident + result.collinear + result.outliers;
+  report(options.progress, "pca", 1.0);
+  return result;
+}
+
+NormalResult estimate_normals(const PointCloud& cloud, const NormalOptions& options) {
+  if (options.k < 2) {
+    throw Error(ErrorCode::kInvalidArgument,
+                "estimate_normals: k must be at least 2, got " + std::to_string(options.k));
+  }
+  if (cloud.size() < 3) {
+    throw Error(ErrorCode::kInvalidArgument,
+                "estimate_normals: need at least 3 points, got " + std::to_string(cloud.size()));
+  }
+  validate(cloud, "estimate_normals");
+  report(options.progress, "knn", 0.0);
+  const KnnIndex index(cloud.positions);
+  const KnnGraph graph = knn_graph(index, {.k = options.k, .threads = options.threads});
+  report(options.progress, "knn", 1.0);
+  return estimate_normals_with_graph(cloud, graph, options);
+}
+
+}  // namespace tessera

@@ -1,0 +1,41 @@
+#pragma once
+// Private pieces of the normals stage, exposed to tests.
+
+#include <Eigen/Core>
+#include <cstddef>
+#include <cstdint>
+
+#include "tessera/normals/normals.hpp"
+
+namespace tessera::detail {
+
+struct PcaNormal {
+  Eigen::Vector3d normal;  ///< unit, unoriented
+  double confidence = 0.0;
+  NormalStatus status = NormalStatus::kOk;
+};
+
+/// PCA normal of the point `self` and the `count` points listed in `neighbours` (all
+/// columns of `points`). Two-pass covariance about the centroid, in coordinates relative
+/// to `self` to keep the sums small; eigen-solve by Eigen's closed form with a residual
+/// check that falls back to the iterative solver when the closed form is inaccurate.
+PcaNormal pca_normal(const Eigen::Matrix3Xd& points, std::uint32_t self, const std::uint32_t* neighbours,
+                     std::size_t count);
+
+/// Smallest-eigenvalue eigenvector and the eigenvalues (ascending) of a symmetric 3×3
+/// matrix; `used_fallback` says whether the iterative solver was needed.
+void smallest_eigenvector(const Eigen::Matrix3d& cov, Eigen::Vector3d& vector, Eigen::Vector3d& values,
+                          bool& used_fallback);
+
+/// A unit vector ⟂ `dir` (unit), chosen deterministically from its smallest component.
+Eigen::Vector3d any_perpendicular(const Eigen::Vector3d& dir);
+
+}  // namespace tessera::detail
+
+namespace tessera::detail {
+
+/// The cloud's normals scaled to unit length; throws Error(kInvalidArgument) naming the
+/// point when one is missing, zero or non-finite.
+Eigen::Matrix3Xd normalized_normals(const PointCloud& cloud, const char* what);
+
+}  // namespace tessera::detail

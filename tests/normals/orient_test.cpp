@@ -1,0 +1,171 @@
+// Orientation: components, outward vote, sign repair, errors, determinism, policy.
+#include <gtest/gtest.h>
+
+#include <random>
+
+#include "normals/analytic.hpp"
+#include "tessera/core/error.hpp"
+#include "tessera/normals/normals.hpp"
+
+namespace tessera {
+namespace {
+
+using test::Analytic;
+
+// Truth normals with random signs: orientation must recover the outward ones exactly.
+PointCloud scrambled(const PointCloud& truth, std::uint64_t seed) {
+  PointCloud c = truth;
+  std::mt19937_64 rng(seed);
+  for (Eigen::Index i = 0; i < c.normals.cols(); ++i) {
+    if (rng() & 1) c.normals.col(i) *= -1.0;
+    c.normals.col(i) *= 0.5 + static_cast<double>(rng() % 100) / 50.0;  // not unit: must be normalised
+  }
+  return c;
+}
+
+TEST(Orient, RecoversOutwardNormalsFromRandomSigns) {
+  for (Analytic s : {Analytic::kSphere, Analytic::kTorus}) {
+    const auto truth = test::analytic_cloud(s, 5000, 7);
+    const auto res = orient_normals(scrambled(truth, 8), {.k = 12, .threads = 2, .progress = {}});
+    ASSERT_EQ(res.components, 1u);
+    EXPECT_TRUE(res.orientable);
+    EXPECT_EQ(res.inconsistent_edges, 0u);
+    for (Eigen::Index i = 0; i < truth.normals.cols(); ++i) {
+      ASSERT_NEAR(res.normals.col(i).dot(truth.normals.col(i)), 1.0, 1e-12) << test::name(s) << " " << i;
+    }
+  }
+}
+
+TEST(Orient, SeparateSpheresAreSeparateComponentsEachOutward) {
+  // A big sphere and a small one far apart: two components, ids by size, both outward.
+  const auto big = test::analytic_cloud(Analytic::kSphere, 3000, 1);
+  const auto small = test::analytic_cloud(Analytic::kSphere, 1000, 2);
+  PointCloud both;
+  both.positions.resize(3, 4000);
+  both.normals.resize(3, 4000);
+  both.positions << small.positions.array() * 0.5 + 4.0, big.positions;  // small first (lower indices)
+  both.normals << small.normals, big.normals;
+  const auto res = orient_normals(scrambled(both, 3), {.k = 10, .threads = 1, .progress = {}});
+  ASSERT_EQ(res.components, 2u);
+  EXPECT_EQ(res.bridges, 0u);
+  for (Eigen::Index i = 0; i < 4000; ++i) {
+    EXPECT_EQ(res.component[static_cast<std::size_t>(i)], i < 1000 ? 1u : 0u);
+    ASSERT_GT(res.normals.col(i).dot(both.normals.col(i)), 0.999);
+  }
+}
+
+TEST(Orient, FlatSheetPointsAlongPlusOfItsDominantAxis) {
+  const auto disc = test::analytic_cloud(Analytic::kDisc, 3000, 5);
+  auto in = scrambled(disc, 6);
+  const auto res = orient_normals(in, {.k = 10, .threads = 1, .progress = {}});
+  for (Eigen::Index i = 0; i < in.normals.cols(); ++i) ASSERT_GT(res.normals(2, i), 0.999);
+  in.normals *= -1.0;
+  EXPECT_EQ(orient_normals(in, {.k = 10, .threads = 1, .progress = {}}).normals, res.normals);
+}
+
+TEST(Orient, SplitSurfaceIsBridged) {
+  // Two halves of a plane with a gap wider than the kNN reach of most points but within
+  // the bridge reach: one surface, so one component and one consistent side.
+  std::mt19937_64 rng(11);
+  std::uniform_real_distribution<double> u(0, 1);
+  PointCloud c;
+  c.positions.resize(3, 2000);
+  c.normals.resize(3, 2000);
+  for (Eigen::Index i = 0; i < 2000; ++i) {
+    const double x = u(rng), y = u(rng);
+    // Two halves with a 0.1 gap at x = 0.5 (spacing ≈ 0.022, 6th-neighbour distance ≈ 0.03).
+    c.positions.col(i) = Eigen::Vector3d(x < 0.5 ? x : 0.6 + (x - 0.5), y, 0.0);
+    c.normals.col(i) = Eigen::Vector3d(0.0, 0.0, (rng() & 1) ? 1.0 : -1.0);
+  }
+  const auto res = orient_normals(c, {.k = 6, .bridge_factor = 4.0, .threads = 2, .progress = {}});
+  EXPECT_EQ(res.components, 1u);
+  EXPECT_GE(res.bridges, 1u);
+  for (Eigen::Index i = 0; i < 2000; ++i) ASSERT_GT(res.normals(2, i), 0.0);
+  // With bridging off, the kNN graph really is split at the gap.
+  const auto off = orient_normals(c, {.k = 6, .bridge_factor = 0.0, .threads = 2, .progress = {}});
+  EXPECT_GE(off.components, 2u);
+  std::printf("[normals] split plane: %zu components unbridged, %zu bridges\n", off.components, res.bridges);
+}
+
+TEST(Orient, MobiusIsReportedNonOrientable) {
+  const auto strip = test::analytic_cloud(Analytic::kMobius, 8000, 9);
+  const auto res = orient_normals(scrambled(strip, 10), {.k = 15, .threads = 2, .progress = {}});
+  EXPECT_FALSE(res.orientable);
+  ASSERT_EQ(res.non_orientable_components.size(), 1u);
+  EXPECT_GT(res.inconsistent_edges, 0u);
+  const auto torus = orient_normals(scrambled(test::analytic_cloud(Analytic::kTorus, 8000, 9), 10), {});
+  EXPECT_TRUE(torus.orientable);
+  EXPECT_EQ(torus.largest_seam, 0u);
+}
+
+TEST(Orient, BadInputThrows) {
+  PointCloud c = test::analytic_cloud(Analytic::kSphere, 100, 1);
+  c.normals.col(5).setZero();
+  EXPECT_THROW(orient_normals(c), Error);
+  c.normals.resize(3, 0);
+  EXPECT_THROW(orient_normals(c), Error);
+  c = test::analytic_cloud(Analytic::kSphere, 100, 1);
+  EXPECT_THROW(orient_normals(c, {.k = 1, .threads = 1, .progress = {}}), Error);
+  EXPECT_THROW(orient_normals(c, {.k = 5, .max_normal_alignment = 2.0, .threads = 1, .progress = {}}), Error);
+}
+
+TEST(Normals, BitIdenticalForAnyThreadCount) {
+  const auto truth = test::analytic_cloud(Analytic::kTorus, 30000, 77, 0.002);
+  PointCloud in;
+  in.positions = truth.positions;
+  OrientedNormals ref;
+  for (int threads : {1, 2, 3, 0}) {
+    const auto out = compute_oriented_normals(
+        in, {.policy = NormalsPolicy::kEstimate, .k = 15, .threads = threads, .progress = {}});
+    if (threads == 1) {
+      ref = out;
+      continue;
+    }
+    EXPECT_EQ(out.cloud.normals, ref.cloud.normals) << threads;  // exact, not approximate
+    EXPECT_EQ(out.estimate.confidence, ref.estimate.confidence);
+    EXPECT_EQ(out.estimate.status, ref.estimate.status);
+    EXPECT_EQ(out.orientation.component, ref.orientation.component);
+    EXPECT_EQ(out.orientation.inconsistent_edges, ref.orientation.inconsistent_edges);
+    EXPECT_EQ(out.orientation.flipped, ref.orientation.flipped);
+  }
+}
+
+TEST(Normals, PolicyAutoInputEstimate) {
+  const auto truth = test::analytic_cloud(Analytic::kSphere, 2000, 3);
+  PointCloud with = truth;
+  with.normals *= 3.0;
+  const auto a = compute_oriented_normals(with, {});
+  EXPECT_FALSE(a.estimated);
+  EXPECT_TRUE(a.cloud.normals.isApprox(truth.normals, 1e-14));
+  EXPECT_EQ(a.cloud.attributes.count("confidence"), 0u);
+
+  PointCloud without;
+  without.positions = truth.positions;
+  const auto b = compute_oriented_normals(without, {});
+  EXPECT_TRUE(b.estimated);
+  ASSERT_EQ(b.cloud.attributes.at("confidence").size(), 2000u);
+  ASSERT_EQ(b.cloud.attributes.at("normal_status").size(), 2000u);
+  for (Eigen::Index i = 0; i < 2000; ++i) ASSERT_GT(b.cloud.normals.col(i).dot(truth.normals.col(i)), 0.9);
+
+  EXPECT_THROW(compute_oriented_normals(without, {.policy = NormalsPolicy::kInput, .k = 15, .threads = 0, .progress = {}}),
+               Error);
+  PointCloud inward = truth;
+  inward.normals *= -1.0;
+  const auto c = compute_oriented_normals(inward, {.policy = NormalsPolicy::kEstimate, .k = 15, .threads = 0, .progress = {}});
+  EXPECT_TRUE(c.estimated);
+  EXPECT_GT(c.cloud.normals.col(0).dot(truth.normals.col(0)), 0.9);
+  // auto falls back to estimation when an input normal is unusable; input refuses it.
+  PointCloud broken = truth;
+  broken.normals.col(7).setZero();
+  EXPECT_TRUE(compute_oriented_normals(broken, {}).estimated);
+  EXPECT_THROW(compute_oriented_normals(broken, {.policy = NormalsPolicy::kInput, .k = 15, .threads = 0, .progress = {}}),
+               Error);
+  EXPECT_EQ(with_oriented_normals(without).normals, b.cloud.normals);
+
+  EXPECT_EQ(parse_normals_policy("estimate"), NormalsPolicy::kEstimate);
+  EXPECT_EQ(parse_normals_policy("bogus"), std::nullopt);
+  EXPECT_EQ(to_string(NormalsPolicy::kInput), "input");
+}
+
+}  // namespace
+}  // namespace tessera

@@ -1,0 +1,128 @@
+// PCA normals on small hand-made neighbourhoods with exact answers, degeneracies, errors.
+#include <gtest/gtest.h>
+
+#include <Eigen/Eigenvalues>
+#include <Eigen/Geometry>
+#include <cmath>
+#include <random>
+
+#include "normals/normals_detail.hpp"
+#include "tessera/core/error.hpp"
+#include "tessera/normals/normals.hpp"
+
+namespace tessera {
+namespace {
+
+PointCloud cloud_of(const std::vector<Eigen::Vector3d>& pts) {
+  PointCloud c;
+  c.positions.resize(3, static_cast<Eigen::Index>(pts.size()));
+  for (std::size_t i = 0; i < pts.size(); ++i) c.positions.col(static_cast<Eigen::Index>(i)) = pts[i];
+  return c;
+}
+
+TEST(PcaNormal, PlanarGridGivesExactNormalAndFullConfidence) {
+  // A 5×5 grid on the plane through o spanned by a, b: normal ±(a×b), λ_min = 0.
+  const Eigen::Vector3d o(10.0, -3.0, 7.0), a = Eigen::Vector3d(1, 2, 0).normalized(),
+                        b = Eigen::Vector3d(-2, 1, 3).normalized();
+  const Eigen::Vector3d bb = (b - b.dot(a) * a).normalized();
+  std::vector<Eigen::Vector3d> pts;
+  for (int i = -2; i <= 2; ++i)
+    for (int j = -2; j <= 2; ++j) pts.push_back(o + 0.1 * i * a + 0.07 * j * bb);
+  const auto res = estimate_normals(cloud_of(pts), {.k = 24, .threads = 1, .progress = {}});
+  const Eigen::Vector3d truth = a.cross(bb).normalized();
+  for (Eigen::Index i = 0; i < res.normals.cols(); ++i) {
+    EXPECT_NEAR(std::abs(res.normals.col(i).dot(truth)), 1.0, 1e-12);
+    EXPECT_NEAR(res.confidence[static_cast<std::size_t>(i)], 1.0, 1e-12);
+    EXPECT_EQ(res.status[static_cast<std::size_t>(i)], NormalStatus::kOk);
+  }
+  EXPECT_EQ(res.flagged, 0u);
+}
+
+TEST(PcaNormal, ConfidenceMatchesEigenvaluesOfAHandMadeCross) {
+  // Centre + (±a,0,0), (0,±b,0), (0,0,±c): covariance diag(2a², 2b², 2c²)/7 exactly.
+  const double a = 3.0, b = 2.0, c = 0.5;
+  const std::vector<Eigen::Vector3d> pts = {{0, 0, 0},  {a, 0, 0},  {-a, 0, 0}, {0, b, 0},
+                                            {0, -b, 0}, {0, 0, c}, {0, 0, -c}};
+  std::vector<std::uint32_t> nb = {1, 2, 3, 4, 5, 6};
+  const auto pca = detail::pca_normal(cloud_of(pts).positions, 0, nb.data(), nb.size());
+  EXPECT_NEAR(std::abs(pca.normal.z()), 1.0, 1e-14);
+  const double expected = 1.0 - 3.0 * c * c / (a * a + b * b + c * c);
+  EXPECT_NEAR(pca.confidence, expected, 1e-14);
+}
+
+TEST(PcaNormal, CoincidentNeighboursAreFlaggedNotNaN) {
+  std::vector<Eigen::Vector3d> pts(6, Eigen::Vector3d(1.5, 2.5, -0.5));
+  pts.push_back({5, 5, 5});
+  pts.push_back({5, 6, 5});
+  pts.push_back({6, 5, 5});
+  const auto res = estimate_normals(cloud_of(pts), {.k = 4, .threads = 1, .progress = {}});
+  for (std::size_t i = 0; i < 6; ++i) {
+    EXPECT_EQ(res.status[i], NormalStatus::kCoincident) << i;
+    EXPECT_EQ(res.confidence[i], 0.0);
+    EXPECT_EQ(res.normals.col(static_cast<Eigen::Index>(i)), Eigen::Vector3d::UnitZ());
+  }
+  EXPECT_EQ(res.coincident, 6u);
+  EXPECT_TRUE(res.normals.allFinite());
+}
+
+TEST(PcaNormal, CollinearNeighboursGetAPerpendicularAndAFlag) {
+  const Eigen::Vector3d dir = Eigen::Vector3d(1, -2, 0.5).normalized();
+  std::vector<Eigen::Vector3d> pts;
+  for (int i = 0; i < 20; ++i) pts.push_back(Eigen::Vector3d(0.3, 0.1, -2) + 0.01 * i * dir);
+  const auto res = estimate_normals(cloud_of(pts), {.k = 6, .threads = 2, .progress = {}});
+  EXPECT_EQ(res.collinear, 20u);
+  EXPECT_EQ(res.flagged, 20u);
+  for (Eigen::Index i = 0; i < 20; ++i) {
+    EXPECT_NEAR(res.normals.col(i).norm(), 1.0, 1e-12);
+    EXPECT_NEAR(res.normals.col(i).dot(dir), 0.0, 1e-9);
+    EXPECT_EQ(res.confidence[static_cast<std::size_t>(i)], 0.0);
+  }
+}
+
+TEST(PcaNormal, ClosedFormEigenvectorMatchesIterativeSolver) {
+  // Random rotations of diag(λ) including nearly planar, nearly isotropic-in-plane and
+  // large-offset-free cases; compare the smallest eigenvector with the QR-iterative solver.
+  std::mt19937_64 rng(42);
+  std::uniform_real_distribution<double> u(-1, 1);
+  const double spectra[][3] = {{1e-12, 1, 1}, {1e-6, 0.5, 1}, {0.1, 0.5, 1}, {1e-9, 1, 1 + 1e-9},
+                               {0.3, 0.3 + 1e-7, 1}, {1e-15, 1e-3, 1}};
+  int fallbacks = 0;
+  for (const auto& sp : spectra) {
+    for (int trial = 0; trial < 200; ++trial) {
+      const Eigen::Matrix3d q = Eigen::Quaterniond(u(rng), u(rng), u(rng), u(rng)).normalized().toRotationMatrix();
+      const Eigen::Matrix3d cov = q * Eigen::Vector3d(sp[0], sp[1], sp[2]).asDiagonal() * q.transpose();
+      Eigen::Vector3d v, vals;
+      bool fb = false;
+      detail::smallest_eigenvector(cov, v, vals, fb);
+      fallbacks += fb ? 1 : 0;
+      Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> ref(cov);
+      const double gap = (sp[1] - sp[0]) / sp[2];
+      // Eigenvector error ≲ ε / relative gap.
+      EXPECT_NEAR(std::abs(v.dot(ref.eigenvectors().col(0))), 1.0, 1e-12 / (gap * gap) + 1e-13)
+          << sp[0] << " " << sp[1] << " " << sp[2];
+      EXPECT_NEAR(std::abs(v.dot(q.col(0))), 1.0, 1e-12 / (gap * gap) + 1e-13);
+    }
+  }
+  std::printf("[normals] closed-form fallbacks: %d of 1200\n", fallbacks);
+}
+
+TEST(PcaNormal, BadInputThrows) {
+  const auto tiny = cloud_of({{0, 0, 0}, {1, 0, 0}});
+  EXPECT_THROW(estimate_normals(tiny), Error);
+  const auto ok = cloud_of({{0, 0, 0}, {1, 0, 0}, {0, 1, 0}, {1, 1, 0}});
+  EXPECT_THROW(estimate_normals(ok, {.k = 1, .threads = 1, .progress = {}}), Error);
+  auto bad = ok;
+  bad.positions(1, 2) = std::nan("");
+  try {
+    estimate_normals(bad);
+    FAIL();
+  } catch (const Error& e) {
+    EXPECT_EQ(e.code(), ErrorCode::kInvalidArgument);
+  }
+  // k larger than the cloud: all other points are used.
+  const auto res = estimate_normals(ok, {.k = 15, .threads = 1, .progress = {}});
+  EXPECT_NEAR(std::abs(res.normals(2, 0)), 1.0, 1e-12);
+}
+
+}  // namespace
+}  // namespace tessera
