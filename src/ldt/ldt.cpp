@@ -3,6 +3,8 @@
 
 #include "tessera/ldt/ldt.hpp"
 
+#include <Eigen/Geometry>
+
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
 
@@ -132,6 +134,7 @@ LdtResult reconstruct_ldt(const PointCloud& cloud, const LdtOptions& options) {
   detail::CandidateGraph graph;
   std::vector<std::uint32_t> fan_b, fan_c, fan_count(n, 0);
   std::vector<std::uint8_t> seen_code;
+  std::vector<std::uint32_t> conflict(n, 0);
 
   detail::with_threads(options.threads, [&] {
     // ---- step 1: neighbours, duplicates, spacing L_p --------------------------------------
@@ -352,6 +355,13 @@ LdtResult reconstruct_ldt(const PointCloud& cloud, const LdtOptions& options) {
           // (p, b, c) counter-clockwise at p is (b, c, p) at b and (c, p, b) at c.
           const bool seen_b = fan_has(b, c, pu);
           const bool seen_c = fan_has(c, pu, b);
+          // Seen by all three but with disagreeing orientations: the normals flip across this
+          // triangle (a Möbius seam, or an orientation error): counted, never added.
+          const bool flip_b = !seen_b && fan_has(b, pu, c);
+          const bool flip_c = !seen_c && fan_has(c, b, pu);
+          if ((seen_b || flip_b) && (seen_c || flip_c) && (flip_b || flip_c) && pu < b && pu < c) {
+            conflict[p] += 1;
+          }
           std::uint32_t owner = pu;
           if (seen_b) owner = std::min(owner, b);
           if (seen_c) owner = std::min(owner, c);
@@ -406,10 +416,12 @@ LdtResult reconstruct_ldt(const PointCloud& cloud, const LdtOptions& options) {
     result.status[p] = s;
     if (flags[p] & kFlagOpen) ++st.open_cells;
     if (truncated[p]) ++st.truncated_candidates;
+    st.orientation_conflicts += conflict[p];
     open_edges += rep_out.vertex_open[p];
   }
   st.boundary_edges = open_edges / 2;
   st.faces = rep_out.triangles.size();
+  result.orientable = st.orientation_conflicts == 0;
 
   result.mesh.vertices = P;
   result.mesh.normals = std::move(N);

@@ -28,12 +28,16 @@
 
 #include "ldt/repair.hpp"
 
+#include <Eigen/Geometry>
+
 #include <algorithm>
 #include <array>
 #include <cassert>
 #include <cmath>
 #include <cstdint>
 #include <limits>
+#include <unordered_map>
+#include <utility>
 
 namespace tessera::detail {
 namespace {
@@ -56,8 +60,34 @@ class Repair {
     const auto begin = g_.indices.begin() + static_cast<std::ptrdiff_t>(g_.offsets[a]);
     const auto end = g_.indices.begin() + static_cast<std::ptrdiff_t>(g_.offsets[a + 1]);
     const auto it = std::lower_bound(begin, end, b);
-    if (it == end || *it != b) return kNoSlot;
-    return static_cast<std::uint64_t>(it - g_.indices.begin());
+    if (it != end && *it == b) return static_cast<std::uint64_t>(it - g_.indices.begin());
+    if (extra_slot_.empty()) return kNoSlot;
+    const auto e = extra_slot_.find(key(a, b));
+    return e == extra_slot_.end() ? kNoSlot : e->second;
+  }
+
+  static std::uint64_t key(std::uint32_t a, std::uint32_t b) { return (std::uint64_t{a} << 32) | b; }
+
+  /// Hole filling may need a diagonal that is no candidate edge (uniform samples have tiny
+  /// candidate sets): such edges get slots past the graph's.
+  void add_extra_edge(std::uint32_t a, std::uint32_t b) {
+    if (slot(a, b) != kNoSlot) return;
+    for (auto [x, y] : {std::pair{a, b}, std::pair{b, a}}) {
+      extra_slot_.emplace(key(x, y), slot_face_.size());
+      slot_face_.push_back(kNone);
+      slot_target_.push_back(y);
+      extra_out_[x].push_back(static_cast<std::uint64_t>(slot_face_.size() - 1));
+    }
+  }
+
+  /// Calls fn(slot, w) for every directed edge v→w that owns a slot.
+  template <class F>
+  void for_each_out(std::uint32_t v, F&& fn) const {
+    for (std::uint64_t s = g_.offsets[v]; s < g_.offsets[v + 1]; ++s) fn(s, g_.indices[s]);
+    if (extra_out_.empty()) return;
+    const auto it = extra_out_.find(v);
+    if (it == extra_out_.end()) return;
+    for (std::uint64_t s : it->second) fn(s, slot_target_[s - g_.indices.size()]);
   }
 
   std::uint32_t face_on(std::uint32_t a, std::uint32_t b) const {
@@ -134,9 +164,9 @@ class Repair {
     if (vface_[v] == 0) return 0;
     // Faces at v = the faces of v's outgoing directed edges.
     fan_faces_.clear();
-    for (std::uint64_t s = g_.offsets[v]; s < g_.offsets[v + 1]; ++s) {
+    for_each_out(v, [&](std::uint64_t s, std::uint32_t) {
       if (slot_face_[s] != kNone) fan_faces_.push_back(slot_face_[s]);
-    }
+    });
     if (fan_faces_.size() <= 1) return 0;
     std::sort(fan_faces_.begin(), fan_faces_.end());
     // next(f) across edge (v, x_f), where f = (v, w_f, x_f).
@@ -214,14 +244,16 @@ class Repair {
   /// Step D over all boundary loops.
   void fill_holes(std::size_t max_edges, RepairOutcome& out) {
     const std::size_t n = g_.size();
-    std::vector<std::uint8_t> visited(g_.indices.size(), 0);
+    std::vector<std::uint8_t> visited(slot_face_.size(), 0);
     std::vector<std::uint32_t> loop;
+    std::vector<std::pair<std::uint64_t, std::uint32_t>> starts;
     for (std::uint32_t a = 0; a < n; ++a) {
       if (vface_[a] == 0 || vopen_[a] == 0) continue;
-      for (std::uint64_t s = g_.offsets[a]; s < g_.offsets[a + 1]; ++s) {
+      starts.clear();
+      for_each_out(a, [&](std::uint64_t s, std::uint32_t b) { starts.emplace_back(s, b); });
+      for (auto [s, b] : starts) {
         // Hole half-edge a→b: unused, while b→a has a face.
-        if (slot_face_[s] != kNone || visited[s]) continue;
-        const std::uint32_t b = g_.indices[s];
+        if (s >= visited.size() || slot_face_[s] != kNone || visited[s]) continue;
         if (face_on(b, a) == kNone) continue;
         visited[s] = 1;
         loop.assign({a});
@@ -234,19 +266,20 @@ class Repair {
             break;
           }
           std::uint64_t next_slot = kNoSlot;
+          std::uint32_t next_vertex = kNone;
           int count = 0;
-          for (std::uint64_t t = g_.offsets[cur]; t < g_.offsets[cur + 1]; ++t) {
-            if (slot_face_[t] != kNone) continue;
-            if (face_on(g_.indices[t], cur) == kNone) continue;
+          for_each_out(cur, [&](std::uint64_t t, std::uint32_t w) {
+            if (slot_face_[t] != kNone || face_on(w, cur) == kNone) return;
             ++count;
             next_slot = t;
-          }
-          if (count != 1 || visited[next_slot]) {
+            next_vertex = w;
+          });
+          if (count != 1 || next_slot >= visited.size() || visited[next_slot]) {
             ok = false;  // pinched vertex or a walk into another loop: leave it
             break;
           }
           visited[next_slot] = 1;
-          cur = g_.indices[next_slot];
+          cur = next_vertex;
         }
         if (!ok || loop.size() < 3 || loop.size() > max_edges) continue;
         {
@@ -289,6 +322,12 @@ class Repair {
       return Eigen::Vector2d(d.dot(u), d.dot(w));
     };
     auto cross2 = [](const Eigen::Vector2d& a, const Eigen::Vector2d& b) { return a.x() * b.y() - a.y() * b.x(); };
+    // A diagonal that is no candidate edge may be at most twice the longest loop edge.
+    double max_diagonal_sq = 0.0;
+    for (std::size_t i = 0; i < loop.size(); ++i) {
+      max_diagonal_sq = std::max(max_diagonal_sq, (pos_.col(loop[i]) - pos_.col(loop[(i + 1) % loop.size()])).squaredNorm());
+    }
+    max_diagonal_sq *= 4.0;
     std::vector<std::array<std::uint32_t, 3>> planned;
     // Diagonals planned but not yet in the mesh, to refuse using one twice.
     std::vector<std::pair<std::uint32_t, std::uint32_t>> diagonals;
@@ -300,7 +339,8 @@ class Repair {
         const std::uint32_t a = loop[(i + k - 1) % k], b = loop[i], c = loop[(i + 1) % k];
         const Eigen::Vector2d pa = p2(a), pb = p2(b), pc = p2(c);
         if (cross2(pb - pa, pc - pb) <= 0.0) continue;  // reflex vertex
-        if (slot(c, a) == kNoSlot || edge_has_face(a, c)) continue;  // not a mutual candidate / exists
+        if (edge_has_face(a, c)) continue;  // the diagonal exists already
+        if (slot(c, a) == kNoSlot && (pos_.col(a) - pos_.col(c)).squaredNorm() > max_diagonal_sq) continue;
         const auto key = std::minmax(a, c);
         if (std::find(diagonals.begin(), diagonals.end(), std::pair{key.first, key.second}) != diagonals.end()) continue;
         bool empty = true;
@@ -331,6 +371,7 @@ class Repair {
     }
     planned.push_back({loop[0], loop[1], loop[2]});
     const std::size_t first = faces_.size();
+    for (const auto& t : planned) add_extra_edge(t[2], t[0]);
     for (const auto& t : planned) {
       if (!try_add(t[0], t[1], t[2], false)) {
         // Roll back: a planned triangle conflicted after all.
@@ -362,6 +403,9 @@ class Repair {
   std::vector<std::uint8_t> alive_;
   std::vector<std::uint32_t> vface_, vopen_;
   std::vector<std::uint32_t> fan_faces_, fan_id_, fan_size_;
+  std::unordered_map<std::uint64_t, std::uint64_t> extra_slot_;       ///< key(a, b) → slot
+  std::vector<std::uint32_t> slot_target_;                             ///< target of extra slots
+  std::unordered_map<std::uint32_t, std::vector<std::uint64_t>> extra_out_;  ///< vertex → extra slots
 };
 
 }  // namespace

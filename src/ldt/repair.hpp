@@ -29,7 +29,7 @@ struct CandidateGraph {
 
 struct RepairSettings {
   bool add_back = true;
-  std::size_t max_hole_edges = 12;
+  std::size_t max_hole_edges = 40;
 };
 
 struct RepairOutcome {

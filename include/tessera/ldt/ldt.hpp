@@ -65,7 +65,7 @@ struct LdtOptions {
   /// sample are duplicates, in [0, 0.5).
   double duplicate_tolerance = 1e-3;
   bool repair = true;                ///< add back triangles seen by 1–2 vertices, fill holes
-  std::size_t max_hole_edges = 12;   ///< small holes up to this many edges are filled, ≥ 3
+  std::size_t max_hole_edges = 40;   ///< holes up to this many edges may be filled (see repair.cpp), ≥ 3
   int threads = 0;                   ///< 0 = all cores; the result does not depend on it
   ProgressCallback progress;         ///< stages "ldt.knn", "ldt.candidates", "ldt.fans", "ldt.triangles", "ldt.repair"
 };
@@ -88,6 +88,10 @@ struct LdtStats {
   std::size_t holes_filled = 0;          ///< small holes (> 3 edges) triangulated
   std::size_t hole_triangles = 0;
   std::size_t removed_nonmanifold = 0;   ///< triangles removed to make every vertex one fan
+  /// Triangles that all three vertices' fans contain, but with disagreeing orientations:
+  /// the normal field flips there (non-orientable surface, or badly oriented normals).
+  /// They are left out, so the mesh stays oriented and is cut open along the seam.
+  std::size_t orientation_conflicts = 0;
   std::size_t faces = 0;
   std::size_t boundary_edges = 0;
 };
@@ -98,6 +102,9 @@ struct LdtResult {
   std::vector<std::uint32_t> representative;  ///< per point: itself, or the sample it duplicates
   LdtStats stats;
   double multiplier = 0.0;           ///< the m actually used
+  /// false when orientation_conflicts > 0: the sampled surface looks non-orientable (e.g. a
+  /// Möbius strip) or the normals disagree; the mesh is then cut along the seam.
+  bool orientable = true;
   std::vector<std::pair<std::string, double>> stage_seconds;  ///< wall time per stage, in order
 };
 

@@ -1,0 +1,174 @@
+// tessera reconstruct IN -o OUT [--method ldt|kernel] [--normals auto|input|estimate] ...
+// LDT (dissertation ch. 4) is the default method; --method kernel hands over to
+// reconstruct_kernel.cpp. The input gets oriented normals first (LDT needs them).
+
+#include <cstdio>
+#include <memory>
+#include <string>
+
+#include "cli.hpp"
+#include "commands/reconstruct_kernel.hpp"
+#include "tessera/core/error.hpp"
+#include "tessera/eval/mesh_stats.hpp"
+#include "tessera/io/io.hpp"
+#include "tessera/ldt/ldt.hpp"
+#include "tessera/normals/normals.hpp"
+
+namespace tessera::cli {
+
+// Weak stand-ins until apps/commands/reconstruct_kernel.cpp (the kernel engineer's) is in the
+// build: its strong definitions replace these at link time. Remove once it has landed.
+__attribute__((weak)) std::shared_ptr<KernelCliOptions> add_kernel_options(CLI::App&) { return nullptr; }
+__attribute__((weak)) MethodOutput run_kernel_method(const KernelCliOptions&, const PointCloud&, const GlobalOptions&,
+                                                     Progress&) {
+  throw Error(ErrorCode::kUnsupported, "--method kernel: the kernel method is not part of this build");
+}
+
+namespace {
+
+struct ReconstructOptions {
+  std::string input;
+  std::string output;
+  std::string method = "ldt";
+  std::string normals = "auto";
+  std::size_t normals_k = 15;
+  std::string metric = "anisotropic";
+  std::string spacing = "median";
+  std::size_t spacing_neighbors = 6;
+  double multiplier = 0.0;
+  bool angle_pruning = false;
+  bool no_repair = false;
+  std::size_t max_hole_edges = 40;
+  std::size_t max_candidates = 32;
+  std::shared_ptr<KernelCliOptions> kernel;
+};
+
+nlohmann::json ldt_summary(const LdtResult& r, const LdtOptions& o) {
+  const LdtStats& s = r.stats;
+  nlohmann::json status = {{"interior", s.interior}, {"boundary", s.boundary}, {"isolated", s.isolated},
+                           {"duplicate", s.duplicates}, {"degenerate", s.degenerate}};
+  nlohmann::json triangles = {{"seen_by_3", s.triangles_seen_by_3}, {"seen_by_2", s.triangles_seen_by_2},
+                              {"seen_by_1", s.triangles_seen_by_1}, {"added_back", s.added_back},
+                              {"three_edge_holes", s.three_edge_holes}, {"holes_filled", s.holes_filled},
+                              {"hole_triangles", s.hole_triangles}, {"removed_nonmanifold", s.removed_nonmanifold}};
+  nlohmann::json params = {{"metric", to_string(o.metric)},
+                           {"spacing", to_string(o.spacing)},
+                           {"spacing_neighbors", o.spacing_neighbors},
+                           {"multiplier", r.multiplier},
+                           {"normal_angle_pruning", o.normal_angle_pruning},
+                           {"max_candidates", o.max_candidates},
+                           {"repair", o.repair},
+                           {"max_hole_edges", o.max_hole_edges}};
+  nlohmann::json times = nlohmann::json::object();
+  for (const auto& [name, sec] : r.stage_seconds) times[name] = sec;
+  return {{"status", status},
+          {"triangles", triangles},
+          {"open_cells", s.open_cells},
+          {"candidates", s.candidates},
+          {"truncated_candidates", s.truncated_candidates},
+          {"parameters", params},
+          {"ldt_stage_seconds", times}};
+}
+
+int run_reconstruct(const ReconstructOptions& opts, const GlobalOptions& global) {
+  const FileFormat out_format = format_from_extension(opts.output);  // fail early on a bad name
+  const auto policy = parse_normals_policy(opts.normals);
+  if (!policy) throw Error(ErrorCode::kInvalidArgument, "--normals: unknown policy '" + opts.normals + "'");
+
+  Progress progress(global);
+  const PointCloud input = read_point_cloud(opts.input, ReadOptions{.progress = progress.callback()});
+  nlohmann::json summary = {{"command", "reconstruct"}, {"input", opts.input}, {"output", opts.output},
+                            {"method", opts.method}, {"points", input.size()}};
+  TriangleMesh mesh;
+  if (opts.method == "kernel") {
+    if (!opts.kernel) throw Error(ErrorCode::kUnsupported, "--method kernel: the kernel method is not part of this build");
+    MethodOutput out = run_kernel_method(*opts.kernel, input, global, progress);
+    mesh = std::move(out.mesh);
+    summary["kernel"] = std::move(out.summary);
+  } else {
+    const OrientedNormals with_normals = compute_oriented_normals(
+        input, {.policy = *policy, .k = opts.normals_k, .threads = global.threads, .progress = progress.callback()});
+    summary["normals"] = {{"source", with_normals.estimated ? "estimated" : "input"},
+                          {"orientable", with_normals.estimated ? with_normals.orientation.orientable : true}};
+    LdtOptions o;
+    o.metric = opts.metric == "euclidean" ? LdtMetric::kEuclidean : LdtMetric::kAnisotropic;
+    o.spacing = opts.spacing == "nearest" ? SpacingRule::kNearest : SpacingRule::kMedian;
+    o.spacing_neighbors = opts.spacing_neighbors;
+    o.multiplier = opts.multiplier;
+    o.normal_angle_pruning = opts.angle_pruning;
+    o.repair = !opts.no_repair;
+    o.max_hole_edges = opts.max_hole_edges;
+    o.max_candidates = opts.max_candidates;
+    o.threads = global.threads;
+    o.progress = progress.callback();
+    LdtResult r = reconstruct_ldt(with_normals.cloud, o);
+    summary["ldt"] = ldt_summary(r, o);
+    mesh = std::move(r.mesh);
+  }
+  progress.stage("stats", 0.0);
+  const MeshStats ms = mesh_stats(mesh);
+  progress.stage("stats", 1.0);
+  write_mesh(mesh, opts.output, WriteOptions{.format = out_format, .progress = progress.callback()});
+
+  summary["faces"] = ms.faces;
+  summary["vertices_used"] = ms.vertices - ms.isolated_vertices;
+  summary["points_used_fraction"] =
+      input.size() == 0 ? 0.0 : static_cast<double>(ms.vertices - ms.isolated_vertices) / static_cast<double>(input.size());
+  summary["components"] = ms.components;
+  summary["boundary_loops"] = ms.boundary_loops;
+  summary["genus"] = ms.genus;
+  summary["manifold"] = ms.manifold;
+  summary["nonmanifold_edges"] = ms.nonmanifold_edges;
+  summary["nonmanifold_vertices"] = ms.nonmanifold_vertices;
+  summary["consistently_oriented"] = ms.consistently_oriented;
+  summary["orientable"] = ms.orientable;
+  summary["stage_times"] = progress.stage_times();
+  summary["peak_memory_bytes"] = peak_memory_bytes();
+  if (!global.quiet && !global.json) {
+    std::printf("%s -> %s (%s): %zu points, %zu faces, %zu of the points used, %zu component%s, genus %ld, "
+                "%zu boundary loop%s, %s, %s\n",
+                opts.input.c_str(), opts.output.c_str(), opts.method.c_str(), input.size(), ms.faces,
+                ms.vertices - ms.isolated_vertices, ms.components, ms.components == 1 ? "" : "s", ms.genus,
+                ms.boundary_loops, ms.boundary_loops == 1 ? "" : "s", ms.manifold ? "manifold" : "NOT manifold",
+                ms.consistently_oriented ? "oriented" : (ms.orientable ? "NOT oriented" : "non-orientable"));
+  }
+  emit_json(global, summary);
+  return 0;
+}
+
+TESSERA_REGISTER_COMMAND({
+    "reconstruct",
+    "Reconstruct a triangle mesh from a point cloud (LDT by default, or the kernel miniball)",
+    [](CLI::App& sub) -> Runner {
+      auto opts = std::make_shared<ReconstructOptions>();
+      sub.add_option("input", opts->input, "Input point cloud (.ply, .obj, .off, .xyz, .pts, .txt)")->required();
+      sub.add_option("-o,--output", opts->output, "Output mesh (.ply, .obj, .off)")->required();
+      sub.add_option("--method", opts->method, "ldt (Localized Delaunay Triangulation, default) or kernel")
+          ->check(CLI::IsMember({"ldt", "kernel"}));
+      sub.add_option("--normals", opts->normals,
+                     "LDT normals: auto (input's when present, else estimate), input, estimate")
+          ->check(CLI::IsMember({"auto", "input", "estimate"}));
+      sub.add_option("--normals-k", opts->normals_k, "Neighbours for normal estimation (default 15)")
+          ->check(CLI::Range(2, 1000));
+      sub.add_option("--metric", opts->metric, "LDT candidate distance: anisotropic (default, uses normals) or euclidean")
+          ->check(CLI::IsMember({"anisotropic", "euclidean"}));
+      sub.add_option("--spacing", opts->spacing, "LDT spacing L_p: median (default) of the nearest few, or nearest")
+          ->check(CLI::IsMember({"median", "nearest"}));
+      sub.add_option("--spacing-neighbors", opts->spacing_neighbors, "s for --spacing median (default 6)")
+          ->check(CLI::Range(1, 64));
+      sub.add_option("--multiplier", opts->multiplier, "LDT candidate multiplier m (0 = default 2.5; paper: 2)")
+          ->check(CLI::Range(0.0, 10.0));
+      sub.add_flag("--angle-pruning", opts->angle_pruning, "LDT: eq. 6.23 pruning by the normal angle");
+      sub.add_flag("--no-repair", opts->no_repair, "LDT: only the three-vertex rule (no add-back, no hole filling)");
+      sub.add_option("--max-hole-edges", opts->max_hole_edges, "LDT: fill holes up to this many edges (default 40)")
+          ->check(CLI::Range(3, 1000));
+      sub.add_option("--max-candidates", opts->max_candidates, "LDT: cap on candidates per point (default 32)")
+          ->check(CLI::Range(2, 1024));
+      opts->kernel = add_kernel_options(sub);
+      sub.footer("Example: tessera reconstruct bunny.points.ply -o bunny.ply --threads 2 --json");
+      return [opts](const GlobalOptions& global) { return run_reconstruct(*opts, global); };
+    },
+});
+
+}  // namespace
+}  // namespace tessera::cli
