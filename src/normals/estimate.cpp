@@ -5,6 +5,7 @@
 #include <tbb/parallel_for.h>
 
 #include <Eigen/Eigenvalues>
+#include <Eigen/Cholesky>
 #include <Eigen/Geometry>
 #include <algorithm>
 #include <cmath>
@@ -18,6 +19,14 @@ namespace tessera {
 
 namespace detail {
 
+// The jet normal may differ from the plane fit by at most this (cos 30°); beyond, the
+// quadric is fitting noise rather than curvature.
+constexpr double kMaxRefineCos = 0.8660254037844386;
+// The jet is used where its residual is below this share of the plane fit's.
+constexpr double kJetResidualShare = 0.25;
+// λ_min / λ_mid above this: re-estimate on the kNN graph's 2-ring.
+constexpr double kAmbiguous = 0.3;
+
 Eigen::Vector3d any_perpendicular(const Eigen::Vector3d& dir) {
   Eigen::Index axis = 0;
   dir.cwiseAbs().minCoeff(&axis);
@@ -25,7 +34,7 @@ Eigen::Vector3d any_perpendicular(const Eigen::Vector3d& dir) {
 }
 
 void smallest_eigenvector(const Eigen::Matrix3d& cov, Eigen::Vector3d& vector, Eigen::Vector3d& values,
-                          bool& used_fallback) {
+                          bool& used_fallback, Eigen::Vector3d* major) {
   Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> solver;
   solver.computeDirect(cov);
   values = solver.eigenvalues();
@@ -40,10 +49,56 @@ void smallest_eigenvector(const Eigen::Matrix3d& cov, Eigen::Vector3d& vector, E
     values = solver.eigenvalues();
     vector = solver.eigenvectors().col(0);
   }
+  if (major != nullptr) *major = solver.eigenvectors().col(2);
+}
+
+Eigen::Vector3d quadric_normal(const Eigen::Matrix3Xd& points, std::uint32_t self, const std::uint32_t* neighbours,
+                               std::size_t count, const Eigen::Vector3d& normal, const Eigen::Vector3d& major,
+                               double plane_residual) {
+  // Order-2 jet (Cazals & Pouget 2003) in the PCA frame centred at the point:
+  // h(x, y) = a x² + b xy + c y² + d x + e y + f by least squares; the normal at the point
+  // is ∝ (−d, −e, 1). A plane fit tilts towards the side where the patch has more samples on
+  // a curved surface; the quadratic terms absorb that bias.
+  if (count < 9) return normal;
+  const Eigen::Vector3d t1 = (major - major.dot(normal) * normal).normalized();
+  const Eigen::Vector3d t2 = normal.cross(t1);
+  const Eigen::Vector3d p = points.col(self);
+  double scale_sq = 0.0;
+  for (std::size_t t = 0; t < count; ++t) scale_sq = std::max(scale_sq, (points.col(neighbours[t]) - p).squaredNorm());
+  if (!(scale_sq > 0.0)) return normal;
+  const double inv = 1.0 / std::sqrt(scale_sq);  // unit-size coordinates keep the system well scaled
+  Eigen::Matrix<double, 6, 6> ata = Eigen::Matrix<double, 6, 6>::Zero();
+  Eigen::Matrix<double, 6, 1> atb = Eigen::Matrix<double, 6, 1>::Zero();
+  double ztz = 0.0;
+  auto add = [&](const Eigen::Vector3d& d) {
+    const double x = t1.dot(d) * inv, y = t2.dot(d) * inv, z = normal.dot(d) * inv;
+    Eigen::Matrix<double, 6, 1> row;
+    row << x * x, x * y, y * y, x, y, 1.0;
+    ata.selfadjointView<Eigen::Upper>().rankUpdate(row);
+    atb += z * row;
+    ztz += z * z;
+  };
+  add(Eigen::Vector3d::Zero());
+  for (std::size_t t = 0; t < count; ++t) add(points.col(neighbours[t]) - p);
+  const Eigen::Matrix<double, 6, 6> full = ata.selfadjointView<Eigen::Upper>();
+  const Eigen::LDLT<Eigen::Matrix<double, 6, 6>> ldlt(full);
+  if (ldlt.info() != Eigen::Success) return normal;
+  // Ill-conditioned (samples nearly on a curve in the tangent plane): keep the plane fit.
+  const auto diag = ldlt.vectorD();
+  if (!(diag.minCoeff() > 1e-8 * diag.maxCoeff())) return normal;
+  const Eigen::Matrix<double, 6, 1> coef = ldlt.solve(atb);
+  // Use the jet only where curvature, not noise, dominates the plane fit's residual: the
+  // quadric must remove most of it. With noise the jet's 6 unknowns fit the noise and its
+  // normal is worse than the plane's.
+  const double quad_residual = std::max(0.0, ztz - coef.dot(atb));
+  if (!(quad_residual < kJetResidualShare * plane_residual * inv * inv)) return normal;
+  const Eigen::Vector3d refined = (normal - coef(3) * t1 - coef(4) * t2).normalized();
+  if (!refined.allFinite() || refined.dot(normal) < kMaxRefineCos) return normal;
+  return refined;
 }
 
 PcaNormal pca_normal(const Eigen::Matrix3Xd& points, std::uint32_t self, const std::uint32_t* neighbours,
-                     std::size_t count) {
+                     std::size_t count, bool refine) {
   const Eigen::Vector3d p = points.col(self);
   // Pass 1: centroid of the offsets q − p (the point itself contributes 0).
   Eigen::Vector3d mean = Eigen::Vector3d::Zero();
@@ -75,20 +130,21 @@ PcaNormal pca_normal(const Eigen::Matrix3Xd& points, std::uint32_t self, const s
     out.status = NormalStatus::kCoincident;
     return out;
   }
-  Eigen::Vector3d vec, values;
+  Eigen::Vector3d vec, values, major;
   bool fallback = false;
-  smallest_eigenvector(cov, vec, values, fallback);
+  smallest_eigenvector(cov, vec, values, fallback, &major);
   const double lmin = std::max(0.0, values(0));
   const double lmid = std::max(0.0, values(1));
   const double lmax = std::max(0.0, values(2));
   if (lmid <= kCollinearRatio * lmax) {
     // The line direction is the principal axis; any perpendicular is as good as another.
-    Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> solver(cov);
-    out.normal = any_perpendicular(solver.eigenvectors().col(2).normalized());
+    out.normal = any_perpendicular(major.normalized());
     out.status = NormalStatus::kCollinear;
     return out;
   }
   out.normal = vec.normalized();
+  out.ambiguity = lmid > 0.0 ? lmin / lmid : 1.0;
+  if (refine) out.normal = quadric_normal(points, self, neighbours, count, out.normal, major, lmin * m);
   const double sum = lmin + lmid + lmax;
   out.confidence = std::clamp(1.0 - 3.0 * lmin / sum, 0.0, 1.0);
   return out;
@@ -164,12 +220,31 @@ NormalResult estimate_normals_with_graph(const PointCloud& cloud, const KnnGraph
   const std::size_t k = graph.k;
   detail::with_threads(options.threads, [&] {
     tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 1024), [&](const tbb::blocked_range<std::size_t>& r) {
+      std::vector<std::uint32_t> ring;
       for (std::size_t i = r.begin(); i != r.end(); ++i) {
         const auto pca = detail::pca_normal(cloud.positions, static_cast<std::uint32_t>(i),
-                                            graph.indices.data() + i * k, k);
-        result.normals.col(static_cast<Eigen::Index>(i)) = pca.normal;
-        result.confidence[i] = pca.confidence;
-        result.status[i] = pca.status;
+                                            graph.indices.data() + i * k, k, options.quadric_refine);
+        auto best = pca;
+        if (pca.status == NormalStatus::kOk && pca.ambiguity > detail::kAmbiguous) {
+          // λ_min close to λ_mid: the patch is about as thin across one tangent direction
+          // (e.g. a one-sided neighbourhood at an open boundary) as the noise is deep, so the
+          // plane is ill-defined. The graph's 2-ring is wider; keep it if it is less ambiguous.
+          ring.clear();
+          const std::uint32_t* nb = graph.indices.data() + i * k;
+          for (std::size_t t = 0; t < k; ++t) {
+            ring.push_back(nb[t]);
+            const std::uint32_t* nb2 = graph.indices.data() + std::size_t{nb[t]} * k;
+            ring.insert(ring.end(), nb2, nb2 + k);
+          }
+          std::sort(ring.begin(), ring.end());
+          ring.erase(std::unique(ring.begin(), ring.end()), ring.end());
+          ring.erase(std::remove(ring.begin(), ring.end(), static_cast<std::uint32_t>(i)), ring.end());
+          const auto wide = detail::pca_normal(cloud.positions, static_cast<std::uint32_t>(i), ring.data(), ring.size());
+          if (wide.status == NormalStatus::kOk && wide.ambiguity < pca.ambiguity) best = wide;
+        }
+        result.normals.col(static_cast<Eigen::Index>(i)) = best.normal;
+        result.confidence[i] = best.confidence;
+        result.status[i] = best.status;
       }
     });
   });

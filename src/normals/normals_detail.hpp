@@ -13,6 +13,7 @@ struct PcaNormal {
   Eigen::Vector3d normal;  ///< unit, unoriented
   double confidence = 0.0;
   NormalStatus status = NormalStatus::kOk;
+  double ambiguity = 0.0;  ///< λ_min / λ_mid: near 1 when the normal direction is ill-defined
 };
 
 /// PCA normal of the point `self` and the `count` points listed in `neighbours` (all
@@ -20,12 +21,19 @@ struct PcaNormal {
 /// to `self` to keep the sums small; eigen-solve by Eigen's closed form with a residual
 /// check that falls back to the iterative solver when the closed form is inaccurate.
 PcaNormal pca_normal(const Eigen::Matrix3Xd& points, std::uint32_t self, const std::uint32_t* neighbours,
-                     std::size_t count);
+                     std::size_t count, bool refine = false);
+
+/// Normal at `self` of the least-squares quadric height field over the frame (normal,
+/// major axis); returns `normal` when the fit is ill-conditioned, too far from it, or does
+/// not remove most of `plane_residual` (Σ of squared plane-fit heights).
+Eigen::Vector3d quadric_normal(const Eigen::Matrix3Xd& points, std::uint32_t self, const std::uint32_t* neighbours,
+                               std::size_t count, const Eigen::Vector3d& normal, const Eigen::Vector3d& major,
+                               double plane_residual);
 
 /// Smallest-eigenvalue eigenvector and the eigenvalues (ascending) of a symmetric 3×3
 /// matrix; `used_fallback` says whether the iterative solver was needed.
 void smallest_eigenvector(const Eigen::Matrix3d& cov, Eigen::Vector3d& vector, Eigen::Vector3d& values,
-                          bool& used_fallback);
+                          bool& used_fallback, Eigen::Vector3d* major = nullptr);
 
 /// A unit vector ⟂ `dir` (unit), chosen deterministically from its smallest component.
 Eigen::Vector3d any_perpendicular(const Eigen::Vector3d& dir);

@@ -36,6 +36,8 @@ struct NormalOptions {
   int threads = 0;  ///< 0 = all cores; the result does not depend on it
   ProgressCallback progress;  ///< stages "knn", "pca"
   bool replace_outliers = true;  ///< run the kOutlier consensus pass
+  /// Refine the plane-fit normal by an order-2 jet fit in the PCA frame (needs k ≥ 8).
+  bool quadric_refine = true;
 };
 
 /// λ_mid ≤ kCollinearRatio · λ_max (σ_mid/σ_max ≤ 1e-3) ⇒ kCollinear.
