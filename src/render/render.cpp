@@ -443,8 +443,8 @@ std::size_t render_view(const Scene& scene, const RenderOptions& options, const 
   if (as_points) {
     point_radius = options.point_radius_px;
     if (point_radius <= 0.0) {
-      // About 0.55 of the expected on-screen spacing of the visible half of the points.
-      point_radius = std::clamp(0.55 * std::sqrt(static_cast<double>(pixels) / static_cast<double>(n)), 0.75, 8.0);
+      // About 0.7 of the expected on-screen spacing of the visible half of the points.
+      point_radius = std::clamp(0.7 * std::sqrt(static_cast<double>(pixels) / static_cast<double>(n)), 0.75, 8.0);
     }
     rasterize_points(scene, point_radius, r);
   } else {
