@@ -1,0 +1,37 @@
+# bench_ldt: tessera LDT end to end (normals + reconstruction) side by side with PCL's
+# GreedyProjectionTriangulation and CGAL's Advancing_front_surface_reconstruction, when
+# those are installed (benchmark-only dependencies; the library never uses them).
+add_executable(bench_ldt bench_ldt.cpp)
+set_target_properties(bench_ldt PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR}/bin)
+target_include_directories(bench_ldt PRIVATE ${PROJECT_SOURCE_DIR}/src)
+target_link_libraries(bench_ldt PRIVATE tessera::tessera TBB::tbb)
+target_compile_definitions(bench_ldt PRIVATE TESSERA_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+
+# PCL's CMake config pulls in VTK, whose Debian targets need MPI::MPI_C and can break the
+# configure step; the few PCL libraries GP3 needs are found directly instead.
+find_path(TESSERA_PCL_INCLUDE pcl/surface/gp3.h PATH_SUFFIXES pcl-1.13 pcl-1.12 pcl-1.11 pcl-1.10)
+set(_pcl_libs "")
+set(PCL_FOUND ${TESSERA_PCL_INCLUDE})
+foreach(lib pcl_surface pcl_features pcl_search pcl_kdtree pcl_common)
+  find_library(TESSERA_${lib} ${lib})
+  if(NOT TESSERA_${lib})
+    set(PCL_FOUND OFF)
+  endif()
+  list(APPEND _pcl_libs ${TESSERA_${lib}})
+endforeach()
+find_package(Boost QUIET)
+find_package(OpenMP QUIET)
+if(PCL_FOUND AND Boost_FOUND AND OpenMP_CXX_FOUND)
+  set(PCL_FOUND ON)
+  target_include_directories(bench_ldt SYSTEM PRIVATE ${TESSERA_PCL_INCLUDE} ${Boost_INCLUDE_DIRS})
+  target_link_libraries(bench_ldt PRIVATE ${_pcl_libs} OpenMP::OpenMP_CXX)
+  target_compile_definitions(bench_ldt PRIVATE TESSERA_BENCH_PCL=1)
+else()
+  set(PCL_FOUND OFF)
+endif()
+find_package(CGAL QUIET)
+if(CGAL_FOUND)
+  target_link_libraries(bench_ldt PRIVATE CGAL::CGAL)
+  target_compile_definitions(bench_ldt PRIVATE TESSERA_BENCH_CGAL=1)
+endif()
+message(STATUS "bench_ldt peers: PCL ${PCL_FOUND}, CGAL ${CGAL_FOUND}")
