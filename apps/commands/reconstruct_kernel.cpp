@@ -1,0 +1,124 @@
+// The kernel-miniball branch of `tessera reconstruct --method kernel` (DESIGN.md §3):
+// options, the call to reconstruct_kernel, --save-weights, and the JSON summary.
+
+#include "commands/reconstruct_kernel.hpp"
+
+#include <cstdio>
+#include <string>
+
+#include "tessera/core/error.hpp"
+#include "tessera/io/io.hpp"
+#include "tessera/kernel/reconstruct_kernel.hpp"
+
+namespace tessera::cli {
+
+struct KernelCliOptions {
+  double gamma = 0.0;
+  double spacing_factor = kDefaultSpacingFactor;
+  double C = 0.0;
+  double outlier_fraction = kDefaultOutlierFraction;
+  int resolution = 0;
+  double kkt_tolerance = 1e-6;
+  double kernel_tolerance = 1e-12;
+  double level_offset = kDefaultLevelOffset;
+  bool keep_cavities = false;
+  std::string save_weights;
+};
+
+std::shared_ptr<KernelCliOptions> add_kernel_options(CLI::App& sub) {
+  auto o = std::make_shared<KernelCliOptions>();
+  auto* g = sub.add_option("--gamma", o->gamma, "Kernel: Gaussian width gamma in exp(-gamma r^2), in 1/length^2 (default: from --spacing-factor)")
+                ->check(CLI::PositiveNumber);
+  auto* sf = sub.add_option("--spacing-factor", o->spacing_factor,
+                            "Kernel: sigma = F x median sample spacing, gamma = 1/(2 sigma^2) (default " + std::to_string(kDefaultSpacingFactor).substr(0, 3) + ")")
+                 ->check(CLI::PositiveNumber);
+  g->excludes(sf);
+  auto* c = sub.add_option("--C", o->C, "Kernel: upper bound on the weights, n*C >= 1 (default: from --outlier-fraction)")->check(CLI::PositiveNumber);
+  auto* of = sub.add_option("--outlier-fraction", o->outlier_fraction, "Kernel: target share of outliers, C = 1/(F n) (default 0.02)")
+                 ->check(CLI::Range(0.0, 1.0));
+  c->excludes(of);
+  sub.add_option("--resolution", o->resolution, "Kernel: marching-cubes cells along the longest side (default: sigma/4 per cell)")
+      ->check(CLI::Range(8, 4096));
+  sub.add_option("--kkt-tolerance", o->kkt_tolerance, "Kernel: solver stopping rule on the KKT violation (default 1e-6)")->check(CLI::PositiveNumber);
+  sub.add_option("--kernel-tolerance", o->kernel_tolerance, "Kernel: kernel values below this are dropped (default 1e-12)")
+      ->check(CLI::Range(1e-300, 0.5));
+  sub.add_option("--level-offset", o->level_offset, "Kernel: mesh the kernel sum at (1 - E) of its value on the sphere; 0 = the paper's level set (default 0.05)")
+      ->check(CLI::Range(0.0, 0.99));
+  sub.add_flag("--keep-cavities", o->keep_cavities, "Kernel: keep inner sheets around enclosed pockets");
+  sub.add_option("--save-weights", o->save_weights, "Kernel: write the points with 'alpha' and 'status' (0 inside, 1 free SV, 2 outlier) to this PLY");
+  return o;
+}
+
+MethodOutput run_kernel_method(const KernelCliOptions& opts, const PointCloud& cloud, const GlobalOptions& global, Progress& progress) {
+  if (!opts.save_weights.empty()) (void)format_from_extension(opts.save_weights);  // fail before the long run
+  KernelOptions ko;
+  ko.gamma = opts.gamma;
+  ko.spacing_factor = opts.spacing_factor;
+  ko.C = opts.C;
+  ko.outlier_fraction = opts.outlier_fraction;
+  ko.resolution = opts.resolution;
+  ko.kkt_tolerance = opts.kkt_tolerance;
+  ko.kernel_tolerance = opts.kernel_tolerance;
+  ko.level_offset = opts.level_offset;
+  ko.fill_cavities = !opts.keep_cavities;
+  ko.threads = global.threads;
+  ko.progress = progress.callback();
+  KernelResult r = reconstruct_kernel(cloud, ko);
+
+  if (!opts.save_weights.empty()) {
+    PointCloud weights;
+    weights.positions = cloud.positions;
+    weights.normals = cloud.normals;
+    std::vector<double> status(cloud.size());
+    for (std::size_t i = 0; i < cloud.size(); ++i) status[i] = static_cast<double>(r.solution.status[i]);
+    weights.attributes["alpha"] = r.solution.alpha;
+    weights.attributes["status"] = std::move(status);
+    write_point_cloud(weights, opts.save_weights);
+  }
+
+  const SvddSolution& s = r.solution;
+  nlohmann::json summary = {
+      {"parameters",
+       {{"spacing", r.spacing},
+        {"spacing_factor", opts.gamma > 0 ? r.sigma / r.spacing : opts.spacing_factor},
+        {"gamma", r.gamma},
+        {"sigma", r.sigma},
+        {"C", r.C},
+        {"nu", 1.0 / (static_cast<double>(cloud.size()) * r.C)},
+        {"outlier_fraction", opts.C > 0 ? 1.0 / (static_cast<double>(cloud.size()) * r.C) : opts.outlier_fraction},
+        {"kkt_tolerance", opts.kkt_tolerance},
+        {"kernel_tolerance", opts.kernel_tolerance},
+        {"cutoff_radius", s.cutoff_radius},
+        {"level_offset", opts.level_offset},
+        {"resolution", r.resolution},
+        {"cell_size", r.grid.cell_size},
+        {"fill_cavities", !opts.keep_cavities}}},
+      {"solver",
+       {{"iterations", s.iterations},
+        {"converged", s.converged},
+        {"kkt_violation", s.kkt_violation},
+        {"objective", s.objective},
+        {"kernel_rows", s.kernel_rows_computed},
+        {"mean_row_size", s.mean_row_size}}},
+      {"support_vectors", s.support_vectors},
+      {"free_support_vectors", s.free_support_vectors},
+      {"outliers", s.outliers},
+      {"radius_sq", r.radius_sq},
+      {"radius_sq_free_min", r.radius_sq_min},
+      {"radius_sq_free_max", r.radius_sq_max},
+      {"iso_radius_sq", r.iso_r_sq},
+      {"active_blocks", r.active_blocks},
+      {"band_growth_rounds", r.band_growth_rounds},
+      {"cavity_components_removed", r.cavity_components_removed}};
+  if (!opts.save_weights.empty()) summary["weights"] = opts.save_weights;
+  if (!global.quiet && !global.json) {
+    std::printf("kernel: spacing %.4g, gamma %.4g (sigma %.4g), C %.4g; %zu iterations%s, %zu support vectors (%zu free, %zu outliers), "
+                "R_SV^2 %.6g (free SVs %.6g..%.6g), grid %d cells, %zu blocks, %zu cavit%s removed\n",
+                r.spacing, r.gamma, r.sigma, r.C, s.iterations, s.converged ? "" : " (NOT converged)", s.support_vectors,
+                s.free_support_vectors, s.outliers, r.radius_sq, r.radius_sq_min, r.radius_sq_max, r.resolution, r.active_blocks,
+                r.cavity_components_removed, r.cavity_components_removed == 1 ? "y" : "ies");
+  }
+  return MethodOutput{std::move(r.mesh), std::move(summary)};
+}
+
+}  // namespace tessera::cli

@@ -1,0 +1,372 @@
+// reconstruct_kernel: SVDD fit + sparse narrow-band marching cubes of R²(x) − R_SV²
+// (DESIGN.md §3; CCCG 2004 §3 "the surface is the preimage of the ball's boundary").
+
+#include "tessera/kernel/reconstruct_kernel.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <map>
+#include <numeric>
+#include <string>
+#include <unordered_map>
+
+#include <Eigen/Geometry>
+
+#include <tbb/parallel_for.h>
+
+#include "core/parallel.hpp"
+#include "tessera/core/error.hpp"
+#include "tessera/neighbors/knn_index.hpp"
+
+namespace tessera {
+namespace {
+
+constexpr int kBlockCells = 8;
+// Initial band half-width in σ. The meshed level lies within about σ·sqrt(2ε) of the samples
+// on flat parts; wherever the inside region reaches the band's edge the band grows anyway.
+constexpr double kBandSigmas = 1.0;
+
+std::string fmt_g(double v) {
+  char buf[64];
+  std::snprintf(buf, sizeof buf, "%.6g", v);
+  return buf;
+}
+
+// f(x) = R²(x) − R_SV² on lattice boxes. Separable: exp(−γ‖x−y‖²) = e_x · e_y · e_z, so a box
+// costs 3·(side) exponentials per support vector instead of side³. Every lattice point gets
+// the contributions of exactly the support vectors within the cut-off (tested on the same
+// per-axis squared distances), summed in support-vector index order, so a point shared by
+// two boxes gets the same value bit for bit.
+class Evaluator {
+ public:
+  Evaluator(const KernelModel& model, const GridSpec& grid, double iso_r_sq) : model_(model), grid_(grid) {
+    gamma_ = model.gamma();
+    cut_ = model.cutoff_radius();
+    cut_sq_ = cut_ * cut_;
+    offset_ = 1.0 + model.objective() - iso_r_sq;
+  }
+
+  void operator()(const LatticeIndex& first, const LatticeIndex& count, std::span<double> values) const {
+    std::array<std::vector<double>, 3> pos;
+    Eigen::Vector3d center;
+    double half_diag_sq = 0.0;
+    for (int d = 0; d < 3; ++d) {
+      pos[d].resize(static_cast<std::size_t>(count[d]));
+      for (int a = 0; a < count[d]; ++a) pos[d][a] = grid_.origin[d] + grid_.cell_size * static_cast<double>(first[d] + a);
+      center[d] = 0.5 * (pos[d].front() + pos[d].back());
+      const double h = 0.5 * (pos[d].back() - pos[d].front());
+      half_diag_sq += h * h;
+    }
+    std::vector<std::uint32_t> near;
+    model_.support_vectors_near(center, (std::sqrt(half_diag_sq) + cut_) * (1.0 + 1e-9), near);
+    const std::size_t nx = pos[0].size(), ny = pos[1].size(), nz = pos[2].size();
+    std::vector<double> acc(nx * ny * nz, 0.0);
+    std::array<std::vector<double>, 3> d2, e;
+    for (int d = 0; d < 3; ++d) {
+      d2[d].resize(pos[d].size());
+      e[d].resize(pos[d].size());
+    }
+    std::vector<double> dyz(ny * nz), eyz(ny * nz);
+    const Eigen::Matrix3Xd& sv = model_.support_vectors();
+    const std::vector<double>& alpha = model_.support_alpha();
+    for (std::uint32_t k : near) {
+      bool any = true;
+      for (int d = 0; d < 3 && any; ++d) {
+        any = false;
+        const double c = sv(d, k);
+        for (std::size_t a = 0; a < pos[d].size(); ++a) {
+          const double t = pos[d][a] - c;
+          d2[d][a] = t * t;
+          any |= d2[d][a] <= cut_sq_;
+        }
+      }
+      if (!any) continue;
+      for (int d = 0; d < 3; ++d)
+        for (std::size_t a = 0; a < pos[d].size(); ++a) e[d][a] = d2[d][a] <= cut_sq_ ? std::exp(-gamma_ * d2[d][a]) : 0.0;
+      for (std::size_t c = 0; c < nz; ++c)
+        for (std::size_t b = 0; b < ny; ++b) {
+          dyz[b + ny * c] = d2[1][b] + d2[2][c];
+          eyz[b + ny * c] = e[1][b] * e[2][c];
+        }
+      const double ak = alpha[k];
+      for (std::size_t a = 0; a < nx; ++a) e[0][a] *= ak;
+      for (std::size_t bc = 0; bc < ny * nz; ++bc) {
+        if (dyz[bc] > cut_sq_) continue;
+        double* out = &acc[nx * bc];
+        const double w = eyz[bc];
+        const double base = dyz[bc];
+        const double* ex = e[0].data();
+        const double* dx = d2[0].data();
+        for (std::size_t a = 0; a < nx; ++a) out[a] += (dx[a] + base <= cut_sq_) ? ex[a] * w : 0.0;
+      }
+    }
+    for (std::size_t q = 0; q < acc.size(); ++q) values[q] = offset_ - 2.0 * acc[q];
+  }
+
+ private:
+  const KernelModel& model_;
+  GridSpec grid_;
+  double gamma_ = 0, cut_ = 0, cut_sq_ = 0, offset_ = 0;
+};
+
+std::uint64_t block_key(const LatticeIndex& b) {
+  return (static_cast<std::uint64_t>(b[0]) << 42) | (static_cast<std::uint64_t>(b[1]) << 21) | static_cast<std::uint64_t>(b[2]);
+}
+
+// Drops components of negative signed volume (inner sheets around enclosed f > 0 pockets).
+std::size_t remove_cavities(TriangleMesh& mesh, std::size_t& components) {
+  const std::size_t nv = mesh.num_vertices();
+  std::vector<std::uint32_t> parent(nv);
+  std::iota(parent.begin(), parent.end(), 0u);
+  auto find = [&](std::uint32_t x) {
+    while (parent[x] != x) x = parent[x] = parent[parent[x]];
+    return x;
+  };
+  for (const Triangle& t : mesh.triangles) {
+    const std::uint32_t a = find(t[0]), b = find(t[1]), c = find(t[2]);
+    const std::uint32_t r = std::min({a, b, c});
+    parent[a] = parent[b] = parent[c] = r;
+  }
+  std::map<std::uint32_t, double> volume;  // root → 6 × signed volume
+  for (const Triangle& t : mesh.triangles) {
+    const Eigen::Vector3d p0 = mesh.vertices.col(t[0]), p1 = mesh.vertices.col(t[1]), p2 = mesh.vertices.col(t[2]);
+    volume[find(t[0])] += p0.dot(p1.cross(p2));
+  }
+  components = volume.size();
+  std::size_t removed = 0;
+  for (const auto& [root, v] : volume) removed += v < 0.0 ? 1 : 0;
+  if (removed == 0) return 0;
+  std::vector<Triangle> kept;
+  kept.reserve(mesh.triangles.size());
+  for (const Triangle& t : mesh.triangles)
+    if (volume[find(t[0])] >= 0.0) kept.push_back(t);
+  std::vector<std::int64_t> remap(nv, -1);
+  std::uint32_t next = 0;
+  for (Triangle& t : kept)
+    for (auto& v : t) {
+      if (remap[v] < 0) remap[v] = next++;
+      v = static_cast<std::uint32_t>(remap[v]);
+    }
+  Eigen::Matrix3Xd verts(3, next);
+  Eigen::Matrix3Xd normals(3, mesh.has_normals() ? next : 0);
+  for (std::size_t v = 0; v < nv; ++v) {
+    if (remap[v] < 0) continue;
+    verts.col(remap[v]) = mesh.vertices.col(static_cast<Eigen::Index>(v));
+    if (mesh.has_normals()) normals.col(remap[v]) = mesh.normals.col(static_cast<Eigen::Index>(v));
+  }
+  Attributes attrs;
+  for (const auto& [name, vals] : mesh.vertex_attributes) {
+    std::vector<double> out(next);
+    for (std::size_t v = 0; v < nv; ++v)
+      if (remap[v] >= 0) out[static_cast<std::size_t>(remap[v])] = vals[v];
+    attrs[name] = std::move(out);
+  }
+  mesh.vertices = std::move(verts);
+  mesh.normals = std::move(normals);
+  mesh.triangles = std::move(kept);
+  mesh.vertex_attributes = std::move(attrs);
+  return removed;
+}
+
+}  // namespace
+
+KernelResult reconstruct_kernel(const PointCloud& cloud, const KernelOptions& options) {
+  validate(cloud, "kernel reconstruction input");
+  const std::size_t n = cloud.size();
+  if (n < 2) throw Error(ErrorCode::kDegenerate, "kernel reconstruction needs at least 2 points, got " + std::to_string(n));
+  if (options.gamma < 0.0 || !std::isfinite(options.gamma)) throw Error(ErrorCode::kInvalidArgument, "gamma must be >= 0 (0 = automatic)");
+  if (options.C < 0.0 || !std::isfinite(options.C)) throw Error(ErrorCode::kInvalidArgument, "C must be >= 0 (0 = automatic)");
+  if (options.resolution != 0 && (options.resolution < 8 || options.resolution > 4096))
+    throw Error(ErrorCode::kInvalidArgument, "resolution must be in 8..4096 cells (0 = automatic), got " + std::to_string(options.resolution));
+  if (!(options.level_offset >= 0.0 && options.level_offset < 1.0))
+    throw Error(ErrorCode::kInvalidArgument, "level offset must be in [0, 1), got " + fmt_g(options.level_offset));
+  if (!(options.outlier_fraction >= 0.0 && options.outlier_fraction <= 1.0))
+    throw Error(ErrorCode::kInvalidArgument, "outlier fraction must be in [0, 1], got " + fmt_g(options.outlier_fraction));
+
+  KernelResult res;
+  const KnnIndex index(cloud.positions);
+  res.spacing = median_spacing(index, options.threads);
+  const Eigen::Vector3d lo = cloud.positions.rowwise().minCoeff();
+  const Eigen::Vector3d hi = cloud.positions.rowwise().maxCoeff();
+  const double diag = (hi - lo).norm();
+  if (!(diag > 0.0)) throw Error(ErrorCode::kDegenerate, "kernel reconstruction: all points coincide");
+
+  if (options.gamma > 0.0) {
+    res.gamma = options.gamma;
+  } else {
+    if (!(res.spacing > 0.0))
+      throw Error(ErrorCode::kDegenerate, "kernel reconstruction: the median nearest-neighbour spacing is 0 (over half the points are "
+                                          "duplicates); give gamma explicitly");
+    res.gamma = gamma_from_spacing(res.spacing, options.spacing_factor);
+  }
+  res.sigma = 1.0 / std::sqrt(2.0 * res.gamma);
+  if (res.spacing > 0.0 && res.sigma < 0.5 * res.spacing) {
+    throw Error(ErrorCode::kInvalidArgument,
+                "gamma " + fmt_g(res.gamma) + " is too large for this cloud: the kernel width 1/sqrt(2 gamma) = " + fmt_g(res.sigma) +
+                    " is under half the median sample spacing " + fmt_g(res.spacing) +
+                    ", so every sample becomes its own component; use gamma <= " + fmt_g(gamma_from_spacing(res.spacing, 0.5)) +
+                    " (the default spacing factor " + fmt_g(kDefaultSpacingFactor) + " gives gamma = " +
+                    fmt_g(gamma_from_spacing(res.spacing, kDefaultSpacingFactor)) + ")");
+  }
+  if (res.sigma > diag) {
+    const std::string suggestion = res.spacing > 0.0 ? fmt_g(gamma_from_spacing(res.spacing, kDefaultSpacingFactor)) : fmt_g(1.0 / (diag * diag));
+    throw Error(ErrorCode::kInvalidArgument, "gamma " + fmt_g(res.gamma) + " is too small for this cloud: the kernel width " + fmt_g(res.sigma) +
+                                                 " exceeds the bounding-box diagonal " + fmt_g(diag) +
+                                                 ", so the surface is one blob and every kernel row holds every point; try gamma = " +
+                                                 suggestion);
+  }
+  if (options.C > 0.0) {
+    if (static_cast<double>(n) * options.C < 1.0 - 1e-12)
+      throw Error(ErrorCode::kInvalidArgument, "C = " + fmt_g(options.C) + " is infeasible for " + std::to_string(n) +
+                                                   " points (the weights sum to 1, so n*C must be >= 1): use C >= " + fmt_g(1.0 / static_cast<double>(n)));
+    res.C = options.C;
+  } else {
+    res.C = c_from_outlier_fraction(options.outlier_fraction, n);
+  }
+
+  // --- fit ---
+  SvddOptions so;
+  so.gamma = res.gamma;
+  so.C = res.C;
+  so.kkt_tolerance = options.kkt_tolerance;
+  so.kernel_tolerance = options.kernel_tolerance;
+  so.threads = options.threads;
+  so.progress = options.progress;
+  res.solution = solve_svdd(index, so);
+  const KernelModel model(cloud.positions, res.solution);
+  res.radius_sq = model.radius_sq();
+  res.radius_sq_min = model.radius_sq_min();
+  res.radius_sq_max = model.radius_sq_max();
+
+  // --- grid ---
+  const double margin = 3.0 * res.sigma;
+  const Eigen::Vector3d extent = (hi - lo).array() + 2.0 * margin;
+  const double longest = extent.maxCoeff();
+  res.resolution = options.resolution > 0 ? options.resolution : std::clamp(static_cast<int>(std::ceil(longest / (0.25 * res.sigma))), 32, 1024);
+  GridSpec grid;
+  grid.cell_size = longest / res.resolution;
+  for (int d = 0; d < 3; ++d) grid.cells[d] = std::max(1, static_cast<int>(std::ceil(extent[d] / grid.cell_size - 1e-9)));
+  grid.origin = lo.array() - margin;
+  res.grid = grid;
+  std::array<int, 3> nblocks;
+  for (int d = 0; d < 3; ++d) nblocks[d] = (grid.cells[d] + kBlockCells - 1) / kBlockCells;
+  const double block_len = grid.cell_size * kBlockCells;
+
+  // --- narrow band: blocks within kBandSigmas·σ of a sample ---
+  report(options.progress, "evaluate", 0.0);
+  std::vector<LatticeIndex> active;
+  {
+    const double band = kBandSigmas * res.sigma;
+    std::vector<std::uint64_t> keys;
+    for (Eigen::Index c = 0; c < cloud.positions.cols(); ++c) {
+      std::array<int, 3> b0, b1;
+      for (int d = 0; d < 3; ++d) {
+        b0[d] = std::clamp(static_cast<int>(std::floor((cloud.positions(d, c) - band - grid.origin[d]) / block_len)), 0, nblocks[d] - 1);
+        b1[d] = std::clamp(static_cast<int>(std::floor((cloud.positions(d, c) + band - grid.origin[d]) / block_len)), 0, nblocks[d] - 1);
+      }
+      for (int z = b0[2]; z <= b1[2]; ++z)
+        for (int y = b0[1]; y <= b1[1]; ++y)
+          for (int x = b0[0]; x <= b1[0]; ++x) keys.push_back(block_key({x, y, z}));
+    }
+    std::sort(keys.begin(), keys.end());
+    keys.erase(std::unique(keys.begin(), keys.end()), keys.end());
+    for (std::uint64_t k : keys) active.push_back({static_cast<int>(k >> 42), static_cast<int>((k >> 21) & 0x1fffff), static_cast<int>(k & 0x1fffff)});
+  }
+
+  // Evaluate blocks (parallel, each writes its own slot), then grow the band wherever the
+  // inside region touches its edge, until it does not.
+  // The level: R² = R_SV² + 2ε·ρ̄, i.e. Σαk(x,·) = (1 − ε)·ρ̄ with ρ̄ the kernel sum at the
+  // free support vectors. ε = 0 is the paper's level set.
+  const double rho = 0.5 * (1.0 + model.objective() - model.radius_sq());
+  res.iso_r_sq = model.radius_sq() + 2.0 * options.level_offset * rho;
+  const Evaluator eval(model, grid, res.iso_r_sq);
+  std::unordered_map<std::uint64_t, std::vector<double>> values;
+  auto block_range = [&](const LatticeIndex& b, LatticeIndex& first, LatticeIndex& count) {
+    for (int d = 0; d < 3; ++d) {
+      first[d] = b[d] * kBlockCells;
+      count[d] = std::min(kBlockCells, grid.cells[d] - first[d]) + 1;
+    }
+  };
+  std::vector<LatticeIndex> pending = active;
+  std::size_t rounds = 0;
+  while (!pending.empty()) {
+    std::vector<std::vector<double>> vals(pending.size());
+    detail::with_threads(options.threads, [&] {
+      tbb::parallel_for(std::size_t{0}, pending.size(), [&](std::size_t q) {
+        LatticeIndex first, count;
+        block_range(pending[q], first, count);
+        vals[q].resize(static_cast<std::size_t>(count[0]) * count[1] * count[2]);
+        eval(first, count, vals[q]);
+      });
+    });
+    std::vector<std::uint64_t> grow;
+    for (std::size_t q = 0; q < pending.size(); ++q) {
+      LatticeIndex first, count;
+      block_range(pending[q], first, count);
+      const std::vector<double>& v = vals[q];
+      for (int c = 0; c < count[2]; ++c)
+        for (int b = 0; b < count[1]; ++b)
+          for (int a = 0; a < count[0]; ++a) {
+            const bool on_face = a == 0 || b == 0 || c == 0 || a == count[0] - 1 || b == count[1] - 1 || c == count[2] - 1;
+            if (!on_face || !(v[static_cast<std::size_t>(a + count[0] * (b + count[1] * c))] < 0.0)) continue;
+            const LatticeIndex l{first[0] + a, first[1] + b, first[2] + c};
+            std::array<int, 3> lo_b, hi_b;
+            for (int d = 0; d < 3; ++d) {
+              hi_b[d] = std::min(l[d] / kBlockCells, nblocks[d] - 1);
+              lo_b[d] = (l[d] % kBlockCells == 0) ? std::max(0, l[d] / kBlockCells - 1) : hi_b[d];
+            }
+            for (int z = lo_b[2]; z <= hi_b[2]; ++z)
+              for (int y = lo_b[1]; y <= hi_b[1]; ++y)
+                for (int x = lo_b[0]; x <= hi_b[0]; ++x) {
+                  const std::uint64_t key = block_key({x, y, z});
+                  if (!values.count(key)) grow.push_back(key);
+                }
+          }
+      values.emplace(block_key(pending[q]), std::move(vals[q]));
+    }
+    std::sort(grow.begin(), grow.end());
+    grow.erase(std::unique(grow.begin(), grow.end()), grow.end());
+    pending.clear();
+    for (std::uint64_t k : grow) {
+      if (values.count(k)) continue;
+      pending.push_back({static_cast<int>(k >> 42), static_cast<int>((k >> 21) & 0x1fffff), static_cast<int>(k & 0x1fffff)});
+    }
+    if (!pending.empty()) ++rounds;
+    active.insert(active.end(), pending.begin(), pending.end());
+  }
+  res.band_growth_rounds = rounds;
+  std::sort(active.begin(), active.end());
+  res.active_blocks = active.size();
+  report(options.progress, "evaluate", 1.0);
+
+  // --- marching cubes on the cached values ---
+  const LatticeField field = [&](const LatticeIndex& first, const LatticeIndex& count, std::span<double> out) {
+    const bool aligned = first[0] % kBlockCells == 0 && first[1] % kBlockCells == 0 && first[2] % kBlockCells == 0;
+    if (aligned) {
+      const LatticeIndex b{first[0] / kBlockCells, first[1] / kBlockCells, first[2] / kBlockCells};
+      LatticeIndex f2, c2;
+      block_range(b, f2, c2);
+      auto it = values.find(block_key(b));
+      if (it != values.end() && c2 == count) {
+        std::copy(it->second.begin(), it->second.end(), out.begin());
+        return;
+      }
+    }
+    eval(first, count, out);
+  };
+  McOptions mo;
+  mo.iso = 0.0;
+  mo.block_cells = kBlockCells;
+  mo.threads = options.threads;
+  mo.progress = options.progress;
+  McResult mc = marching_cubes(grid, active, field, mo);
+  res.mesh = std::move(mc.mesh);
+  res.components_before_fill = 0;
+  if (options.fill_cavities) {
+    res.cavity_components_removed = remove_cavities(res.mesh, res.components_before_fill);
+  }
+  return res;
+}
+
+}  // namespace tessera
