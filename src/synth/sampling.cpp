@@ -4,6 +4,7 @@
 
 #include <Eigen/Geometry>
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <string>
 
@@ -208,7 +209,10 @@ std::vector<std::size_t> eliminate(const std::vector<SurfaceSample>& candidates,
   const double r_max = std::sqrt(area / (2.0 * std::sqrt(3.0) * static_cast<double>(n)));
   const double r_min = r_max * (1.0 - std::pow(static_cast<double>(n) / static_cast<double>(m), 1.5)) * 0.65;
   const double radius = 2.0 * r_max;
+  const double radius_sq = radius * radius;
 
+  // Cells of edge 2r_max, keyed x-fastest; candidates are renumbered in key order so that a
+  // cell and its x-neighbours are contiguous in memory.
   Eigen::AlignedBox3d box;
   for (const auto& c : candidates) box.extend(c.p);
   const Vector3d extent = box.sizes();
@@ -232,56 +236,90 @@ std::vector<std::size_t> eliminate(const std::vector<SurfaceSample>& candidates,
   std::sort(order.begin(), order.end(), [&](std::uint32_t a, std::uint32_t b) {
     return key[a] != key[b] ? key[a] < key[b] : a < b;
   });
-  std::vector<std::int64_t> sorted_key(m);
-  for (std::size_t i = 0; i < m; ++i) sorted_key[i] = key[order[i]];
+  std::vector<Vector3d> pos(m);
+  std::vector<std::uint32_t> cell_index(m);  // sorted candidate → its cell
+  std::vector<std::int64_t> cell_key;
+  std::vector<std::uint32_t> cell_begin;
+  for (std::size_t s = 0; s < m; ++s) {
+    pos[s] = candidates[order[s]].p;
+    const std::int64_t k = key[order[s]];
+    if (cell_key.empty() || cell_key.back() != k) {
+      cell_key.push_back(k);
+      cell_begin.push_back(static_cast<std::uint32_t>(s));
+    }
+    cell_index[s] = static_cast<std::uint32_t>(cell_key.size() - 1);
+  }
+  cell_begin.push_back(static_cast<std::uint32_t>(m));
+  // Per occupied cell, the 9 contiguous sorted ranges that cover its 27 neighbour cells.
+  std::vector<std::array<std::uint32_t, 2>> ranges(cell_key.size() * 9);
+  for (std::size_t c = 0; c < cell_key.size(); ++c) {
+    const std::int64_t k = cell_key[c];
+    const std::int64_t ix = k % nx, iy = (k / nx) % ny, iz = k / (nx * ny);
+    std::size_t r = 0;
+    for (std::int64_t dz = -1; dz <= 1; ++dz) {
+      for (std::int64_t dy = -1; dy <= 1; ++dy, ++r) {
+        const std::int64_t y = iy + dy, z = iz + dz;
+        auto& range = ranges[c * 9 + r];
+        range = {0, 0};
+        if (y < 0 || y >= ny || z < 0 || z >= nz) continue;
+        const std::int64_t lo = key_of(std::max<std::int64_t>(ix - 1, 0), y, z);
+        const std::int64_t hi = key_of(std::min(ix + 1, nx - 1), y, z);
+        const auto first = std::lower_bound(cell_key.begin(), cell_key.end(), lo) - cell_key.begin();
+        const auto last = std::upper_bound(cell_key.begin(), cell_key.end(), hi) - cell_key.begin();
+        range = {cell_begin[static_cast<std::size_t>(first)], cell_begin[static_cast<std::size_t>(last)]};
+      }
+    }
+  }
 
-  const auto weight_between = [&](std::size_t i, std::size_t j) {
-    const double d = (candidates[i].p - candidates[j].p).norm();
-    if (d >= radius) return 0.0;
-    const double x = 1.0 - std::max(d, r_min) / radius;
+  const auto weight_of_distance_sq = [&](double d_sq) {
+    if (d_sq >= radius_sq) return 0.0;
+    const double x = 1.0 - std::max(std::sqrt(d_sq), r_min) / radius;
     const double x2 = x * x, x4 = x2 * x2;
     return x4 * x4;
   };
-  // Calls body(j) for every other candidate in the 27 cells around i (rows of 3 cells in x
-  // are contiguous keys, so 9 binary searches).
-  const auto for_neighbours = [&](std::size_t i, auto&& body) {
-    const Vector3d& p = candidates[i].p;
-    const std::int64_t ix = cell_of(p, 0, nx), iy = cell_of(p, 1, ny), iz = cell_of(p, 2, nz);
-    for (std::int64_t z = std::max<std::int64_t>(iz - 1, 0); z <= std::min(iz + 1, nz - 1); ++z) {
-      for (std::int64_t y = std::max<std::int64_t>(iy - 1, 0); y <= std::min(iy + 1, ny - 1); ++y) {
-        const std::int64_t lo = key_of(std::max<std::int64_t>(ix - 1, 0), y, z);
-        const std::int64_t hi = key_of(std::min(ix + 1, nx - 1), y, z);
-        auto it = std::lower_bound(sorted_key.begin(), sorted_key.end(), lo);
-        for (; it != sorted_key.end() && *it <= hi; ++it) {
-          const std::uint32_t j = order[static_cast<std::size_t>(it - sorted_key.begin())];
-          if (j != i) body(j);
-        }
+  const auto for_neighbours = [&](std::size_t s, auto&& body) {
+    const Vector3d p = pos[s];
+    const std::size_t c = cell_index[s];
+    for (std::size_t r = 0; r < 9; ++r) {
+      const auto [b, e] = ranges[c * 9 + r];
+      for (std::uint32_t t = b; t < e; ++t) {
+        if (t == s) continue;
+        const double d_sq = (pos[t] - p).squaredNorm();
+        if (d_sq < radius_sq) body(t, d_sq);
       }
     }
   };
 
+  // Neighbour lists (CSR) once: the removals then touch only true neighbours.
   std::vector<double> weights(m, 0.0);
-  for (std::size_t i = 0; i < m; ++i) {
+  std::vector<std::size_t> offset(m + 1, 0);
+  std::vector<std::uint32_t> neighbours;
+  neighbours.reserve(m * 16);
+  for (std::size_t s = 0; s < m; ++s) {
     double w = 0.0;
-    for_neighbours(i, [&](std::uint32_t j) { w += weight_between(i, j); });
-    weights[i] = w;
+    for_neighbours(s, [&](std::uint32_t t, double d_sq) {
+      neighbours.push_back(t);
+      w += weight_of_distance_sq(d_sq);
+    });
+    weights[s] = w;
+    offset[s + 1] = neighbours.size();
   }
   WeightHeap heap(weights);
   std::vector<char> removed(m, 0);
   for (std::size_t alive = m; alive > n; --alive) {
-    const std::uint32_t i = heap.pop();
-    removed[i] = 1;
-    for_neighbours(i, [&](std::uint32_t j) {
-      if (removed[j]) return;
-      const double w = weight_between(i, j);
-      if (w > 0.0) heap.decrease(j, heap.weight(j) - w);
-    });
+    const std::uint32_t s = heap.pop();
+    removed[s] = 1;
+    for (std::size_t k = offset[s]; k < offset[s + 1]; ++k) {
+      const std::uint32_t t = neighbours[k];
+      if (!removed[t]) heap.decrease(t, heap.weight(t) - weight_of_distance_sq((pos[t] - pos[s]).squaredNorm()));
+    }
   }
   std::vector<std::size_t> kept;
   kept.reserve(n);
-  for (std::size_t i = 0; i < m; ++i) {
-    if (!removed[i]) kept.push_back(i);
+  for (std::size_t s = 0; s < m; ++s) {
+    if (!removed[s]) kept.push_back(order[s]);
   }
+  std::sort(kept.begin(), kept.end());
   return kept;
 }
 
