@@ -41,15 +41,45 @@ double unit_double(std::uint64_t bits) {
   return static_cast<double>(bits >> 11) * 0x1.0p-53;
 }  // [0, 1)
 
-// The faces of positive area, their cumulative areas (for inverse-CDF face choice) and
-// unit normals (indexed by mesh face).
+// The faces of positive area, an alias table over their areas (O(1) area-proportional
+// face choice, Walker/Vose) and unit normals (indexed by mesh face).
 struct Surface {
   std::vector<std::uint32_t> faces;
-  std::vector<double> cumulative_area;
+  std::vector<double> area;
+  std::vector<double> keep;          // alias table: keep entry k with this probability,
+  std::vector<std::uint32_t> alias;  // else take alias[k]
   std::vector<Eigen::Vector3d> face_normal;
   Eigen::Vector3d lo = Eigen::Vector3d::Constant(std::numeric_limits<double>::infinity());
   Eigen::Vector3d hi = -lo;
 };
+
+// Vose's construction: scaled weights n·a/A; under-full entries are topped up by over-full
+// ones. Sequential and in index order, so the table is a function of the mesh alone.
+void build_alias_table(Surface& s, double total) {
+  const std::size_t n = s.area.size();
+  s.keep.resize(n);
+  s.alias.resize(n);
+  std::vector<double> scaled(n);
+  std::vector<std::uint32_t> small, large;
+  for (std::size_t k = 0; k < n; ++k) {
+    scaled[k] = s.area[k] * static_cast<double>(n) / total;
+    (scaled[k] < 1.0 ? small : large).push_back(static_cast<std::uint32_t>(k));
+  }
+  while (!small.empty() && !large.empty()) {
+    const std::uint32_t lo = small.back(), hi = large.back();
+    small.pop_back();
+    s.keep[lo] = scaled[lo];
+    s.alias[lo] = hi;
+    scaled[hi] -= 1.0 - scaled[lo];
+    if (scaled[hi] < 1.0) {
+      large.pop_back();
+      small.push_back(hi);
+    }
+  }
+  // Leftovers are full up to rounding.
+  for (std::uint32_t k : small) s.keep[k] = 1.0, s.alias[k] = k;
+  for (std::uint32_t k : large) s.keep[k] = 1.0, s.alias[k] = k;
+}
 
 Surface prepare(const TriangleMesh& mesh, const char* what) {
   validate(mesh, what);
@@ -67,7 +97,7 @@ Surface prepare(const TriangleMesh& mesh, const char* what) {
     if (!(twice_area > kZeroAreaRelative * longest_sq)) continue;
     total += 0.5 * twice_area;
     s.faces.push_back(static_cast<std::uint32_t>(f));
-    s.cumulative_area.push_back(total);
+    s.area.push_back(0.5 * twice_area);
     s.face_normal[f] = n / twice_area;
     s.lo = s.lo.cwiseMin(a).cwiseMin(b).cwiseMin(c);
     s.hi = s.hi.cwiseMax(a).cwiseMax(b).cwiseMax(c);
@@ -76,20 +106,21 @@ Surface prepare(const TriangleMesh& mesh, const char* what) {
     throw Error(ErrorCode::kInvalidArgument, std::string(what) + ": no face of positive area (" +
                                                  std::to_string(mesh.num_triangles()) + " faces)");
   }
+  build_alias_table(s, total);
   return s;
 }
 
-// Sample i of a surface: face by inverse CDF of area, then a uniform point in it
+// Sample i of a surface: face from the alias table, then a uniform point in it
 // (square-root warp of two uniforms to barycentric coordinates).
 std::pair<Eigen::Vector3d, std::uint32_t> sample_point(const TriangleMesh& mesh, const Surface& s,
                                                        std::uint64_t stream, std::size_t i) {
   const std::uint64_t base = stream + 3 * static_cast<std::uint64_t>(i);
   const double u0 = unit_double(splitmix64(base)), u1 = unit_double(splitmix64(base + 1)),
                u2 = unit_double(splitmix64(base + 2));
-  const double target = u0 * s.cumulative_area.back();
-  auto it = std::upper_bound(s.cumulative_area.begin(), s.cumulative_area.end(), target);
-  const auto k =
-      std::min<std::size_t>(static_cast<std::size_t>(it - s.cumulative_area.begin()), s.faces.size() - 1);
+  // One uniform picks both the table entry (integer part) and the coin (fraction).
+  const double x = u0 * static_cast<double>(s.faces.size());
+  const auto entry = std::min(static_cast<std::size_t>(x), s.faces.size() - 1);
+  const std::size_t k = (x - static_cast<double>(entry)) < s.keep[entry] ? entry : s.alias[entry];
   const std::uint32_t f = s.faces[k];
   const Triangle& t = mesh.triangles[f];
   const double r = std::sqrt(u1);

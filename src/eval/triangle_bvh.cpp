@@ -19,11 +19,10 @@ namespace {
 constexpr std::uint32_t kLeafSize = 4;
 constexpr std::uint32_t kParallelBuildMin = 1 << 14;
 
-double box_dist_sq(const Eigen::Vector3d& p, const Eigen::Vector3d& lo, const Eigen::Vector3d& hi) {
+inline double box_dist_sq(const Eigen::Vector3d& p, const Eigen::Vector3d& lo, const Eigen::Vector3d& hi) {
   double d = 0.0;
   for (int k = 0; k < 3; ++k) {
-    const double below = lo[k] - p[k], above = p[k] - hi[k];
-    const double e = std::max({below, above, 0.0});
+    const double e = std::max(std::max(lo[k] - p[k], p[k] - hi[k]), 0.0);
     d += e * e;
   }
   return d;
@@ -44,52 +43,53 @@ std::uint32_t count_nodes(std::uint32_t n, std::map<std::uint32_t, std::uint32_t
 TriangleBvh::TriangleBvh(const TriangleMesh& mesh, const std::vector<std::uint32_t>& faces, int threads) {
   const auto n = static_cast<std::uint32_t>(faces.size());
   std::vector<Prim> source(n);
-  std::vector<Eigen::Vector3d> centroids(n);
+  std::vector<BuildItem> items(n);
   for (std::uint32_t i = 0; i < n; ++i) {
     const Triangle& t = mesh.triangles[faces[i]];
     source[i] = {mesh.vertices.col(t[0]), mesh.vertices.col(t[1]), mesh.vertices.col(t[2]), faces[i]};
-    centroids[i] = (source[i].a + source[i].b + source[i].c) / 3.0;
+    items[i] = {(source[i].a + source[i].b + source[i].c) / 3.0, i};
   }
   if (n == 0) return;
   std::map<std::uint32_t, std::uint32_t> memo;
   nodes_.resize(count_nodes(n, memo));
   prims_.resize(n);
-  std::vector<std::uint32_t> order(n);
-  for (std::uint32_t i = 0; i < n; ++i) order[i] = i;
   // The memo now holds nodes(size) for every inner-node size in the tree; read-only below.
-  with_threads(threads, [&] { build(0, 0, n, order, centroids, source, memo); });
+  with_threads(threads, [&] { build(0, 0, n, items, source, memo); });
 }
 
 void TriangleBvh::build(std::uint32_t node, std::uint32_t begin, std::uint32_t end,
-                        std::vector<std::uint32_t>& order, const std::vector<Eigen::Vector3d>& centroids,
-                        const std::vector<Prim>& source,
+                        std::vector<BuildItem>& items, const std::vector<Prim>& source,
                         const std::map<std::uint32_t, std::uint32_t>& subtree_nodes) {
   Node& nd = nodes_[node];
-  nd.lo = Eigen::Vector3d::Constant(std::numeric_limits<double>::infinity());
-  nd.hi = -nd.lo;
-  Eigen::Vector3d clo = nd.lo, chi = nd.hi;
-  for (std::uint32_t i = begin; i < end; ++i) {
-    const Prim& p = source[order[i]];
-    nd.lo = nd.lo.cwiseMin(p.a).cwiseMin(p.b).cwiseMin(p.c);
-    nd.hi = nd.hi.cwiseMax(p.a).cwiseMax(p.b).cwiseMax(p.c);
-    clo = clo.cwiseMin(centroids[order[i]]);
-    chi = chi.cwiseMax(centroids[order[i]]);
-  }
   const std::uint32_t count = end - begin;
   if (count <= kLeafSize) {
     nd.first = begin;
     nd.count = count;
-    for (std::uint32_t i = begin; i < end; ++i) prims_[i] = source[order[i]];
+    nd.lo = Eigen::Vector3d::Constant(std::numeric_limits<double>::infinity());
+    nd.hi = -nd.lo;
+    for (std::uint32_t i = begin; i < end; ++i) {
+      const Prim& p = source[items[i].index];
+      prims_[i] = p;
+      nd.lo = nd.lo.cwiseMin(p.a).cwiseMin(p.b).cwiseMin(p.c);
+      nd.hi = nd.hi.cwiseMax(p.a).cwiseMax(p.b).cwiseMax(p.c);
+    }
     return;
+  }
+  // Split axis: the widest extent of the centroids (the items are contiguous here, so
+  // this pass is sequential in memory).
+  Eigen::Vector3d clo = items[begin].centroid, chi = clo;
+  for (std::uint32_t i = begin + 1; i < end; ++i) {
+    clo = clo.cwiseMin(items[i].centroid);
+    chi = chi.cwiseMax(items[i].centroid);
   }
   int axis = 0;
   (chi - clo).maxCoeff(&axis);
   const std::uint32_t mid = begin + count / 2;
   // Ties broken by index so the partition is a function of the input alone.
-  std::nth_element(order.begin() + begin, order.begin() + mid, order.begin() + end,
-                   [&](std::uint32_t x, std::uint32_t y) {
-                     const double cx = centroids[x][axis], cy = centroids[y][axis];
-                     return cx != cy ? cx < cy : x < y;
+  std::nth_element(items.begin() + begin, items.begin() + mid, items.begin() + end,
+                   [axis](const BuildItem& x, const BuildItem& y) {
+                     const double cx = x.centroid[axis], cy = y.centroid[axis];
+                     return cx != cy ? cx < cy : x.index < y.index;
                    });
   const std::uint32_t left = node + 1;
   const std::uint32_t left_count = mid - begin;
@@ -97,23 +97,32 @@ void TriangleBvh::build(std::uint32_t node, std::uint32_t begin, std::uint32_t e
   nd.first = right;
   nd.count = 0;
   if (count >= kParallelBuildMin) {
-    tbb::parallel_invoke([&] { build(left, begin, mid, order, centroids, source, subtree_nodes); },
-                         [&] { build(right, mid, end, order, centroids, source, subtree_nodes); });
+    tbb::parallel_invoke([&] { build(left, begin, mid, items, source, subtree_nodes); },
+                         [&] { build(right, mid, end, items, source, subtree_nodes); });
   } else {
-    build(left, begin, mid, order, centroids, source, subtree_nodes);
-    build(right, mid, end, order, centroids, source, subtree_nodes);
+    build(left, begin, mid, items, source, subtree_nodes);
+    build(right, mid, end, items, source, subtree_nodes);
   }
+  // Boxes bottom-up: the union of the children's.
+  nd.lo = nodes_[left].lo.cwiseMin(nodes_[right].lo);
+  nd.hi = nodes_[left].hi.cwiseMax(nodes_[right].hi);
 }
 
 BvhHit TriangleBvh::closest(const Eigen::Vector3d& p) const {
   BvhHit best;
   if (nodes_.empty()) return best;
-  std::uint32_t stack[64];
+  // Pending nodes with their box distance, so each box is measured once.
+  struct Pending {
+    std::uint32_t node;
+    double dist_sq;
+  };
+  Pending stack[64];
   int top = 0;
-  stack[top++] = 0;
+  stack[top++] = {0, box_dist_sq(p, nodes_[0].lo, nodes_[0].hi)};
   while (top > 0) {
-    const Node& nd = nodes_[stack[--top]];
-    if (box_dist_sq(p, nd.lo, nd.hi) >= best.dist_sq) continue;
+    const Pending cur = stack[--top];
+    if (cur.dist_sq >= best.dist_sq) continue;
+    const Node& nd = nodes_[cur.node];
     if (nd.count > 0) {
       for (std::uint32_t i = nd.first; i < nd.first + nd.count; ++i) {
         const Prim& t = prims_[i];
@@ -126,18 +135,15 @@ BvhHit TriangleBvh::closest(const Eigen::Vector3d& p) const {
       }
       continue;
     }
-    // Visit the nearer child first (pushed last); the farther one is pruned later if the
-    // best distance has shrunk below its box distance by then.
-    const std::uint32_t left = static_cast<std::uint32_t>(&nd - nodes_.data()) + 1, right = nd.first;
-    const double dl = box_dist_sq(p, nodes_[left].lo, nodes_[left].hi);
-    const double dr = box_dist_sq(p, nodes_[right].lo, nodes_[right].hi);
-    if (dl <= dr) {
-      if (dr < best.dist_sq) stack[top++] = right;
-      if (dl < best.dist_sq) stack[top++] = left;
-    } else {
-      if (dl < best.dist_sq) stack[top++] = left;
-      if (dr < best.dist_sq) stack[top++] = right;
-    }
+    // Visit the nearer child first (pushed last); the farther one is skipped when popped
+    // if the best distance has shrunk below its box distance by then.
+    const std::uint32_t left = cur.node + 1, right = nd.first;
+    const Pending l{left, box_dist_sq(p, nodes_[left].lo, nodes_[left].hi)};
+    const Pending r{right, box_dist_sq(p, nodes_[right].lo, nodes_[right].hi)};
+    const Pending& near = l.dist_sq <= r.dist_sq ? l : r;
+    const Pending& far = l.dist_sq <= r.dist_sq ? r : l;
+    if (far.dist_sq < best.dist_sq) stack[top++] = far;
+    if (near.dist_sq < best.dist_sq) stack[top++] = near;
   }
   return best;
 }

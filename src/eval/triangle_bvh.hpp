@@ -41,9 +41,12 @@ class TriangleBvh {
     Eigen::Vector3d a, b, c;
     std::uint32_t face = 0;
   };
-  void build(std::uint32_t node, std::uint32_t begin, std::uint32_t end, std::vector<std::uint32_t>& order,
-             const std::vector<Eigen::Vector3d>& centroids, const std::vector<Prim>& source,
-             const std::map<std::uint32_t, std::uint32_t>& subtree_nodes);
+  struct BuildItem {
+    Eigen::Vector3d centroid;
+    std::uint32_t index = 0;  // into the build's source primitives
+  };
+  void build(std::uint32_t node, std::uint32_t begin, std::uint32_t end, std::vector<BuildItem>& items,
+             const std::vector<Prim>& source, const std::map<std::uint32_t, std::uint32_t>& subtree_nodes);
 
   std::vector<Node> nodes_;
   std::vector<Prim> prims_;

@@ -188,7 +188,11 @@ TEST(SurfaceDistance, OneSidedDifferencesOfNestedRectangles) {
   auto ref = unit_square(0.0, 2);
   for (Eigen::Index v = 0; v < ref.vertices.cols(); ++v) ref.vertices(0, v) *= 0.5;
   const unsigned seed = 11;
-  const auto s = surface_distance(unit_square(0.0, 4), ref, {.samples = 100000, .seed = seed});
+  // The mesh is a fan of four triangles of very unequal area (0.05, 0.05, 0.45, 0.45), so
+  // the mean is right only if faces are chosen in proportion to their area.
+  const auto mesh = make_mesh({{0.9, 0.1, 0}, {0, 0, 0}, {1, 0, 0}, {1, 1, 0}, {0, 1, 0}},
+                              {{0, 1, 2}, {0, 2, 3}, {0, 3, 4}, {0, 4, 1}});
+  const auto s = surface_distance(mesh, ref, {.samples = 100000, .seed = seed});
   EXPECT_NEAR(s.ref_to_mesh_max, 0.0, 1e-12);
   EXPECT_NEAR(s.ref_to_mesh_mean, 0.0, 1e-12);
   EXPECT_NEAR(s.mesh_to_ref_max, 0.5, 0.005) << "seed " << seed;
