@@ -248,8 +248,10 @@ CellTopology cell_topology(const std::array<double, 8>& g) {
   topo.loop_offset[static_cast<std::size_t>(topo.num_loops)] = static_cast<std::uint8_t>(count);
 
   // 3. Interior: the exact components, united with the face patches so that a rounding
-  // difference between the sweep and the face decider can only add a connection.
-  {
+  // difference between the sweep and the face decider can only add a connection. With one
+  // loop there are two patches, one per sign, and nothing to decide.
+  topo.trilinear_region = topo.patch;
+  if (topo.num_loops >= 2) {
     const auto nc = corner_components(g, true);
     const auto pc = corner_components(g, false);
     CornerSets tri;
