@@ -42,18 +42,23 @@ void parse_size(const std::string& text, int& width, int& height) {
       ok = false;
     }
   }
-  if (!ok) throw Error(ErrorCode::kInvalidArgument, "--size: expected WIDTHxHEIGHT (e.g. 1280x960), got '" + text + "'");
+  if (!ok)
+    throw Error(ErrorCode::kInvalidArgument,
+                "--size: expected WIDTHxHEIGHT (e.g. 1280x960), got '" + text + "'");
 }
 
-double to_deg(double rad) { return rad * 180.0 / std::numbers::pi; }
+double to_deg(double rad) {
+  return rad * 180.0 / std::numbers::pi;
+}
 
 int run_render(const RenderArgs& args, const GlobalOptions& global) {
   RenderOptions options;
   parse_size(args.size, options.width, options.height);
   const auto view = parse_view(args.view);
   if (!view) {
-    throw Error(ErrorCode::kInvalidArgument,
-                "--view: expected iso, front, side, top or AZIMUTH,ELEVATION in degrees, got '" + args.view + "'");
+    throw Error(
+        ErrorCode::kInvalidArgument,
+        "--view: expected iso, front, side, top or AZIMUTH,ELEVATION in degrees, got '" + args.view + "'");
   }
   options.view = *view;
   const auto color = parse_color_mode(args.color, options.attribute);
@@ -85,7 +90,8 @@ int run_render(const RenderArgs& args, const GlobalOptions& global) {
                 result.rendered_points ? geometry.num_vertices() : geometry.num_triangles(),
                 result.rendered_points ? "points" : "faces", args.color.c_str());
     if (!result.rendered_points) {
-      std::printf(", %zu boundary edges, %zu non-manifold edges", result.boundary_edges, result.nonmanifold_edges);
+      std::printf(", %zu boundary edges, %zu non-manifold edges", result.boundary_edges,
+                  result.nonmanifold_edges);
     }
     if (options.color == ColorMode::kAttribute) {
       std::printf(", %s in [%g, %g]", options.attribute.c_str(), result.attribute_min, result.attribute_max);
@@ -125,44 +131,40 @@ int run_render(const RenderArgs& args, const GlobalOptions& global) {
   return 0;
 }
 
-TESSERA_REGISTER_COMMAND({"render", "Render a mesh or point cloud to a PNG on the CPU (no GPU or display)",
-                          [](CLI::App& sub) -> Runner {
-                            auto args = std::make_shared<RenderArgs>();
-                            sub.add_option("input", args->input, "Mesh or point cloud (ply, obj, off, xyz)")
-                                ->required();
-                            sub.add_option("-o,--output", args->output, "Output PNG")->required();
-                            sub.add_option("--size", args->size, "Image size WIDTHxHEIGHT")
-                                ->capture_default_str();
-                            sub.add_option("--view", args->view,
-                                           "iso | front | side | top | AZIMUTH,ELEVATION (degrees; Y up, "
-                                           "azimuth 0 = camera on +Z)")
-                                ->capture_default_str();
-                            sub.add_option("--views", args->views,
-                                           "1, or 4 to tile front, side, top and --view in a 2x2 grid")
-                                ->check(CLI::IsMember({1, 4}))
-                                ->capture_default_str();
-                            sub.add_option("--color", args->color,
-                                           "shaded | normals | boundary | attribute:NAME (viridis + legend)")
-                                ->capture_default_str();
-                            sub.add_flag("--wireframe", args->wireframe, "Draw every edge");
-                            sub.add_flag("--points", args->points,
-                                         "Splat the vertices instead of the faces (always for clouds)");
-                            sub.add_option("--point-radius", args->point_radius,
-                                           "Splat radius in pixels (0 = automatic)")
-                                ->check(CLI::Range(0.0, 256.0));
-                            sub.add_flag("--no-boundary", args->no_boundary,
-                                         "Do not draw boundary (red) and non-manifold (magenta) edges");
-                            sub.add_flag("--no-legend", args->no_legend, "No legend bar in attribute mode");
-                            sub.footer(
-                                "Front faces are grey-blue, back faces orange (flipped triangles show), boundary "
-                                "edges red, non-manifold edges magenta.\n"
-                                "Examples:\n"
-                                "  tessera render mesh.ply -o mesh.png\n"
-                                "  tessera render mesh.ply -o four.png --views 4 --size 1600x1200\n"
-                                "  tessera render kernel.ply -o alpha.png --color attribute:alpha --view 30,20\n"
-                                "  tessera render cloud.ply -o cloud.png --view front --point-radius 2");
-                            return [args](const GlobalOptions& global) { return run_render(*args, global); };
-                          }});
+TESSERA_REGISTER_COMMAND(
+    {"render", "Render a mesh or point cloud to a PNG on the CPU (no GPU or display)",
+     [](CLI::App& sub) -> Runner {
+       auto args = std::make_shared<RenderArgs>();
+       sub.add_option("input", args->input, "Mesh or point cloud (ply, obj, off, xyz)")->required();
+       sub.add_option("-o,--output", args->output, "Output PNG")->required();
+       sub.add_option("--size", args->size, "Image size WIDTHxHEIGHT")->capture_default_str();
+       sub.add_option("--view", args->view,
+                      "iso | front | side | top | AZIMUTH,ELEVATION (degrees; Y up, "
+                      "azimuth 0 = camera on +Z)")
+           ->capture_default_str();
+       sub.add_option("--views", args->views, "1, or 4 to tile front, side, top and --view in a 2x2 grid")
+           ->check(CLI::IsMember({1, 4}))
+           ->capture_default_str();
+       sub.add_option("--color", args->color,
+                      "shaded | normals | boundary | attribute:NAME (viridis + legend)")
+           ->capture_default_str();
+       sub.add_flag("--wireframe", args->wireframe, "Draw every edge");
+       sub.add_flag("--points", args->points, "Splat the vertices instead of the faces (always for clouds)");
+       sub.add_option("--point-radius", args->point_radius, "Splat radius in pixels (0 = automatic)")
+           ->check(CLI::Range(0.0, 256.0));
+       sub.add_flag("--no-boundary", args->no_boundary,
+                    "Do not draw boundary (red) and non-manifold (magenta) edges");
+       sub.add_flag("--no-legend", args->no_legend, "No legend bar in attribute mode");
+       sub.footer(
+           "Front faces are grey-blue, back faces orange (flipped triangles show), boundary "
+           "edges red, non-manifold edges magenta.\n"
+           "Examples:\n"
+           "  tessera render mesh.ply -o mesh.png\n"
+           "  tessera render mesh.ply -o four.png --views 4 --size 1600x1200\n"
+           "  tessera render kernel.ply -o alpha.png --color attribute:alpha --view 30,20\n"
+           "  tessera render cloud.ply -o cloud.png --view front --point-radius 2");
+       return [args](const GlobalOptions& global) { return run_render(*args, global); };
+     }});
 
 }  // namespace
 }  // namespace tessera::cli

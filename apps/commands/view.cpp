@@ -7,6 +7,7 @@
 // up at run time: --viewer-dir, $TESSERA_VIEWER_DIR, <exe>/../share/tessera/viewer, then the
 // viewer/ folder of the source tree this file was compiled from.
 
+#include <unistd.h>
 #include <algorithm>
 #include <bit>
 #include <cmath>
@@ -20,7 +21,6 @@
 #include <sstream>
 #include <string>
 #include <system_error>
-#include <unistd.h>
 #include <vector>
 
 #include "cli.hpp"
@@ -99,7 +99,8 @@ fs::path find_viewer_dir(const std::string& requested) {
   if (!requested.empty()) {
     candidates.emplace_back(requested);
   } else {
-    if (const char* env = std::getenv("TESSERA_VIEWER_DIR"); env != nullptr && *env != '\0') candidates.emplace_back(env);
+    if (const char* env = std::getenv("TESSERA_VIEWER_DIR"); env != nullptr && *env != '\0')
+      candidates.emplace_back(env);
     std::error_code ec;
     const fs::path exe = fs::read_symlink("/proc/self/exe", ec);
     if (!ec) candidates.push_back(exe.parent_path().parent_path() / "share" / "tessera" / "viewer");
@@ -111,9 +112,10 @@ fs::path find_viewer_dir(const std::string& requested) {
   }
   std::string looked;
   for (const auto& dir : candidates) looked += (looked.empty() ? "" : ", ") + dir.string();
-  throw Error(ErrorCode::kIo, "view: three.js not found (looked in " + looked +
-                                  "); install it with scripts/install-viewer-deps.sh (npm), or point "
-                                  "--viewer-dir / TESSERA_VIEWER_DIR at a viewer/ folder that has node_modules/three");
+  throw Error(ErrorCode::kIo,
+              "view: three.js not found (looked in " + looked +
+                  "); install it with scripts/install-viewer-deps.sh (npm), or point "
+                  "--viewer-dir / TESSERA_VIEWER_DIR at a viewer/ folder that has node_modules/three");
 }
 
 void replace_once(std::string& text, const std::string& slot, const std::string& value) {
@@ -180,7 +182,7 @@ int run_view(const ViewArgs& args, const GlobalOptions& global) {
 
   progress.stage("stats", 0.0);
   const MeshStats stats = mesh_stats(mesh);
-  const MeshEdges edges = mesh_edges(mesh);
+  const MeshEdges edges = mesh_edges(mesh, global.threads);
   progress.stage("stats", 1.0);
 
   progress.stage("page", 0.0);
@@ -201,7 +203,8 @@ int run_view(const ViewArgs& args, const GlobalOptions& global) {
   std::vector<std::uint32_t> boundary, nonmanifold;
   for (std::size_t e = 0; e < edges.edges.size(); ++e) {
     auto& list = edges.face_count[e] == 1 ? boundary : nonmanifold;
-    if (edges.face_count[e] == 1 || edges.face_count[e] >= 3) list.insert(list.end(), edges.edges[e].begin(), edges.edges[e].end());
+    if (edges.face_count[e] == 1 || edges.face_count[e] >= 3)
+      list.insert(list.end(), edges.edges[e].begin(), edges.edges[e].end());
   }
   nlohmann::json attributes = nlohmann::json::object();
   for (const auto& [name, values] : mesh.vertex_attributes) {
@@ -250,9 +253,11 @@ int run_view(const ViewArgs& args, const GlobalOptions& global) {
   progress.stage("write", 1.0);
 
   if (!global.quiet && !global.json) {
-    std::printf("%s: %zu vertices, %zu faces, %zu boundary edges, %zu non-manifold edges (%.1f MB, open it in a browser)\n",
-                args.output.c_str(), mesh.num_vertices(), mesh.num_triangles(), boundary.size() / 2,
-                nonmanifold.size() / 2, static_cast<double>(page.size()) / 1e6);
+    std::printf(
+        "%s: %zu vertices, %zu faces, %zu boundary edges, %zu non-manifold edges (%.1f MB, open it in a "
+        "browser)\n",
+        args.output.c_str(), mesh.num_vertices(), mesh.num_triangles(), boundary.size() / 2,
+        nonmanifold.size() / 2, static_cast<double>(page.size()) / 1e6);
   }
   emit_json(global, {
                         {"command", "view"},
@@ -265,25 +270,25 @@ int run_view(const ViewArgs& args, const GlobalOptions& global) {
   return 0;
 }
 
-TESSERA_REGISTER_COMMAND({"view", "Write a self-contained interactive HTML viewer (three.js, no network needed)",
-                          [](CLI::App& sub) -> Runner {
-                            auto args = std::make_shared<ViewArgs>();
-                            sub.add_option("input", args->input, "Mesh or point cloud (ply, obj, off, xyz)")
-                                ->required();
-                            sub.add_option("-o,--output", args->output, "Output HTML file")->required();
-                            sub.add_option("--viewer-dir", args->viewer_dir,
-                                           "Folder with template.html and node_modules/three (default: "
-                                           "$TESSERA_VIEWER_DIR, then next to the install or the source tree)");
-                            sub.footer(
-                                "The page has orbit controls (drag, right-drag, wheel), a wireframe toggle, boundary "
-                                "(red) and non-manifold (magenta) edges, back faces in orange, colouring by any "
-                                "vertex attribute, and the `tessera stats` numbers.\n"
-                                "three.js comes from the npm registry: run scripts/install-viewer-deps.sh once.\n"
-                                "Examples:\n"
-                                "  tessera view mesh.ply -o mesh.html\n"
-                                "  tessera view kernel.ply -o kernel.html   # then choose 'attribute: alpha'");
-                            return [args](const GlobalOptions& global) { return run_view(*args, global); };
-                          }});
+TESSERA_REGISTER_COMMAND(
+    {"view", "Write a self-contained interactive HTML viewer (three.js, no network needed)",
+     [](CLI::App& sub) -> Runner {
+       auto args = std::make_shared<ViewArgs>();
+       sub.add_option("input", args->input, "Mesh or point cloud (ply, obj, off, xyz)")->required();
+       sub.add_option("-o,--output", args->output, "Output HTML file")->required();
+       sub.add_option("--viewer-dir", args->viewer_dir,
+                      "Folder with template.html and node_modules/three (default: "
+                      "$TESSERA_VIEWER_DIR, then next to the install or the source tree)");
+       sub.footer(
+           "The page has orbit controls (drag, right-drag, wheel), a wireframe toggle, boundary "
+           "(red) and non-manifold (magenta) edges, back faces in orange, colouring by any "
+           "vertex attribute, and the `tessera stats` numbers.\n"
+           "three.js comes from the npm registry: run scripts/install-viewer-deps.sh once.\n"
+           "Examples:\n"
+           "  tessera view mesh.ply -o mesh.html\n"
+           "  tessera view kernel.ply -o kernel.html   # then choose 'attribute: alpha'");
+       return [args](const GlobalOptions& global) { return run_view(*args, global); };
+     }});
 
 }  // namespace
 }  // namespace tessera::cli

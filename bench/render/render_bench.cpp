@@ -27,13 +27,15 @@ const TriangleMesh& bumpy_torus() {
       for (int j = 0; j < kSegments; ++j) {
         const double u = 2 * std::numbers::pi * j / kSegments, v = 2 * std::numbers::pi * i / kRings;
         const double r = 0.35 + 0.03 * std::sin(7 * u) * std::sin(5 * v);
-        m.vertices.col(i * kSegments + j) =
-            Eigen::Vector3d((1 + r * std::cos(v)) * std::cos(u), r * std::sin(v), (1 + r * std::cos(v)) * std::sin(u));
+        m.vertices.col(i * kSegments + j) = Eigen::Vector3d(
+            (1 + r * std::cos(v)) * std::cos(u), r * std::sin(v), (1 + r * std::cos(v)) * std::sin(u));
         bump[static_cast<std::size_t>(i) * kSegments + j] = r;
       }
     }
     m.vertex_attributes["r"] = bump;
-    auto id = [](int i, int j) { return static_cast<VertexIndex>((i % kRings) * kSegments + (j % kSegments)); };
+    auto id = [](int i, int j) {
+      return static_cast<VertexIndex>((i % kRings) * kSegments + (j % kSegments));
+    };
     m.triangles.reserve(2u * kRings * kSegments);
     for (int i = 0; i < kRings; ++i) {
       for (int j = 0; j < kSegments; ++j) {
@@ -56,7 +58,9 @@ void run(benchmark::State& state, tessera::RenderOptions options) {
   state.counters["triangles"] = static_cast<double>(mesh.num_triangles());
 }
 
-void BM_Render1M_Shaded(benchmark::State& state) { run(state, {}); }
+void BM_Render1M_Shaded(benchmark::State& state) {
+  run(state, {});
+}
 
 void BM_Render1M_Attribute(benchmark::State& state) {
   tessera::RenderOptions o;

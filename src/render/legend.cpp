@@ -13,8 +13,8 @@ Rgb8 viridis(double t) {
   // Ten evenly spaced samples of matplotlib's viridis (t = 0, 1/9, ..., 1), joined by
   // straight segments: within about 3/255 of the full table, and exact at both ends.
   static constexpr std::uint8_t kSamples[10][3] = {
-      {68, 1, 84},     {72, 40, 120},  {62, 73, 137},  {49, 104, 142}, {38, 130, 142},
-      {31, 158, 137},  {53, 183, 121}, {110, 206, 88}, {181, 222, 43}, {253, 231, 37},
+      {68, 1, 84},    {72, 40, 120},  {62, 73, 137},  {49, 104, 142}, {38, 130, 142},
+      {31, 158, 137}, {53, 183, 121}, {110, 206, 88}, {181, 222, 43}, {253, 231, 37},
   };
   if (!(t > 0.0)) t = 0.0;  // also NaN
   if (t > 1.0) t = 1.0;
@@ -72,7 +72,8 @@ void draw_text(Image& image, int x, int y, std::string_view text, int scale, Rgb
     const int gx = x + static_cast<int>(i) * 4 * scale;
     for (int row = 0; row < 5; ++row) {
       for (int col = 0; col < 3; ++col) {
-        if ((g->rows[row] >> (2 - col)) & 1) fill_rect(image, gx + col * scale, y + row * scale, scale, scale, color);
+        if ((g->rows[row] >> (2 - col)) & 1)
+          fill_rect(image, gx + col * scale, y + row * scale, scale, scale, color);
       }
     }
   }
@@ -93,7 +94,8 @@ void draw_legend(Image& image, int x0, int width, double min_value, double max_v
   std::snprintf(label, sizeof label, "%.3g", max_value);
   draw_text(image, x0 + (width - text_width(label, scale)) / 2, top - 7 * scale, label, scale, text_color);
   std::snprintf(label, sizeof label, "%.3g", min_value);
-  draw_text(image, x0 + (width - text_width(label, scale)) / 2, top + bar_h + 2 * scale, label, scale, text_color);
+  draw_text(image, x0 + (width - text_width(label, scale)) / 2, top + bar_h + 2 * scale, label, scale,
+            text_color);
 }
 
 }  // namespace detail

@@ -4,13 +4,13 @@
 
 #include <png.h>
 
+#include <unistd.h>
 #include <cassert>
 #include <csetjmp>
 #include <cstdio>
 #include <cstring>
 #include <string>
 #include <system_error>
-#include <unistd.h>
 
 #include "tessera/core/error.hpp"
 #include "tessera/render/render.hpp"
@@ -19,13 +19,15 @@ namespace tessera {
 
 Rgb8 Image::at(int x, int y) const {
   assert(x >= 0 && x < width && y >= 0 && y < height);
-  const std::size_t i = 3 * (static_cast<std::size_t>(y) * static_cast<std::size_t>(width) + static_cast<std::size_t>(x));
+  const std::size_t i =
+      3 * (static_cast<std::size_t>(y) * static_cast<std::size_t>(width) + static_cast<std::size_t>(x));
   return {rgb[i], rgb[i + 1], rgb[i + 2]};
 }
 
 void Image::set(int x, int y, Rgb8 color) {
   assert(x >= 0 && x < width && y >= 0 && y < height);
-  const std::size_t i = 3 * (static_cast<std::size_t>(y) * static_cast<std::size_t>(width) + static_cast<std::size_t>(x));
+  const std::size_t i =
+      3 * (static_cast<std::size_t>(y) * static_cast<std::size_t>(width) + static_cast<std::size_t>(x));
   rgb[i] = color[0];
   rgb[i + 1] = color[1];
   rgb[i + 2] = color[2];
@@ -104,7 +106,8 @@ bool read_png_file(std::FILE* file, Image* out, PngErrorSink* sink) {
   out->width = static_cast<int>(w);
   out->height = static_cast<int>(h);
   out->rgb.assign(3 * static_cast<std::size_t>(w) * h, 0);  // bounded above, so no throw in practice
-  for (png_uint_32 y = 0; y < h; ++y) png_read_row(png, out->rgb.data() + 3 * static_cast<std::size_t>(w) * y, nullptr);
+  for (png_uint_32 y = 0; y < h; ++y)
+    png_read_row(png, out->rgb.data() + 3 * static_cast<std::size_t>(w) * y, nullptr);
   png_read_end(png, nullptr);
   png_destroy_read_struct(&png, &info, nullptr);
   return true;
@@ -114,7 +117,8 @@ bool read_png_file(std::FILE* file, Image* out, PngErrorSink* sink) {
 
 void write_png(const Image& image, const std::filesystem::path& path) {
   if (image.width <= 0 || image.height <= 0 ||
-      image.rgb.size() != 3 * static_cast<std::size_t>(image.width) * static_cast<std::size_t>(image.height)) {
+      image.rgb.size() !=
+          3 * static_cast<std::size_t>(image.width) * static_cast<std::size_t>(image.height)) {
     throw Error(ErrorCode::kInvalidArgument, path.string() + ": cannot write an empty or inconsistent image");
   }
   // A per-process temp name in the target folder, renamed over the target only when complete.
@@ -129,8 +133,9 @@ void write_png(const Image& image, const std::filesystem::path& path) {
   const bool closed = std::fclose(file) == 0;
   if (!ok || !closed) {
     std::remove(tmp.c_str());
-    throw Error(ErrorCode::kIo, path.string() + ": cannot write PNG" +
-                                    (sink.message[0] ? std::string(" (") + sink.message + ")" : std::string()));
+    throw Error(ErrorCode::kIo,
+                path.string() + ": cannot write PNG" +
+                    (sink.message[0] ? std::string(" (") + sink.message + ")" : std::string()));
   }
   std::error_code ec;
   std::filesystem::rename(tmp, path, ec);

@@ -7,9 +7,9 @@
 // Bands are independent and draw primitives in index order with a strict depth test, so the
 // bytes do not depend on the thread count.
 
-#include <Eigen/Geometry>
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
+#include <Eigen/Geometry>
 
 #include <algorithm>
 #include <cmath>
@@ -57,16 +57,22 @@ Rgb8 to_rgb8(const Vector3d& c) {
   return out;
 }
 
-Vector3d to_unit(Rgb8 c) { return Vector3d(c[0], c[1], c[2]) / 255.0; }
+Vector3d to_unit(Rgb8 c) {
+  return Vector3d(c[0], c[1], c[2]) / 255.0;
+}
 
 // floor(a / b) and ceil(a / b) for b > 0 and any sign of a.
-std::int64_t floor_div(std::int64_t a, std::int64_t b) { return a >= 0 ? a / b : -((-a + b - 1) / b); }
-std::int64_t ceil_div(std::int64_t a, std::int64_t b) { return -floor_div(-a, b); }
+std::int64_t floor_div(std::int64_t a, std::int64_t b) {
+  return a >= 0 ? a / b : -((-a + b - 1) / b);
+}
+std::int64_t ceil_div(std::int64_t a, std::int64_t b) {
+  return -floor_div(-a, b);
+}
 
 // What is drawn: one mesh (triangles may be empty) or one cloud, seen through one interface.
 struct Scene {
   const Eigen::Matrix3Xd* positions = nullptr;
-  const Eigen::Matrix3Xd* normals = nullptr;        // per vertex/point, or nullptr
+  const Eigen::Matrix3Xd* normals = nullptr;         // per vertex/point, or nullptr
   const std::vector<Triangle>* triangles = nullptr;  // nullptr → points
   const std::vector<double>* attribute = nullptr;    // per vertex/point, or nullptr
   std::vector<std::uint8_t> face_flags;              // kBoundary mode: 1 boundary, 2 non-manifold
@@ -99,11 +105,11 @@ struct Raster {
   int width = 0, height = 0;
   std::vector<float> depth;  // nearness (larger = closer); −inf where empty
   std::vector<std::uint32_t> id;
-  std::vector<double> sx, sy;          // per vertex, viewport pixels (y down)
-  std::vector<float> sz;               // per vertex nearness
-  std::vector<std::int32_t> fx, fy;    // per vertex fixed point (1/256 px)
-  double scale = 1.0;                  // pixels per scene unit
-  double depth_bias = 0.0;             // scene units a line may lie behind the surface
+  std::vector<double> sx, sy;        // per vertex, viewport pixels (y down)
+  std::vector<float> sz;             // per vertex nearness
+  std::vector<std::int32_t> fx, fy;  // per vertex fixed point (1/256 px)
+  double scale = 1.0;                // pixels per scene unit
+  double depth_bias = 0.0;           // scene units a line may lie behind the surface
   std::size_t index(int x, int y) const {
     return static_cast<std::size_t>(y) * static_cast<std::size_t>(width) + static_cast<std::size_t>(x);
   }
@@ -114,14 +120,15 @@ void project(const Scene& scene, const Camera& cam, Raster& r) {
   const auto n = static_cast<std::size_t>(p.cols());
   std::vector<double> xv(n), yv(n);
   r.sz.resize(n);
-  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 4096), [&](const tbb::blocked_range<std::size_t>& range) {
-    for (std::size_t i = range.begin(); i != range.end(); ++i) {
-      const auto col = p.col(static_cast<Eigen::Index>(i));
-      xv[i] = col.dot(cam.right);
-      yv[i] = col.dot(cam.up);
-      r.sz[i] = static_cast<float>(col.dot(cam.toward));
-    }
-  });
+  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 4096),
+                    [&](const tbb::blocked_range<std::size_t>& range) {
+                      for (std::size_t i = range.begin(); i != range.end(); ++i) {
+                        const auto col = p.col(static_cast<Eigen::Index>(i));
+                        xv[i] = col.dot(cam.right);
+                        yv[i] = col.dot(cam.up);
+                        r.sz[i] = static_cast<float>(col.dot(cam.toward));
+                      }
+                    });
   // Min/max are exact in any order, so a plain loop is as deterministic as it gets.
   double x_lo = std::numeric_limits<double>::infinity(), x_hi = -x_lo, y_lo = x_lo, y_hi = -x_lo;
   float z_lo = std::numeric_limits<float>::infinity(), z_hi = -z_lo;
@@ -147,14 +154,15 @@ void project(const Scene& scene, const Camera& cam, Raster& r) {
   r.sy.resize(n);
   r.fx.resize(n);
   r.fy.resize(n);
-  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 4096), [&](const tbb::blocked_range<std::size_t>& range) {
-    for (std::size_t i = range.begin(); i != range.end(); ++i) {
-      r.sx[i] = 0.5 * r.width + (xv[i] - cx) * scale;
-      r.sy[i] = 0.5 * r.height - (yv[i] - cy) * scale;
-      r.fx[i] = static_cast<std::int32_t>(std::lround(r.sx[i] * kSubpixel));
-      r.fy[i] = static_cast<std::int32_t>(std::lround(r.sy[i] * kSubpixel));
-    }
-  });
+  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 4096),
+                    [&](const tbb::blocked_range<std::size_t>& range) {
+                      for (std::size_t i = range.begin(); i != range.end(); ++i) {
+                        r.sx[i] = 0.5 * r.width + (xv[i] - cx) * scale;
+                        r.sy[i] = 0.5 * r.height - (yv[i] - cy) * scale;
+                        r.fx[i] = static_cast<std::int32_t>(std::lround(r.sx[i] * kSubpixel));
+                        r.fy[i] = static_cast<std::int32_t>(std::lround(r.sy[i] * kSubpixel));
+                      }
+                    });
   // A line on the surface may sit a little behind it at a pixel centre (the surface slopes
   // within a pixel): allow ~3 pixels of depth, or 0.5% of the depth range.
   r.depth_bias = std::max(3.0 / scale, 0.005 * static_cast<double>(z_hi - z_lo));
@@ -170,16 +178,19 @@ template <class RowRange>
 Bins bin_primitives(std::size_t count, int height, RowRange&& rows_of) {
   const int bands = (height + kBandRows - 1) / kBandRows;
   std::vector<std::int32_t> r0(count), r1(count);
-  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, count, 8192), [&](const tbb::blocked_range<std::size_t>& range) {
-    for (std::size_t i = range.begin(); i != range.end(); ++i) rows_of(i, r0[i], r1[i]);
-  });
+  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, count, 8192),
+                    [&](const tbb::blocked_range<std::size_t>& range) {
+                      for (std::size_t i = range.begin(); i != range.end(); ++i) rows_of(i, r0[i], r1[i]);
+                    });
   Bins bins;
   bins.offsets.assign(static_cast<std::size_t>(bands) + 1, 0);
   for (std::size_t i = 0; i < count; ++i) {
     if (r0[i] > r1[i]) continue;
-    for (int b = r0[i] / kBandRows; b <= r1[i] / kBandRows; ++b) ++bins.offsets[static_cast<std::size_t>(b) + 1];
+    for (int b = r0[i] / kBandRows; b <= r1[i] / kBandRows; ++b)
+      ++bins.offsets[static_cast<std::size_t>(b) + 1];
   }
-  for (int b = 0; b < bands; ++b) bins.offsets[static_cast<std::size_t>(b) + 1] += bins.offsets[static_cast<std::size_t>(b)];
+  for (int b = 0; b < bands; ++b)
+    bins.offsets[static_cast<std::size_t>(b) + 1] += bins.offsets[static_cast<std::size_t>(b)];
   bins.items.resize(bins.offsets.back());
   std::vector<std::uint32_t> fill(bins.offsets.begin(), bins.offsets.end() - 1);
   for (std::size_t i = 0; i < count; ++i) {
@@ -194,16 +205,18 @@ Bins bin_primitives(std::size_t count, int height, RowRange&& rows_of) {
 // Rows whose pixel centres (256·y + 128 in fixed point) lie in [lo, hi], clamped to the image.
 void center_rows(std::int64_t lo, std::int64_t hi, int height, std::int32_t& first, std::int32_t& last) {
   first = static_cast<std::int32_t>(std::max<std::int64_t>(0, ceil_div(lo - kSubpixel / 2, kSubpixel)));
-  last = static_cast<std::int32_t>(std::min<std::int64_t>(height - 1, floor_div(hi - kSubpixel / 2, kSubpixel)));
+  last =
+      static_cast<std::int32_t>(std::min<std::int64_t>(height - 1, floor_div(hi - kSubpixel / 2, kSubpixel)));
 }
 
 void rasterize_triangles(const Scene& scene, Raster& r) {
   const std::vector<Triangle>& tris = *scene.triangles;
-  const Bins bins = bin_primitives(tris.size(), r.height, [&](std::size_t f, std::int32_t& first, std::int32_t& last) {
-    const Triangle& t = tris[f];
-    const std::int64_t y0 = r.fy[t[0]], y1 = r.fy[t[1]], y2 = r.fy[t[2]];
-    center_rows(std::min({y0, y1, y2}), std::max({y0, y1, y2}), r.height, first, last);
-  });
+  const Bins bins =
+      bin_primitives(tris.size(), r.height, [&](std::size_t f, std::int32_t& first, std::int32_t& last) {
+        const Triangle& t = tris[f];
+        const std::int64_t y0 = r.fy[t[0]], y1 = r.fy[t[1]], y2 = r.fy[t[2]];
+        center_rows(std::min({y0, y1, y2}), std::max({y0, y1, y2}), r.height, first, last);
+      });
   const int bands = static_cast<int>(bins.offsets.size()) - 1;
   tbb::parallel_for(tbb::blocked_range<int>(0, bands, 1), [&](const tbb::blocked_range<int>& band_range) {
     for (int band = band_range.begin(); band != band_range.end(); ++band) {
@@ -243,7 +256,8 @@ void rasterize_triangles(const Scene& scene, Raster& r) {
           bias[i] = owned ? 0 : -1;
         }
         std::int32_t row_first, row_last;
-        center_rows(std::min({y[0], y[1], y[2]}), std::max({y[0], y[1], y[2]}), r.height, row_first, row_last);
+        center_rows(std::min({y[0], y[1], y[2]}), std::max({y[0], y[1], y[2]}), r.height, row_first,
+                    row_last);
         row_first = std::max(row_first, band_lo);
         row_last = std::min(row_last, band_hi);
         std::int32_t col_first, col_last;
@@ -262,10 +276,10 @@ void rasterize_triangles(const Scene& scene, Raster& r) {
           const std::size_t row_base = static_cast<std::size_t>(row) * static_cast<std::size_t>(r.width);
           for (std::int32_t col = col_first; col <= col_last; ++col) {
             if ((w[0] | w[1] | w[2]) >= 0) {
-              const float depth = static_cast<float>(
-                  (static_cast<double>(w[0] - bias[0]) * z[0] + static_cast<double>(w[1] - bias[1]) * z[1] +
-                   static_cast<double>(w[2] - bias[2]) * z[2]) *
-                  inv_area);
+              const float depth = static_cast<float>((static_cast<double>(w[0] - bias[0]) * z[0] +
+                                                      static_cast<double>(w[1] - bias[1]) * z[1] +
+                                                      static_cast<double>(w[2] - bias[2]) * z[2]) *
+                                                     inv_area);
               const std::size_t pix = row_base + static_cast<std::size_t>(col);
               if (depth > r.depth[pix]) {
                 r.depth[pix] = depth;
@@ -346,9 +360,10 @@ Vector3d shade_face(const Scene& scene, const RenderOptions& options, const Came
       return 0.5 * (n + Vector3d::Ones());
     case ColorMode::kBoundary: {
       const std::uint8_t flag = scene.face_flags.empty() ? 0 : scene.face_flags[f];
-      const Vector3d& base = flag == 2 ? kNonManifoldFaceColor : flag == 1 ? kBoundaryFaceColor
-                             : back    ? kBackColor
-                                       : kNeutralGrey;
+      const Vector3d& base = flag == 2   ? kNonManifoldFaceColor
+                             : flag == 1 ? kBoundaryFaceColor
+                             : back      ? kBackColor
+                                         : kNeutralGrey;
       return shade * base;
     }
     case ColorMode::kAttribute: {
@@ -390,7 +405,8 @@ Vector3d shade_point(const Scene& scene, const RenderOptions& options, const Cam
   }
   switch (options.color) {
     case ColorMode::kNormals:
-      return scene.normals != nullptr ? Vector3d(0.5 * (n + Vector3d::Ones())) : Vector3d(shade * kFrontColor);
+      return scene.normals != nullptr ? Vector3d(0.5 * (n + Vector3d::Ones()))
+                                      : Vector3d(shade * kFrontColor);
     case ColorMode::kAttribute:
       return (back ? 0.55 : 1.0) * shade * attribute_color(scene, (*scene.attribute)[i]);
     case ColorMode::kShaded:
@@ -402,8 +418,8 @@ Vector3d shade_point(const Scene& scene, const RenderOptions& options, const Cam
 
 // Draws a segment between two projected vertices, visible where nothing is nearer than
 // the segment by more than the depth bias. `thickness` × `thickness` pixel stamp.
-void draw_segment(const Raster& r, const Viewport& vp, VertexIndex a, VertexIndex b, Rgb8 color, int thickness,
-                  Image& image) {
+void draw_segment(const Raster& r, const Viewport& vp, VertexIndex a, VertexIndex b, Rgb8 color,
+                  int thickness, Image& image) {
   const double x0 = r.sx[a], y0 = r.sy[a], x1 = r.sx[b], y1 = r.sy[b];
   const double z0 = r.sz[a], z1 = r.sz[b];
   const double len = std::max(std::abs(x1 - x0), std::abs(y1 - y0));
@@ -429,8 +445,8 @@ void draw_segment(const Raster& r, const Viewport& vp, VertexIndex a, VertexInde
   }
 }
 
-std::size_t render_view(const Scene& scene, const RenderOptions& options, const ViewAngles& view, const Viewport& vp,
-                        bool as_points, double& point_radius, Image& image) {
+std::size_t render_view(const Scene& scene, const RenderOptions& options, const ViewAngles& view,
+                        const Viewport& vp, bool as_points, double& point_radius, Image& image) {
   const Camera cam = make_camera(view);
   Raster r;
   r.width = vp.width;
@@ -444,7 +460,8 @@ std::size_t render_view(const Scene& scene, const RenderOptions& options, const 
     point_radius = options.point_radius_px;
     if (point_radius <= 0.0) {
       // About 0.7 of the expected on-screen spacing of the visible half of the points.
-      point_radius = std::clamp(0.7 * std::sqrt(static_cast<double>(pixels) / static_cast<double>(n)), 0.75, 8.0);
+      point_radius =
+          std::clamp(0.7 * std::sqrt(static_cast<double>(pixels) / static_cast<double>(n)), 0.75, 8.0);
     }
     rasterize_points(scene, point_radius, r);
   } else {
@@ -474,7 +491,8 @@ std::size_t render_view(const Scene& scene, const RenderOptions& options, const 
       for (const auto& e : scene.all_edges) draw_segment(r, vp, e[0], e[1], kWire, 1, image);
     }
     for (const auto& e : scene.boundary_edges) draw_segment(r, vp, e[0], e[1], kBoundaryRed, thick, image);
-    for (const auto& e : scene.nonmanifold_edges) draw_segment(r, vp, e[0], e[1], kNonManifoldMagenta, thick, image);
+    for (const auto& e : scene.nonmanifold_edges)
+      draw_segment(r, vp, e[0], e[1], kNonManifoldMagenta, thick, image);
   }
   // Visible primitives: those that own at least one pixel.
   std::vector<std::uint8_t> seen(as_points ? n : scene.triangles->size(), 0);
@@ -514,8 +532,9 @@ const std::vector<double>* find_attribute(const Attributes& attributes, const Re
   if (it == attributes.end()) {
     std::string names;
     for (const auto& [name, values] : attributes) names += (names.empty() ? "" : ", ") + name;
-    throw Error(ErrorCode::kInvalidArgument, "render: attribute '" + options.attribute + "' not found (available: " +
-                                                 (names.empty() ? std::string("none") : names) + ")");
+    throw Error(ErrorCode::kInvalidArgument,
+                "render: attribute '" + options.attribute +
+                    "' not found (available: " + (names.empty() ? std::string("none") : names) + ")");
   }
   return &it->second;
 }
@@ -555,12 +574,14 @@ RenderResult render_scene(Scene& scene, const RenderOptions& options, bool as_po
       result.primitives_drawn = render_view(scene, options, options.view, {0, 0, scene_width, options.height},
                                             as_points, result.point_radius_px, image);
     } else {
-      const ViewAngles tiles[4] = {*parse_view("front"), *parse_view("side"), *parse_view("top"), options.view};
+      const ViewAngles tiles[4] = {*parse_view("front"), *parse_view("side"), *parse_view("top"),
+                                   options.view};
       const int half_w = scene_width / 2, half_h = options.height / 2;
       for (int k = 0; k < 4; ++k) {
         const Viewport vp{(k % 2) * half_w, (k / 2) * half_h, k % 2 == 0 ? half_w : scene_width - half_w,
                           k / 2 == 0 ? half_h : options.height - half_h};
-        result.primitives_drawn += render_view(scene, options, tiles[k], vp, as_points, result.point_radius_px, image);
+        result.primitives_drawn +=
+            render_view(scene, options, tiles[k], vp, as_points, result.point_radius_px, image);
         report(options.progress, "render", 0.2 * (k + 1));
       }
       for (int y = 0; y < options.height; ++y) image.set(half_w, y, kTileSeparator);
@@ -568,7 +589,8 @@ RenderResult render_scene(Scene& scene, const RenderOptions& options, bool as_po
     }
   });
   if (legend) {
-    detail::draw_legend(image, scene_width, legend_width, scene.attribute_min, scene.attribute_max, kLegendText);
+    detail::draw_legend(image, scene_width, legend_width, scene.attribute_min, scene.attribute_max,
+                        kLegendText);
   }
   report(options.progress, "render", 1.0);
   return result;
@@ -620,7 +642,9 @@ RenderResult render_png(const TriangleMesh& mesh, const RenderOptions& options) 
   check_options(options);
   validate(mesh, "render: mesh");
   if (mesh.num_vertices() == 0) throw Error(ErrorCode::kDegenerate, "render: mesh has no vertices");
-  if (mesh.num_triangles() >= kBackBit) throw Error(ErrorCode::kInvalidArgument, "render: too many triangles");
+  if (mesh.num_triangles() >= kBackBit || mesh.num_vertices() >= kNoPrimitive) {
+    throw Error(ErrorCode::kInvalidArgument, "render: too many triangles or vertices");
+  }
   Scene scene;
   scene.positions = &mesh.vertices;
   scene.normals = mesh.has_normals() ? &mesh.normals : nullptr;
@@ -629,7 +653,7 @@ RenderResult render_png(const TriangleMesh& mesh, const RenderOptions& options) 
   RenderResult result;
   if (!as_points) {
     scene.triangles = &mesh.triangles;
-    MeshEdges edges = mesh_edges(mesh);
+    MeshEdges edges = mesh_edges(mesh, options.threads);
     for (std::size_t e = 0; e < edges.edges.size(); ++e) {
       if (edges.face_count[e] == 1) scene.boundary_edges.push_back(edges.edges[e]);
       if (edges.face_count[e] >= 3) scene.nonmanifold_edges.push_back(edges.edges[e]);
@@ -650,8 +674,10 @@ RenderResult render_png(const TriangleMesh& mesh, const RenderOptions& options) 
           const std::array<VertexIndex, 2> key{std::min(a, b), std::max(a, b)};
           const auto it = std::lower_bound(edges.edges.begin(), edges.edges.end(), key);
           const std::uint32_t count = edges.face_count[static_cast<std::size_t>(it - edges.edges.begin())];
-          if (count >= 3) scene.face_flags[f] = 2;
-          else if (count == 1 && scene.face_flags[f] == 0) scene.face_flags[f] = 1;
+          if (count >= 3)
+            scene.face_flags[f] = 2;
+          else if (count == 1 && scene.face_flags[f] == 0)
+            scene.face_flags[f] = 1;
         }
       }
     }
@@ -672,6 +698,7 @@ RenderResult render_png(const PointCloud& cloud, const RenderOptions& options) {
   check_options(options);
   validate(cloud, "render: point cloud");
   if (cloud.empty()) throw Error(ErrorCode::kDegenerate, "render: point cloud is empty");
+  if (cloud.size() >= kNoPrimitive) throw Error(ErrorCode::kInvalidArgument, "render: too many points");
   Scene scene;
   scene.positions = &cloud.positions;
   scene.normals = cloud.has_normals() ? &cloud.normals : nullptr;

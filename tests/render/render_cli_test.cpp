@@ -14,9 +14,10 @@ namespace fs = std::filesystem;
 
 // The unit cube without its +Z face (10 faces, 4 boundary edges).
 void write_open_cube_off(const fs::path& path) {
-  test::write_file(path,
-                   "OFF\n8 10 0\n0 0 0\n1 0 0\n0 1 0\n1 1 0\n0 0 1\n1 0 1\n0 1 1\n1 1 1\n"
-                   "3 0 2 1\n3 1 2 3\n3 0 1 5\n3 0 5 4\n3 2 6 7\n3 2 7 3\n3 0 4 6\n3 0 6 2\n3 1 3 7\n3 1 7 5\n");
+  test::write_file(
+      path,
+      "OFF\n8 10 0\n0 0 0\n1 0 0\n0 1 0\n1 1 0\n0 0 1\n1 0 1\n0 1 1\n1 1 1\n"
+      "3 0 2 1\n3 1 2 3\n3 0 1 5\n3 0 5 4\n3 2 6 7\n3 2 7 3\n3 0 4 6\n3 0 6 2\n3 1 3 7\n3 1 7 5\n");
 }
 
 TEST(RenderCli, WritesPngWithRequestedSizeAndJsonReport) {

@@ -2,9 +2,9 @@
 // person looking at the picture would check (background, surface, red boundary, orange back
 // faces, colormap ends), plus PNG round trips decoded with libpng directly.
 
-#include <Eigen/Geometry>
 #include <gtest/gtest.h>
 #include <png.h>
+#include <Eigen/Geometry>
 
 #include <cmath>
 #include <cstdio>
@@ -21,13 +21,23 @@ namespace {
 
 constexpr Rgb8 kBackgroundPixel{250, 250, 250};
 
-bool is_background(Rgb8 c) { return c == kBackgroundPixel; }
+bool is_background(Rgb8 c) {
+  return c == kBackgroundPixel;
+}
 // The palette's semantics: front faces are a cool grey (blue > red), back faces orange
 // (red well above blue), boundary lines saturated red, non-manifold lines magenta.
-bool is_front_surface(Rgb8 c) { return !is_background(c) && c[2] > c[0] + 10; }
-bool is_back_tint(Rgb8 c) { return c[0] > c[2] + 60 && c[1] > c[2] + 20; }
-bool is_red(Rgb8 c) { return c[0] > 180 && c[1] < 60 && c[2] < 60; }
-bool is_magenta(Rgb8 c) { return c[0] > 180 && c[1] < 60 && c[2] > 180; }
+bool is_front_surface(Rgb8 c) {
+  return !is_background(c) && c[2] > c[0] + 10;
+}
+bool is_back_tint(Rgb8 c) {
+  return c[0] > c[2] + 60 && c[1] > c[2] + 20;
+}
+bool is_red(Rgb8 c) {
+  return c[0] > 180 && c[1] < 60 && c[2] < 60;
+}
+bool is_magenta(Rgb8 c) {
+  return c[0] > 180 && c[1] < 60 && c[2] > 180;
+}
 
 template <class Pred>
 int count_pixels(const Image& img, Pred pred) {
@@ -160,7 +170,8 @@ TEST(Render, FlippedFaceShowsBackTint) {
   // Reverse the two triangles of the +Z face (the one facing the front camera).
   int flipped = 0;
   for (Triangle& t : mesh.triangles) {
-    const bool on_plus_z = mesh.vertices(2, t[0]) == 1 && mesh.vertices(2, t[1]) == 1 && mesh.vertices(2, t[2]) == 1;
+    const bool on_plus_z =
+        mesh.vertices(2, t[0]) == 1 && mesh.vertices(2, t[1]) == 1 && mesh.vertices(2, t[2]) == 1;
     if (on_plus_z) {
       std::swap(t[1], t[2]);
       ++flipped;
@@ -349,7 +360,8 @@ TriangleMesh uv_sphere(int rings, int segments) {
     }
   }
   mesh.vertex_attributes["height"].resize(mesh.num_vertices());
-  for (std::size_t v = 0; v < mesh.num_vertices(); ++v) mesh.vertex_attributes["height"][v] = mesh.vertices(1, v);
+  for (std::size_t v = 0; v < mesh.num_vertices(); ++v)
+    mesh.vertex_attributes["height"][v] = mesh.vertices(1, v);
   return mesh;
 }
 
@@ -418,7 +430,8 @@ TEST(Render, PngRoundTripDecodesWithLibpng) {
   EXPECT_EQ(back.rgb, img.rgb);
   // No temporary file is left next to the output.
   int files = 0;
-  for (const auto& entry : std::filesystem::directory_iterator(dir.path())) files += entry.is_regular_file() ? 1 : 0;
+  for (const auto& entry : std::filesystem::directory_iterator(dir.path()))
+    files += entry.is_regular_file() ? 1 : 0;
   EXPECT_EQ(files, 1);
   // Errors: an unwritable folder, a file that is not a PNG.
   EXPECT_THROW(write_png(img, dir / "no-such-dir" / "x.png"), Error);
@@ -441,11 +454,11 @@ TEST(Render, RejectsBadOptions) {
 }
 
 TEST(MeshEdges, MatchesBruteForceCounts) {
-  std::mt19937_64 rng(11);  // seed 11: random triangle soup over 30 vertices
-  std::uniform_int_distribution<VertexIndex> pick(0, 29);
+  std::mt19937_64 rng(11);  // seed 11: random triangle soup over 3000 vertices
+  std::uniform_int_distribution<VertexIndex> pick(0, 2999);
   TriangleMesh mesh;
-  mesh.vertices = Eigen::Matrix3Xd::Zero(3, 30);
-  for (int f = 0; f < 200; ++f) mesh.triangles.push_back({pick(rng), pick(rng), pick(rng)});
+  mesh.vertices = Eigen::Matrix3Xd::Zero(3, 3000);
+  for (int f = 0; f < 50000; ++f) mesh.triangles.push_back({pick(rng), pick(rng), pick(rng)});
   std::map<std::pair<VertexIndex, VertexIndex>, std::uint32_t> brute;
   for (const Triangle& t : mesh.triangles) {
     for (int k = 0; k < 3; ++k) {
@@ -462,6 +475,11 @@ TEST(MeshEdges, MatchesBruteForceCounts) {
     EXPECT_EQ(e.face_count[i], count);
     ++i;
   }
+  // Any thread count gives the same lists (threads scatter in any order; buckets are sorted).
+  const MeshEdges one = mesh_edges(mesh, 1), two = mesh_edges(mesh, 2), four = mesh_edges(mesh, 4);
+  EXPECT_EQ(one.edges, two.edges);
+  EXPECT_EQ(one.edges, four.edges);
+  EXPECT_EQ(one.face_count, four.face_count);
   const MeshEdges cube = mesh_edges(unit_cube());
   EXPECT_EQ(cube.edges.size(), 18u);
   for (auto c : cube.face_count) EXPECT_EQ(c, 2u);

@@ -55,8 +55,8 @@ void write_open_cube(const fs::path& path) {
       "ply\nformat ascii 1.0\nelement vertex 8\nproperty float x\nproperty float y\nproperty float z\n"
       "property float alpha\nelement face 10\nproperty list uchar int vertex_indices\nend_header\n";
   for (int i = 0; i < 8; ++i) {
-    ply += std::to_string(i & 1) + " " + std::to_string((i >> 1) & 1) + " " + std::to_string((i >> 2) & 1) + " " +
-           std::to_string(i / 7.0) + "\n";
+    ply += std::to_string(i & 1) + " " + std::to_string((i >> 1) & 1) + " " + std::to_string((i >> 2) & 1) +
+           " " + std::to_string(i / 7.0) + "\n";
   }
   ply += "3 0 2 1\n3 1 2 3\n3 4 5 6\n3 5 7 6\n3 0 1 4\n3 1 5 4\n3 2 6 3\n3 3 6 7\n3 0 4 2\n3 2 4 6\n";
   test::write_file(path, ply);
@@ -85,10 +85,12 @@ TEST(Viewer, MissingThreeJsGivesAnInstallHint) {
 }
 
 TEST(Viewer, ChromiumShowsTheMeshAndTheFaceCount) {
-  if (!ensure_three()) GTEST_SKIP() << "three.js not installed and scripts/install-viewer-deps.sh failed (npm?)";
+  if (!ensure_three())
+    GTEST_SKIP() << "three.js not installed and scripts/install-viewer-deps.sh failed (npm?)";
   const std::string chromium = ensure_chromium();
   if (chromium.empty()) {
-    GTEST_SKIP() << "chromium not found and 'apt-get install -y chromium' was not possible: skipping the browser test";
+    GTEST_SKIP()
+        << "chromium not found and 'apt-get install -y chromium' was not possible: skipping the browser test";
   }
   test::ScratchDir dir("tessera-viewer");
   write_open_cube(dir / "cube.ply");

@@ -72,16 +72,16 @@ enum class ColorMode : std::uint8_t {
 std::optional<ColorMode> parse_color_mode(std::string_view text, std::string& attribute);
 
 struct RenderOptions {
-  int width = 1280;   ///< pixels, in [16, 16384]
-  int height = 960;   ///< pixels, in [16, 16384]
+  int width = 1280;  ///< pixels, in [16, 16384]
+  int height = 960;  ///< pixels, in [16, 16384]
   ViewAngles view = iso_view();
   /// 1: one view; 4: a 2 × 2 tiling of front, side, top and `view` (each tile width/2 ×
   /// height/2). Other values throw Error(kInvalidArgument).
   int views = 1;
   ColorMode color = ColorMode::kShaded;
-  std::string attribute;     ///< vertex (point) attribute for kAttribute; must exist
-  bool wireframe = false;    ///< dark lines along every edge
-  bool points = false;       ///< splat the vertices instead of the faces (forced for a mesh without faces)
+  std::string attribute;   ///< vertex (point) attribute for kAttribute; must exist
+  bool wireframe = false;  ///< dark lines along every edge
+  bool points = false;     ///< splat the vertices instead of the faces (forced for a mesh without faces)
   double point_radius_px = 0.0;  ///< splat radius; 0 = automatic from image size and point count
   bool draw_boundary = true;     ///< red boundary edges, magenta non-manifold edges (meshes)
   bool legend = true;            ///< legend bar in kAttribute mode
@@ -91,13 +91,13 @@ struct RenderOptions {
 
 struct RenderResult {
   Image image;
-  bool rendered_points = false;    ///< splats were drawn (a cloud, `points`, or a mesh without faces)
-  double point_radius_px = 0.0;    ///< the splat radius used
-  double attribute_min = 0.0;      ///< colormap range used in kAttribute mode (finite values)
+  bool rendered_points = false;  ///< splats were drawn (a cloud, `points`, or a mesh without faces)
+  double point_radius_px = 0.0;  ///< the splat radius used
+  double attribute_min = 0.0;    ///< colormap range used in kAttribute mode (finite values)
   double attribute_max = 0.0;
   std::size_t boundary_edges = 0;     ///< edges with one face
   std::size_t nonmanifold_edges = 0;  ///< edges with three or more faces
-  std::size_t primitives_drawn = 0;   ///< faces (or points) that covered at least one pixel, summed over views
+  std::size_t primitives_drawn = 0;  ///< faces (or points) that covered at least one pixel, summed over views
 };
 
 /// Renders a mesh. Throws Error(kInvalidArgument) for an invalid mesh (see validate()),
@@ -126,7 +126,8 @@ struct MeshEdges {
   std::vector<std::array<VertexIndex, 2>> edges;
   std::vector<std::uint32_t> face_count;  ///< one per edge: 1 = boundary, ≥ 3 = non-manifold
 };
-/// Throws Error(kInvalidArgument) on an out-of-range index.
-MeshEdges mesh_edges(const TriangleMesh& mesh);
+/// Same result for any `threads` (0 = all cores). Throws Error(kInvalidArgument) on an
+/// out-of-range index.
+MeshEdges mesh_edges(const TriangleMesh& mesh, int threads = 0);
 
 }  // namespace tessera
