@@ -234,7 +234,9 @@ LdtResult reconstruct_ldt(const PointCloud& cloud, const LdtOptions& options) {
           }
           consider(knn.indices[p * k + j], d_sq);
         }
-        if (!reached_limit && k == options.knn) {
+        if (!reached_limit && k == options.knn && !options.complete_candidates) {
+          truncated[p] = 1;
+        } else if (!reached_limit && k == options.knn) {
           // The kNN list ended inside the candidate ball: ask for the whole ball.
           count = 0;
           index.radius(pp, std::sqrt(limit), ridx, rd);
@@ -391,8 +393,11 @@ LdtResult reconstruct_ldt(const PointCloud& cloud, const LdtOptions& options) {
   clock.begin("ldt.repair");
   std::vector<std::uint8_t> open_cell(n);
   for (std::size_t p = 0; p < n; ++p) open_cell[p] = (flags[p] & kFlagOpen) ? 1 : 0;
-  detail::RepairOutcome rep_out = detail::repair_mesh(
-      graph, tris, P, N, open_cell, {.add_back = options.repair, .max_hole_edges = options.max_hole_edges});
+  detail::RepairOutcome rep_out;
+  detail::with_threads(options.threads, [&] {
+    rep_out = detail::repair_mesh(graph, tris, P, N, open_cell,
+                                  {.add_back = options.repair, .max_hole_edges = options.max_hole_edges});
+  });
   clock.end();
 
   LdtStats& st = result.stats;

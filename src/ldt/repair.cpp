@@ -28,6 +28,9 @@
 
 #include "ldt/repair.hpp"
 
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+
 #include <Eigen/Geometry>
 
 #include <algorithm>
@@ -54,6 +57,7 @@ class Repair {
     slot_face_.assign(g_.indices.size(), kNone);
     vface_.assign(n, 0);
     vopen_.assign(n, 0);
+    dirty_flag_.assign(n, 0);
   }
 
   std::uint64_t slot(std::uint32_t a, std::uint32_t b) const {
@@ -136,6 +140,7 @@ class Repair {
         ++vopen_[y];
       }
       ++vface_[x];
+      mark_dirty(x);
     }
     return true;
   }
@@ -156,6 +161,7 @@ class Repair {
         --vopen_[y];
       }
       --vface_[x];
+      mark_dirty(x);
     }
   }
 
@@ -226,17 +232,68 @@ class Repair {
     return removed;
   }
 
-  std::size_t fix_all_vertices() {
+  void mark_dirty(std::uint32_t v) {
+    if (!dirty_flag_[v]) {
+      dirty_flag_[v] = 1;
+      dirty_.push_back(v);
+    }
+  }
+
+  /// Fast path of condition (2): one walk around v covers all its faces.
+  bool single_fan(std::uint32_t v) {
+    const std::uint32_t faces = vface_[v];
+    if (faces <= 1) return true;
+    std::uint32_t first = kNone;
+    for_each_out(v, [&](std::uint64_t s, std::uint32_t) {
+      if (first == kNone && slot_face_[s] != kNone) first = slot_face_[s];
+    });
+    auto corner_x = [&](std::uint32_t f) {
+      const Triangle& t = faces_[f];
+      return t[0] == v ? t[2] : (t[1] == v ? t[0] : t[1]);
+    };
+    auto corner_w = [&](std::uint32_t f) {
+      const Triangle& t = faces_[f];
+      return t[0] == v ? t[1] : (t[1] == v ? t[2] : t[0]);
+    };
+    // Back to the start of the path (or once around a cycle), then count forward.
+    std::uint32_t start = first;
+    for (std::uint32_t i = 0; i < faces; ++i) {
+      const std::uint32_t prev = face_on(corner_w(start), v);
+      if (prev == kNone || prev == first) break;
+      start = prev;
+    }
+    std::uint32_t f = start, count = 0;
+    while (count <= faces) {
+      ++count;
+      const std::uint32_t next = face_on(v, corner_x(f));
+      if (next == kNone || next == start) break;
+      f = next;
+    }
+    return count == faces;
+  }
+
+  /// Condition (2) on every vertex whose faces changed since the last call.
+  std::size_t fix_dirty_vertices() {
     std::size_t removed = 0;
-    std::vector<std::uint32_t> work(g_.size());
-    for (std::uint32_t v = 0; v < work.size(); ++v) work[v] = v;
-    std::vector<std::uint32_t> touched;
-    while (!work.empty()) {
-      touched.clear();
-      for (std::uint32_t v : work) removed += fix_vertex(v, touched);
-      std::sort(touched.begin(), touched.end());
-      touched.erase(std::unique(touched.begin(), touched.end()), touched.end());
-      work.swap(touched);
+    std::vector<std::uint32_t> work, touched;
+    while (!dirty_.empty()) {
+      work.swap(dirty_);
+      dirty_.clear();
+      std::sort(work.begin(), work.end());
+      for (std::uint32_t v : work) dirty_flag_[v] = 0;
+      // The check is read-only, so it runs in parallel; the fixes run serially in index order.
+      std::vector<std::uint8_t> ok(work.size());
+      tbb::parallel_for(tbb::blocked_range<std::size_t>(0, work.size(), 1024), [&](const tbb::blocked_range<std::size_t>& r) {
+        for (std::size_t i = r.begin(); i < r.end(); ++i) ok[i] = single_fan(work[i]) ? 1 : 0;
+      });
+      for (std::size_t i = 0; i < work.size(); ++i) {
+        const std::uint32_t v = work[i];
+        if (ok[i]) continue;
+        // An earlier fix in this sweep may have changed v: it is then dirty again and
+        // re-checked in the next sweep, so checking the stale answer here is harmless.
+        touched.clear();
+        removed += fix_vertex(v, touched);  // marks the vertices of removed faces dirty
+      }
     }
     return removed;
   }
@@ -403,6 +460,8 @@ class Repair {
   std::vector<std::uint8_t> alive_;
   std::vector<std::uint32_t> vface_, vopen_;
   std::vector<std::uint32_t> fan_faces_, fan_id_, fan_size_;
+  std::vector<std::uint8_t> dirty_flag_;
+  std::vector<std::uint32_t> dirty_;
   std::unordered_map<std::uint64_t, std::uint64_t> extra_slot_;       ///< key(a, b) → slot
   std::vector<std::uint32_t> slot_target_;                             ///< target of extra slots
   std::unordered_map<std::uint32_t, std::vector<std::uint64_t>> extra_out_;  ///< vertex → extra slots
@@ -418,7 +477,7 @@ RepairOutcome repair_mesh(const CandidateGraph& graph, std::span<const FanTriang
   for (const FanTriangle& t : candidates) {
     if (t.seen == 3) r.try_add(t.a, t.b, t.c, false);
   }
-  out.removed_nonmanifold += r.fix_all_vertices();
+  out.removed_nonmanifold += r.fix_dirty_vertices();
   if (settings.add_back) {
     for (int round = 0; round < 3; ++round) {
       for (std::uint8_t want : {std::uint8_t{2}, std::uint8_t{1}}) {
@@ -427,7 +486,7 @@ RepairOutcome repair_mesh(const CandidateGraph& graph, std::span<const FanTriang
         }
       }
       r.fill_holes(std::max<std::size_t>(settings.max_hole_edges, 3), out);
-      const std::size_t removed = r.fix_all_vertices();
+      const std::size_t removed = r.fix_dirty_vertices();
       out.removed_nonmanifold += removed;
       if (removed == 0 && round > 0) break;
     }

@@ -60,6 +60,9 @@ struct LdtOptions {
   /// θ = angle between the normals. Only with kAnisotropic.
   bool normal_angle_pruning = false;
   std::size_t knn = 20;              ///< neighbours fetched per point before the radius test, ≥ 2
+  /// true: when all `knn` neighbours pass the bound, a radius query completes P_p (exact, slower).
+  /// false: P_p is cut to the knn nearest (counted in truncated_candidates); measured in docs/ldt.md.
+  bool complete_candidates = true;
   std::size_t max_candidates = 32;   ///< cap on |P_p| before symmetrisation, ≥ 2
   /// Samples closer than this × their robust spacing (or exactly equal) to a lower-index
   /// sample are duplicates, in [0, 0.5).
