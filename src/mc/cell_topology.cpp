@@ -404,8 +404,11 @@ void annulus(const std::vector<int>& p, const std::vector<int>& q, const std::ve
 }  // namespace
 
 void triangulate_cell(const CellTopology& topo, const std::array<Eigen::Vector3d, 12>& edge_pos, CellTriangles& out) {
-  std::array<std::uint8_t, 12> masks{};
-  for (int e = 0; e < 12; ++e) masks[static_cast<std::size_t>(e)] = edge_face_mask(e);
+  static const std::array<std::uint8_t, 12> masks = [] {
+    std::array<std::uint8_t, 12> m{};
+    for (int e = 0; e < 12; ++e) m[static_cast<std::size_t>(e)] = edge_face_mask(e);
+    return m;
+  }();
   for (int l = 0; l < topo.num_loops; ++l) {
     if (l == topo.tunnel[0] || l == topo.tunnel[1]) continue;
     const int begin = topo.loop_offset[static_cast<std::size_t>(l)], end = topo.loop_offset[static_cast<std::size_t>(l + 1)];

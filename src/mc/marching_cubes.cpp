@@ -102,7 +102,8 @@ class Mesher {
         const std::size_t lo = nb * bi / batches, hi = nb * (bi + 1) / batches;
         tbb::parallel_for(tbb::blocked_range<std::size_t>(lo, hi, 1), [&](const tbb::blocked_range<std::size_t>& r) {
           std::vector<double> g;
-          for (std::size_t b = r.begin(); b != r.end(); ++b) process_block(b, g);
+          std::vector<std::int32_t> slot;
+          for (std::size_t b = r.begin(); b != r.end(); ++b) process_block(b, g, slot);
         });
         report(options_.progress, "mesh", 0.9 * static_cast<double>(hi) / static_cast<double>(nb));
       }
@@ -158,7 +159,7 @@ class Mesher {
     return best;
   }
 
-  void process_block(std::size_t b, std::vector<double>& g) {
+  void process_block(std::size_t b, std::vector<double>& g, std::vector<std::int32_t>& slot) {
     BlockResult& out = results_[b];
     const LatticeIndex& bcrd = block_coords_[b];
     std::array<std::int64_t, 3> c0{}, c1{};
@@ -184,7 +185,11 @@ class Mesher {
       g[i] -= options_.iso;  // the same subtraction in every block: shared points stay bit-identical
     }
 
-    std::vector<std::pair<std::uint64_t, Eigen::Vector3d>> verts;
+    // One slot per lattice edge of the block (x fastest, then y, z, axis last), so each
+    // crossing is computed once and the block's keys come out sorted without a sort.
+    slot.assign(nx * ny * nz * 3, -1);
+    std::vector<std::uint64_t> tmp_key;
+    std::vector<Eigen::Vector3d> tmp_pos;
     mc_detail::CellTriangles cell;
     const double h = grid_.cell_size;
     for (std::size_t z = 0; z + 1 < nz; ++z) {
@@ -202,19 +207,26 @@ class Mesher {
           const std::array<std::int64_t, 3> cc{c0[0] + static_cast<std::int64_t>(x), c0[1] + static_cast<std::int64_t>(y),
                                                c0[2] + static_cast<std::int64_t>(z)};
           std::array<Eigen::Vector3d, 12> pos;
-          std::array<std::uint64_t, 12> key{};
+          std::array<std::int32_t, 12> tmp{};
           for (int e = 0; e < 12; ++e) {
             if (topo.next[static_cast<std::size_t>(e)] < 0) continue;
             const auto& ce = kCellEdges[static_cast<std::size_t>(e)];
-            const std::array<std::int64_t, 3> lp{cc[0] + (ce.a & 1), cc[1] + ((ce.a >> 1) & 1), cc[2] + ((ce.a >> 2) & 1)};
-            const double ga = cg[ce.a], gb = cg[ce.b];
-            const double t = std::clamp(ga / (ga - gb), kEdgeClamp, 1.0 - kEdgeClamp);
-            Eigen::Vector3d p;
-            for (int a = 0; a < 3; ++a)
-              p[a] = grid_.origin[a] + h * (static_cast<double>(lp[static_cast<std::size_t>(a)]) + (a == ce.axis ? t : 0.0));
-            pos[static_cast<std::size_t>(e)] = p;
-            key[static_cast<std::size_t>(e)] = lat_.edge_key(lp[0], lp[1], lp[2], ce.axis);
-            verts.emplace_back(key[static_cast<std::size_t>(e)], p);
+            const std::size_t lx = x + (ce.a & 1), ly = y + ((ce.a >> 1) & 1), lz = z + ((ce.a >> 2) & 1);
+            std::int32_t& sl = slot[((lz * ny + ly) * nx + lx) * 3 + ce.axis];
+            if (sl < 0) {
+              const std::array<std::int64_t, 3> lp{c0[0] + static_cast<std::int64_t>(lx), c0[1] + static_cast<std::int64_t>(ly),
+                                                   c0[2] + static_cast<std::int64_t>(lz)};
+              const double ga = cg[ce.a], gb = cg[ce.b];
+              const double t = std::clamp(ga / (ga - gb), kEdgeClamp, 1.0 - kEdgeClamp);
+              Eigen::Vector3d p;
+              for (int a = 0; a < 3; ++a)
+                p[a] = grid_.origin[a] + h * (static_cast<double>(lp[static_cast<std::size_t>(a)]) + (a == ce.axis ? t : 0.0));
+              sl = static_cast<std::int32_t>(tmp_key.size());
+              tmp_key.push_back(lat_.edge_key(lp[0], lp[1], lp[2], ce.axis));
+              tmp_pos.push_back(p);
+            }
+            tmp[static_cast<std::size_t>(e)] = sl;
+            pos[static_cast<std::size_t>(e)] = tmp_pos[static_cast<std::size_t>(sl)];
           }
           cell.triangles.clear();
           cell.extra.clear();
@@ -227,7 +239,8 @@ class Mesher {
             for (int i = 0; i < 3; ++i) {
               const int v = t[static_cast<std::size_t>(i)];
               r[static_cast<std::size_t>(i)] =
-                  v < 12 ? key[static_cast<std::size_t>(v)] : (kExtraRef | (extra_base + static_cast<std::uint64_t>(v - 12)));
+                  v < 12 ? static_cast<std::uint64_t>(tmp[static_cast<std::size_t>(v)])
+                         : (kExtraRef | (extra_base + static_cast<std::uint64_t>(v - 12)));
             }
             out.tris.push_back(r);
           }
@@ -256,12 +269,15 @@ class Mesher {
       }
     }
 
-    // Unique keys, their owners and the triangles' local references.
-    std::sort(verts.begin(), verts.end(), [](const auto& a, const auto& b) { return a.first < b.first; });
-    for (std::size_t i = 0; i < verts.size(); ++i) {
-      if (i > 0 && verts[i].first == verts[i - 1].first) continue;
-      out.keys.push_back(verts[i].first);
-      out.key_pos.push_back(verts[i].second);
+    // Keys in slot order (= global key order), their owners and the triangles' local references.
+    std::vector<std::uint32_t> rank(tmp_key.size());
+    out.keys.reserve(tmp_key.size());
+    out.key_pos.reserve(tmp_key.size());
+    for (const std::int32_t sl : slot) {
+      if (sl < 0) continue;
+      rank[static_cast<std::size_t>(sl)] = static_cast<std::uint32_t>(out.keys.size());
+      out.keys.push_back(tmp_key[static_cast<std::size_t>(sl)]);
+      out.key_pos.push_back(tmp_pos[static_cast<std::size_t>(sl)]);
     }
     out.owner.resize(out.keys.size());
     out.owned_rank.resize(out.keys.size());
@@ -274,7 +290,7 @@ class Mesher {
     for (auto& t : out.tris) {
       for (auto& r : t) {
         if (r & kExtraRef) continue;
-        r = static_cast<std::uint64_t>(std::lower_bound(out.keys.begin(), out.keys.end(), r) - out.keys.begin());
+        r = rank[static_cast<std::size_t>(r)];
       }
     }
   }

@@ -70,6 +70,27 @@ TEST(MarchingCubes, RandomTrilinearFieldsAreClosedManifolds) {
   EXPECT_GT(genus, 50u);
 }
 
+// Lattice values exactly at the iso-value (they count as outside) and exact saddle ties on
+// faces: the mesh must stay closed, manifold and oriented; vertices are kept off the corners.
+TEST(MarchingCubes, TiesAtTheIsoValueStayManifold) {
+  const unsigned seed = 31337;
+  std::printf("seed %u\n", seed);
+  std::mt19937_64 rng(seed);
+  std::uniform_int_distribution<int> level(-2, 2);
+  std::size_t conflicts = 0;
+  for (int trial = 0; trial < 600; ++trial) {
+    GridSpec grid;
+    const int n = 2 + trial % 3;
+    auto v = random_padded(n, rng, grid);
+    for (auto& x : v)
+      if (x != 1.0) x = level(rng);
+    const McResult r = marching_cubes_dense(grid, v, {.iso = trial % 2 ? 0.0 : 1.0, .block_cells = 2, .threads = 1});
+    ASSERT_TRUE(closed_manifold(r.mesh)) << "trial " << trial;
+    conflicts += r.topology_conflicts;
+  }
+  std::printf("topology conflicts at exact ties: %zu\n", conflicts);
+}
+
 // Topology against voxel sampling of the interpolant (Σ χ = 2 χ(N), components = negative +
 // positive components − 1), wherever two sampling resolutions agree; where the sampling is
 // still wrong, every ambiguous cell against fine per-cell sampling.
