@@ -386,6 +386,18 @@ TEST(Render, SameBytesForAnyThreadCount) {
     EXPECT_EQ(one.rgb, four.rgb) << color;
   }
   EXPECT_EQ(mesh_edges(mesh).edges.size(), 3 * mesh.num_triangles() / 2);
+  {
+    // Splats too: overlapping discs at equal depth keep the lower index in any band split.
+    RenderOptions o;
+    o.width = 300;
+    o.height = 200;
+    o.points = true;
+    o.point_radius_px = 3.0;
+    o.threads = 1;
+    const Image one = render_png(mesh, o).image;
+    o.threads = 2;
+    EXPECT_EQ(one.rgb, render_png(mesh, o).image.rgb);
+  }
   // A closed sphere shows no boundary and no back face in any of the four views.
   RenderOptions o;
   o.width = 320;
