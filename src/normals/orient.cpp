@@ -67,6 +67,8 @@ constexpr double kMinFluxShare = 0.05;
 
 // A cluster of disagreeing edges' endpoints at least this large (and ≥ 2k) is a seam.
 constexpr std::size_t kMinSeamPoints = 24;
+// Seam edges lie in both tangent planes: |n_i·ê|·|n_j·ê| below this.
+constexpr double kSeamMaxAlignment = 0.05;
 
 constexpr int kRepairSweeps = 8;
 
@@ -117,6 +119,80 @@ void repair_signs(const Eigen::Matrix3Xd& positions, const Eigen::Matrix3Xd& nor
     sign.swap(next);
     if (changed == 0) break;
   }
+}
+
+// Pieces = components of the agreeing kept edges. Every kept edge between two pieces
+// disagrees. Pieces other than the largest are visited by size (descending, ties by lowest
+// point index) and flipped when the |n·n|-weighted vote of their boundary edges under the
+// current signs is negative; sequential, so deterministic. A Möbius seam does not separate
+// the strip, so it survives this and is reported in step 7.
+std::size_t repair_patches(const Eigen::Matrix3Xd& normals, const UndirectedEdges& edges,
+                           const std::vector<std::uint8_t>& kept, std::vector<std::int8_t>& sign) {
+  const std::size_t n = sign.size();
+  const std::size_t m = edges.size();
+  std::size_t flipped_patches = 0;
+  for (int pass = 0; pass < 2; ++pass) {
+    DisjointSets pieces(n);
+    std::vector<float> dot(m, 0.0f);
+    for (std::size_t e = 0; e < m; ++e) {
+      if (!kept[e]) continue;
+      const std::uint32_t u = edges.u[e], v = edges.v[e];
+      dot[e] = static_cast<float>(normals.col(u).dot(normals.col(v)));
+      if (sign[u] * sign[v] * dot[e] > 0.0f) pieces.unite(u, v);
+    }
+    std::vector<std::uint32_t> root(n);
+    for (std::uint32_t i = 0; i < n; ++i) root[i] = pieces.find(i);
+    // Boundary edges per piece (CSR over piece roots).
+    std::vector<std::uint32_t> offset(n + 1, 0);
+    for (std::size_t e = 0; e < m; ++e) {
+      if (!kept[e] || root[edges.u[e]] == root[edges.v[e]]) continue;
+      ++offset[root[edges.u[e]] + 1];
+      ++offset[root[edges.v[e]] + 1];
+    }
+    if (offset == std::vector<std::uint32_t>(n + 1, 0)) break;
+    for (std::size_t i = 0; i < n; ++i) offset[i + 1] += offset[i];
+    std::vector<std::uint32_t> boundary(offset[n]);
+    {
+      std::vector<std::uint32_t> fill(offset.begin(), offset.end() - 1);
+      for (std::size_t e = 0; e < m; ++e) {
+        if (!kept[e] || root[edges.u[e]] == root[edges.v[e]]) continue;
+        boundary[fill[root[edges.u[e]]]++] = static_cast<std::uint32_t>(e);
+        boundary[fill[root[edges.v[e]]]++] = static_cast<std::uint32_t>(e);
+      }
+    }
+    std::vector<std::uint32_t> order;  // piece roots with a boundary, lowest member first
+    std::vector<std::uint8_t> seen(n, 0);
+    for (std::uint32_t i = 0; i < n; ++i) {
+      if (seen[root[i]] || offset[root[i] + 1] == offset[root[i]]) continue;
+      seen[root[i]] = 1;
+      order.push_back(root[i]);
+    }
+    std::stable_sort(order.begin(), order.end(),
+                     [&](std::uint32_t a, std::uint32_t b) { return pieces.size_of(a) > pieces.size_of(b); });
+    std::vector<std::uint8_t> flip(n, 0);
+    std::size_t flips_this_pass = 0;
+    // The largest piece anchors its component; the others may flip.
+    for (std::size_t o = 1; o < order.size(); ++o) {
+      const std::uint32_t r = order[o];
+      double vote = 0.0;
+      for (std::uint32_t a = offset[r]; a < offset[r + 1]; ++a) {
+        const std::uint32_t e = boundary[a];
+        const std::uint32_t u = edges.u[e], v = edges.v[e];
+        const double su = sign[u] * (flip[root[u]] ? -1 : 1), sv = sign[v] * (flip[root[v]] ? -1 : 1);
+        vote += su * sv * static_cast<double>(dot[e]);
+      }
+      if (vote < 0.0) {
+        flip[r] = 1;
+        ++flips_this_pass;
+      }
+    }
+    if (flips_this_pass == 0) break;
+    for (std::uint32_t i = 0; i < n; ++i) {
+      if (flip[root[i]]) sign[i] = static_cast<std::int8_t>(-sign[i]);
+    }
+    flipped_patches += flips_this_pass;
+  }
+  return flipped_patches;
 }
 
 struct BridgeCandidate {
@@ -333,6 +409,9 @@ OrientResult orient_normals_with_graph(const PointCloud& cloud, const KnnGraph& 
   //     sweeps (all points read the previous signs) keep this independent of the thread
   //     count; a few sweeps suffice because wrong points are isolated.
   repair_signs(pos, normals, edges, options.threads, sign);
+  // 4c. Patch repair: a patch reached through one bad tree edge is cut off from the rest by
+  //     disagreeing edges only; flip it when they outweigh the agreeing ones.
+  result.repaired_patches = repair_patches(normals, edges, kept, sign);
   report(options.progress, "orient", 0.8);
 
   // 5. Outward vote per component. By the divergence theorem the flux ∮ n·(p − c) dA of a
@@ -399,7 +478,10 @@ OrientResult orient_normals_with_graph(const PointCloud& cloud, const KnnGraph& 
     const std::uint32_t u = edges.u[e], v = edges.v[e];
     if (comp_of[u] != comp_of[v]) continue;
     // Clear disagreement only (> 120°): a lone normal near 90° to its neighbours is noise.
-    if (result.normals.col(u).dot(result.normals.col(v)) < -0.5) {
+    // And clearly tangential edges only: across a thin wall, correctly oriented normals are
+    // antiparallel too, but such an edge leaves the tangent planes; a seam edge does not.
+    const Eigen::Vector3d nu = result.normals.col(u), nv = result.normals.col(v);
+    if (nu.dot(nv) < -0.5 && normal_alignment(pos.col(u), pos.col(v), nu, nv) < kSeamMaxAlignment) {
       bad_edge[e] = 1;
       marked[u] = marked[v] = 1;
       ++result.inconsistent_edges;

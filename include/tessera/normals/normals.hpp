@@ -82,6 +82,7 @@ struct OrientResult {
   std::size_t components = 0;
   std::size_t bridges = 0;              ///< edges added to join kNN components of one surface
   std::size_t flipped = 0;              ///< normals flipped relative to the input
+  std::size_t repaired_patches = 0;     ///< patches flipped after propagation (cut off by disagreeing edges)
   /// false when some component admits no consistent orientation (e.g. a Möbius strip):
   /// the normals are still the MST propagation, but a user must know.
   bool orientable = true;
