@@ -1,6 +1,8 @@
 // Mesh topology and triangle quality (DESIGN.md §4). Everything is built from flat arrays:
-// a vertex→face CSR and a half-edge list bucketed by its lower vertex and sorted inside
-// each bucket, so edges come out of one linear scan with no hash map of vertex pairs.
+// half-edges bucketed (CSR) by their lower vertex and sorted inside each bucket, so edges
+// come out of one linear scan with no hash map of vertex pairs. The same scan joins the
+// corners of faces that share an edge (union–find), which gives the fans at every vertex;
+// boundary loops pair one-face edges within fans; components are vertex-connected.
 
 #include "tessera/eval/mesh_stats.hpp"
 
