@@ -37,7 +37,7 @@ std::shared_ptr<KernelCliOptions> add_kernel_options(CLI::App& sub) {
   auto* of = sub.add_option("--outlier-fraction", o->outlier_fraction, "Kernel: target share of outliers, C = 1/(F n) (default 0.02)")
                  ->check(CLI::Range(0.0, 1.0));
   c->excludes(of);
-  sub.add_option("--resolution", o->resolution, "Kernel: marching-cubes cells along the longest side (default: sigma/4 per cell)")
+  sub.add_option("--resolution", o->resolution, "Kernel: marching-cubes cells along the longest side (default: sigma/2 per cell)")
       ->check(CLI::Range(8, 4096));
   sub.add_option("--kkt-tolerance", o->kkt_tolerance, "Kernel: solver stopping rule on the KKT violation (default 1e-6)")->check(CLI::PositiveNumber);
   sub.add_option("--kernel-tolerance", o->kernel_tolerance, "Kernel: kernel values below this are dropped (default 1e-12)")

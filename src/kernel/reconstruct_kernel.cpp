@@ -26,6 +26,9 @@ constexpr int kBlockCells = 8;
 // Initial band half-width in σ. The meshed level lies within about σ·sqrt(2ε) of the samples
 // on flat parts; wherever the inside region reaches the band's edge the band grows anyway.
 constexpr double kBandSigmas = 1.0;
+// Default cell size in σ. Measured (docs/kernel.md): the 20k torus keeps its topology and
+// Hausdorff distance up to 0.67σ cells with ε = 0.05; 0.5σ leaves a margin.
+constexpr double kCellSigmas = 0.5;
 
 std::string fmt_g(double v) {
   char buf[64];
@@ -243,7 +246,7 @@ KernelResult reconstruct_kernel(const PointCloud& cloud, const KernelOptions& op
   const double margin = 3.0 * res.sigma;
   const Eigen::Vector3d extent = (hi - lo).array() + 2.0 * margin;
   const double longest = extent.maxCoeff();
-  res.resolution = options.resolution > 0 ? options.resolution : std::clamp(static_cast<int>(std::ceil(longest / (0.25 * res.sigma))), 32, 1024);
+  res.resolution = options.resolution > 0 ? options.resolution : std::clamp(static_cast<int>(std::ceil(longest / (kCellSigmas * res.sigma))), 32, 1024);
   GridSpec grid;
   grid.cell_size = longest / res.resolution;
   for (int d = 0; d < 3; ++d) grid.cells[d] = std::max(1, static_cast<int>(std::ceil(extent[d] / grid.cell_size - 1e-9)));

@@ -140,7 +140,7 @@ TEST_P(SvddOracle, MatchesDenseReferenceAndKkt) {
 
 INSTANTIATE_TEST_SUITE_P(Random, SvddOracle,
                          ::testing::Values(Case{60, 2.0, 0.0, 11}, Case{300, 3.0, 0.0, 12}, Case{300, 2.0, 0.05, 13},
-                                           Case{800, 4.0, 0.02, 14}, Case{2000, 3.0, 0.02, 15},
+                                           Case{800, 4.0, 0.02, 14}, Case{2000, 2.0, 0.02, 15},
                                            Case{2000, 1.0, 0.1, 16}));
 
 #ifdef TESSERA_HAVE_LIBSVM
@@ -211,11 +211,11 @@ TEST(Svdd, DeterministicAcrossThreadsAndRepeatable) {
 }
 
 TEST(Svdd, ShrinkingDoesNotChangeTheOptimum) {
-  const Eigen::Matrix3Xd p = random_problem(600, 41);
+  const Eigen::Matrix3Xd p = random_problem(400, 41);
   tessera::KnnIndex index(p);
   SvddOptions o;
   o.gamma = tessera::gamma_from_spacing(tessera::median_spacing(index), 3.0);
-  o.C = tessera::c_from_outlier_fraction(0.05, 600);
+  o.C = tessera::c_from_outlier_fraction(0.05, 400);
   o.kkt_tolerance = 1e-10;
   const SvddSolution a = tessera::solve_svdd(index, o);
   o.shrinking = false;

@@ -40,7 +40,7 @@ struct KernelOptions {
   double spacing_factor = kDefaultSpacingFactor;     ///< c > 0 (kernel σ = c · spacing)
   double C = 0.0;                                    ///< > 0: use it (n·C ≥ 1); 0: from outlier_fraction
   double outlier_fraction = kDefaultOutlierFraction; ///< in [0, 1]; 0 → C = 1
-  int resolution = 0;           ///< cells along the longest side, 8..4096; 0: σ/4 per cell (clamped to 32..1024)
+  int resolution = 0;           ///< cells along the longest side, 8..4096; 0: σ/2 per cell (clamped to 32..1024)
   double kkt_tolerance = 1e-6;  ///< see SvddOptions
   double kernel_tolerance = 1e-12;  ///< see SvddOptions
   /// ε ≥ 0: mesh R² = R_SV² + 2ε·ρ̄ instead of R_SV² (ρ̄ = Σαk at the free SVs), i.e. the
