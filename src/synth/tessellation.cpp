@@ -101,23 +101,6 @@ void add_octahedron_sphere(int big_n, bool upper_only, const Vector3d& axes, Mes
   }
 }
 
-// Unit disc in z = 0 from the square [-1, 1]² by the elliptical grid map
-// (x√(1 − y²/2), y√(1 − x²/2)), which sends the square's boundary onto the circle.
-void add_disc(int m, MeshBuilder& builder) {
-  const auto vertex = [&](int i, int j) {
-    const double x = -1.0 + 2.0 * i / m, y = -1.0 + 2.0 * j / m;
-    const Vector3d p(x * std::sqrt(1.0 - 0.5 * y * y), y * std::sqrt(1.0 - 0.5 * x * x), 0.0);
-    return builder.vertex({0, i, j, 0}, p, Vector3d::UnitZ());
-  };
-  for (int i = 0; i < m; ++i) {
-    for (int j = 0; j < m; ++j) {
-      const VertexIndex a = vertex(i, j), b = vertex(i + 1, j), c = vertex(i + 1, j + 1), d = vertex(i, j + 1);
-      builder.triangle(a, b, c);
-      builder.triangle(a, c, d);
-    }
-  }
-}
-
 // Adds triangle (a, b, c) with its normal along +z.
 void add_up_triangle(MeshBuilder& builder, VertexIndex a, VertexIndex b, VertexIndex c) {
   const Vector3d pa = builder.position(a), pb = builder.position(b), pc = builder.position(c);
@@ -125,6 +108,34 @@ void add_up_triangle(MeshBuilder& builder, VertexIndex a, VertexIndex b, VertexI
     builder.triangle(a, b, c);
   } else {
     builder.triangle(a, c, b);
+  }
+}
+
+// Unit disc in z = 0 as concentric rings: ring k (radius k/N) has 6k vertices, so the
+// triangles are close to equilateral; the outer ring lies exactly on the unit circle.
+void add_disc(int rings, MeshBuilder& builder) {
+  const auto vertex = [&](int k, int i) {
+    const int count = std::max(1, 6 * k);
+    i %= count;
+    const double r = static_cast<double>(k) / rings, a = synth_detail::kTwoPi * i / count;
+    return builder.vertex({0, k, i, 0}, Vector3d(r * std::cos(a), r * std::sin(a), 0.0), Vector3d::UnitZ());
+  };
+  for (int k = 1; k <= rings; ++k) {
+    // Zip ring k − 1 (6(k − 1) vertices) with ring k (6k) by angle: advance on whichever
+    // ring's next vertex comes first.
+    const int inner = std::max(1, 6 * (k - 1)), outer = 6 * k;
+    int i = 0, j = 0;
+    while (i < (k == 1 ? 0 : inner) || j < outer) {
+      const double next_inner = k == 1 ? 2.0 : static_cast<double>(i + 1) / inner;
+      const double next_outer = static_cast<double>(j + 1) / outer;
+      if (j < outer && (next_outer <= next_inner || i >= inner)) {
+        add_up_triangle(builder, vertex(k - 1, i), vertex(k, j), vertex(k, j + 1));
+        ++j;
+      } else {
+        add_up_triangle(builder, vertex(k - 1, i), vertex(k, j), vertex(k - 1, i + 1));
+        ++i;
+      }
+    }
   }
 }
 
@@ -332,11 +343,39 @@ TriangleMesh double_torus_mesh(double h) {
       }
     }
   }
+  // Marching tetrahedra leave slivers where the surface passes near grid points. A few
+  // rounds of umbrella smoothing, each followed by projection onto f = 0, even them out
+  // without changing the connectivity (hence the topology).
+  std::vector<std::vector<VertexIndex>> ring(positions.size());
+  for (const Triangle& t : triangles) {
+    for (int e = 0; e < 3; ++e) {
+      ring[t[static_cast<std::size_t>(e)]].push_back(t[static_cast<std::size_t>((e + 1) % 3)]);
+      ring[t[static_cast<std::size_t>(e)]].push_back(t[static_cast<std::size_t>((e + 2) % 3)]);
+    }
+  }
+  for (auto& r : ring) {
+    std::sort(r.begin(), r.end());
+    r.erase(std::unique(r.begin(), r.end()), r.end());
+  }
+  for (Vector3d& p : positions) p = project_double_torus(p);
+  std::vector<Vector3d> next(positions.size());
+  for (int round = 0; round < 4; ++round) {
+    for (std::size_t v = 0; v < positions.size(); ++v) {
+      Vector3d centroid = Vector3d::Zero();
+      for (VertexIndex w : ring[v]) centroid += positions[w];
+      centroid /= static_cast<double>(ring[v].size());
+      // Move only tangentially, then project: keeps the vertex on the surface.
+      const Vector3d n = double_torus_normal(positions[v]);
+      const Vector3d step = centroid - positions[v];
+      next[v] = project_double_torus(positions[v] + step - step.dot(n) * n);
+    }
+    positions.swap(next);
+  }
   TriangleMesh mesh;
   mesh.vertices.resize(3, static_cast<Eigen::Index>(positions.size()));
   mesh.normals.resize(3, static_cast<Eigen::Index>(positions.size()));
   for (std::size_t v = 0; v < positions.size(); ++v) {
-    const Vector3d p = project_double_torus(positions[v]);
+    const Vector3d p = positions[v];
     mesh.vertices.col(static_cast<Eigen::Index>(v)) = p;
     mesh.normals.col(static_cast<Eigen::Index>(v)) = double_torus_normal(p);
   }
@@ -394,12 +433,15 @@ TriangleMesh truth_mesh(Shape shape, const TruthOptions& options) {
       add_grid(patches.front(), nu, nv, Seam::kMobius, 0, builder);
       break;
     }
-    case Shape::kDisc: add_disc(at_least(std::sqrt(faces / 2.0), 2), builder); break;
-    case Shape::kPlaneWithHoles: add_plane_with_holes(at_least(std::sqrt(faces / 8.0), 4), builder); break;
+    case Shape::kDisc: add_disc(at_least(std::sqrt(faces / 6.0), 2), builder); break;
+    case Shape::kPlaneWithHoles:
+      // 2m² faces in the open cell and 8m·⌈m(0.6 − r)⌉ in each holed cell: ≈ 10.4 m².
+      add_plane_with_holes(at_least(std::sqrt(faces / 10.4), 4), builder);
+      break;
     case Shape::kCube: add_cube(at_least(std::sqrt(faces / 12.0), 1), builder); break;
     case Shape::kDoubleTorus: {
-      // Marching tetrahedra give about 7.5 triangles per h² of area 6 (measured).
-      const double h = std::sqrt(7.5 * 6.0 / faces) ;
+      // Marching tetrahedra give about 8.6 triangles per h² per unit of the area ≈ 6 (measured).
+      const double h = std::sqrt(8.6 * 6.0 / faces);
       return synth_detail::double_torus_mesh(std::clamp(h, 0.002, 0.2));
     }
   }

@@ -214,6 +214,30 @@ TEST(SynthSample, UniformIsAreaUniform) {
   EXPECT_NEAR(static_cast<double>(blue_outer) / n, expected, 0.01);
 }
 
+TEST(SynthSample, UniformMatchesTruthMeshAreaShareForEveryShape) {
+  // The share of uniform samples in the half-space x + 0.5y > 0.2 must equal that region's
+  // share of the surface area, measured on a fine truth mesh (face centroids).
+  const auto in_region = [](const Vector3d& p) { return p.x() + 0.5 * p.y() > 0.2; };
+  for (Shape shape : all_shapes()) {
+    SCOPED_TRACE(name_of(shape) + " (seed 31)");
+    const TriangleMesh mesh = truth_mesh(shape, {.target_faces = 100000});
+    double area = 0.0, area_in = 0.0;
+    for (const Triangle& t : mesh.triangles) {
+      const Vector3d a = mesh.vertices.col(t[0]), b = mesh.vertices.col(t[1]), c = mesh.vertices.col(t[2]);
+      const double fa = 0.5 * (b - a).cross(c - a).norm();
+      area += fa;
+      if (in_region((a + b + c) / 3.0)) area_in += fa;
+    }
+    const std::size_t n = 20000;
+    const PointCloud cloud = sample_shape(shape, {.n = n, .seed = 31, .distribution = Distribution::kUniform});
+    std::size_t k = 0;
+    for (Eigen::Index i = 0; i < cloud.positions.cols(); ++i) k += in_region(cloud.positions.col(i)) ? 1 : 0;
+    const double expected = area_in / area;
+    const double sd = std::sqrt(expected * (1 - expected) / static_cast<double>(n));
+    EXPECT_NEAR(static_cast<double>(k) / static_cast<double>(n), expected, 5 * sd + 2e-3);
+  }
+}
+
 TEST(SynthSample, CurvatureDistributionIsDenserWhereCurved) {
   // Ellipsoid (1, 0.7, 0.5): the tips at x = ±1 are the most curved. The share of points
   // with |x| > 0.8 must exceed its uniform share clearly; on the flat disc it must not change.
@@ -390,6 +414,40 @@ TEST(SynthBoundary, DistanceToBoundaryMatchesGeometry) {
       EXPECT_LT(distance_to_boundary(shape, mesh.vertices.col(e.first)), 1e-9) << name_of(shape);
     }
     EXPECT_GT(boundary_vertices, 20u) << name_of(shape);
+  }
+}
+
+}  // namespace
+}  // namespace tessera
+
+namespace tessera {
+namespace {
+
+TEST(SynthDistance, DistanceToSurfaceAgreesWithDenseTruthVertices) {
+  // Oracle: the truth mesh's vertices lie on the surface, so for any query q the nearest
+  // vertex is at least the exact distance away and at most that plus the mesh spacing.
+  std::mt19937_64 rng(17);
+  std::uniform_real_distribution<double> unit(-1.0, 1.0);  // test-only; values not pinned
+  for (Shape shape : all_shapes()) {
+    SCOPED_TRACE(name_of(shape) + " (seed 17)");
+    const TriangleMesh mesh = truth_mesh(shape, {.target_faces = 60000});
+    double spacing = 0.0;
+    for (const Triangle& t : mesh.triangles) {
+      for (int k = 0; k < 3; ++k) {
+        spacing = std::max(spacing, (mesh.vertices.col(t[k]) - mesh.vertices.col(t[(k + 1) % 3])).norm());
+      }
+    }
+    const PointCloud base = sample_shape(shape, {.n = 40, .seed = 17, .distribution = Distribution::kUniform});
+    for (Eigen::Index i = 0; i < base.positions.cols(); ++i) {
+      const Vector3d q = base.positions.col(i) + 0.05 * Vector3d(unit(rng), unit(rng), unit(rng));
+      double brute = std::numeric_limits<double>::infinity();
+      for (Eigen::Index v = 0; v < mesh.vertices.cols(); ++v) brute = std::min(brute, (mesh.vertices.col(v) - q).norm());
+      const double exact = distance_to_surface(shape, q);
+      // The double torus's |f|/|∇f| is only first-order accurate in the blend.
+      const double slack = shape == Shape::kDoubleTorus ? 2e-3 : 1e-9;
+      EXPECT_GE(brute, exact - slack);
+      EXPECT_LE(brute, exact + spacing);
+    }
   }
 }
 
