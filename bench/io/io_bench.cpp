@@ -5,6 +5,9 @@
 // and read `runs` times (median reported, in MB/s of file bytes). The first write of each
 // file warms the page cache, so reads never touch the disk.
 
+#include <time.h>
+#include <unistd.h>
+
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
@@ -25,6 +28,23 @@ namespace fs = std::filesystem;
 using Clock = std::chrono::steady_clock;
 
 double seconds_since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
+
+/// User + system CPU seconds of this process: on a shared machine the wall clock also
+/// counts time spent waiting for a core, this does not.
+double cpu_seconds() {
+  timespec ts{};
+  ::clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
+  return static_cast<double>(ts.tv_sec) + 1e-9 * static_cast<double>(ts.tv_nsec);
+}
+
+/// Times one call: wall and CPU seconds.
+template <typename F>
+std::pair<double, double> timed(F&& f) {
+  const auto t0 = Clock::now();
+  const double c0 = cpu_seconds();
+  f();
+  return {seconds_since(t0), cpu_seconds() - c0};
+}
 
 double median(std::vector<double> v) {
   std::sort(v.begin(), v.end());
@@ -55,12 +75,19 @@ void write_float_ply(const tessera::PointCloud& c, const fs::path& path) {
 struct Row {
   std::string what;
   double megabytes;
-  std::vector<double> times;
+  std::vector<double> times;  ///< wall seconds per run
+  std::vector<double> cpu;    ///< CPU seconds per run
+  void add(std::pair<double, double> t) {
+    times.push_back(t.first);
+    cpu.push_back(t.second);
+  }
 };
 
 void print(const Row& r) {
   const double t = median(r.times);
-  std::printf("%-28s %9.1f MB  median %7.3f s  %8.1f MB/s   runs:", r.what.c_str(), r.megabytes, t, r.megabytes / t);
+  const double c = median(r.cpu);
+  std::printf("%-30s %7.1f MB  wall median %6.3f s %7.1f MB/s | cpu median %6.3f s %7.1f MB/s | wall runs:", r.what.c_str(),
+              r.megabytes, t, r.megabytes / t, c, r.megabytes / c);
   for (double s : r.times) std::printf(" %.3f", s);
   std::printf("\n");
   std::fflush(stdout);
@@ -68,21 +95,12 @@ void print(const Row& r) {
 
 void bench_format(const tessera::PointCloud& cloud, const fs::path& path, tessera::FileFormat format, const char* label,
                   int runs) {
-  Row w{std::string(label) + " write", 0.0, {}};
-  Row r{std::string(label) + " read", 0.0, {}};
-  for (int i = 0; i < runs; ++i) {
-    const auto t0 = Clock::now();
-    tessera::write_point_cloud(cloud, path, {.format = format});
-    w.times.push_back(seconds_since(t0));
-  }
+  Row w{std::string(label) + " write", 0.0, {}, {}};
+  Row r{std::string(label) + " read", 0.0, {}, {}};
+  for (int i = 0; i < runs; ++i) w.add(timed([&] { tessera::write_point_cloud(cloud, path, {.format = format}); }));
   w.megabytes = r.megabytes = static_cast<double>(fs::file_size(path)) / 1e6;
   std::size_t n = 0;
-  for (int i = 0; i < runs; ++i) {
-    const auto t0 = Clock::now();
-    const tessera::TriangleMesh m = tessera::read_geometry(path);
-    r.times.push_back(seconds_since(t0));
-    n = m.num_vertices();
-  }
+  for (int i = 0; i < runs; ++i) r.add(timed([&] { n = tessera::read_geometry(path).num_vertices(); }));
   if (n != cloud.size()) {
     std::fprintf(stderr, "bench_io: %s read back %zu of %zu points\n", label, n, cloud.size());
     std::exit(1);
@@ -119,12 +137,8 @@ int main(int argc, char** argv) {
       bench_format(cloud, base.string() + ".ply", tessera::FileFormat::kPlyBinary, "ply binary (double xyz)", runs);
       const fs::path fpath = base.string() + "-float.ply";
       write_float_ply(cloud, fpath);
-      Row r{"ply binary (float xyz) read", static_cast<double>(fs::file_size(fpath)) / 1e6, {}};
-      for (int i = 0; i < runs; ++i) {
-        const auto t0 = Clock::now();
-        const auto m = tessera::read_geometry(fpath);
-        r.times.push_back(seconds_since(t0));
-      }
+      Row r{"ply binary (float xyz) read", static_cast<double>(fs::file_size(fpath)) / 1e6, {}, {}};
+      for (int i = 0; i < runs; ++i) r.add(timed([&] { tessera::read_geometry(fpath); }));
       print(r);
       fs::remove(fpath);
     }

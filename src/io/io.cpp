@@ -33,19 +33,38 @@ void fail_offset(ErrorCode code, const std::string& file, std::size_t offset, co
   throw Error(code, file + ": byte " + std::to_string(offset) + ": " + message);
 }
 
-void OutputBuffer::flush() {
-  const char* p = buf_.data();
-  std::size_t left = buf_.size();
+namespace {
+
+void write_all(int fd, const char* p, std::size_t left, const std::string& name) {
   while (left > 0) {
-    const ssize_t n = ::write(fd_, p, left);
+    const ssize_t n = ::write(fd, p, left);
     if (n < 0) {
       if (errno == EINTR) continue;
-      fail(ErrorCode::kIo, name_, std::string("write failed: ") + std::strerror(errno));
+      fail(ErrorCode::kIo, name, std::string("write failed: ") + std::strerror(errno));
     }
     p += n;
     left -= static_cast<std::size_t>(n);
   }
+}
+
+}  // namespace
+
+void OutputBuffer::flush() {
+  write_all(fd_, buf_.data(), buf_.size(), name_);
   buf_.clear();
+}
+
+void OutputBuffer::write_direct(const void* data, std::size_t size) {
+  flush();
+  write_all(fd_, static_cast<const char*>(data), size, name_);
+}
+
+void advise_huge_pages(void* data, std::size_t bytes) {
+  constexpr std::uintptr_t kHuge = std::uintptr_t{2} << 20;
+  if (bytes < 4 * kHuge) return;
+  const auto begin = (reinterpret_cast<std::uintptr_t>(data) + kHuge - 1) & ~(kHuge - 1);
+  const auto end = (reinterpret_cast<std::uintptr_t>(data) + bytes) & ~(kHuge - 1);
+  if (end > begin) ::madvise(reinterpret_cast<void*>(begin), end - begin, MADV_HUGEPAGE);
 }
 
 }  // namespace io_detail

@@ -140,12 +140,18 @@ class OutputBuffer {
     if (buf_.size() >= kFlushBytes) flush();
   }
   void flush();
+  /// Flushes, then writes `size` bytes straight from `data` (no copy through the buffer).
+  void write_direct(const void* data, std::size_t size);
 
  private:
   int fd_;
   std::string name_;
   std::string buf_;
 };
+
+/// Asks for transparent huge pages on a large, not yet touched allocation: a 10M-point
+/// read otherwise spends much of its time in 4 KiB page faults. A hint; never fails.
+void advise_huge_pages(void* data, std::size_t bytes);
 
 // ---- per-format entry points (the bytes are the whole file) ----
 

@@ -292,6 +292,8 @@ std::vector<VertexTarget> vertex_targets(const PlyElement& e, const VertexLayout
   const auto n = static_cast<Eigen::Index>(e.count);
   mesh.vertices.resize(3, n);
   mesh.normals.resize(3, l.has_normals ? n : 0);
+  advise_huge_pages(mesh.vertices.data(), static_cast<std::size_t>(mesh.vertices.size()) * sizeof(double));
+  advise_huge_pages(mesh.normals.data(), static_cast<std::size_t>(mesh.normals.size()) * sizeof(double));
   std::vector<VertexTarget> targets(e.properties.size());
   for (int p : l.attribute_props) mesh.vertex_attributes[e.properties[static_cast<std::size_t>(p)].name];
   if (n == 0) return targets;  // nothing to decode; no pointer arithmetic on empty arrays
@@ -731,7 +733,13 @@ void write_ply(const GeometryView& g, bool binary, OutputBuffer& out, const Prog
   const double* nrm = g.normals ? g.normals->data() : nullptr;
   const std::size_t per_row = 3 + (nrm ? 3 : 0) + attrs.size();
   constexpr std::size_t kBlock = 8192;
-  for (std::size_t start = 0; start < n; start += kBlock) {
+  if (binary && !nrm && attrs.empty()) {
+    // Rows are exactly the matrix's column-major x,y,z doubles: write them in place.
+    static_assert(sizeof(double) == 8);
+    out.write_direct(v, n * 3 * sizeof(double));
+    report(progress, "write", 0.9);
+  }
+  for (std::size_t start = binary && !nrm && attrs.empty() ? n : 0; start < n; start += kBlock) {
     const std::size_t stop = std::min(n, start + kBlock);
     if (binary) {
       // Rows are copied straight into the output buffer: one resize per block.
