@@ -39,7 +39,7 @@ TEST(MarchingCubes, RandomTrilinearFieldsAreClosedManifolds) {
   const unsigned seed = 424242;
   std::printf("seed %u\n", seed);
   std::mt19937_64 rng(seed);
-  std::size_t tunnels = 0, interior = 0, ambiguous = 0, genus = 0;
+  std::size_t tunnels = 0, interior = 0, ambiguous = 0, genus = 0, centres = 0;
   for (int trial = 0; trial < 2000; ++trial) {
     GridSpec grid;
     const int n = 2 + trial % 4;
@@ -63,9 +63,11 @@ TEST(MarchingCubes, RandomTrilinearFieldsAreClosedManifolds) {
     tunnels += r.tunnels;
     interior += r.interior_ambiguities;
     ambiguous += r.ambiguous_faces;
+    centres += r.centre_vertices;
     genus += static_cast<std::size_t>(s.genus);
   }
-  std::printf("ambiguous faces %zu, interior tests %zu, tunnels %zu, total genus %zu\n", ambiguous, interior, tunnels, genus);
+  std::printf("ambiguous faces %zu, interior tests %zu, tunnels %zu, centre vertices %zu, total genus %zu\n", ambiguous, interior,
+              tunnels, centres, genus);
   EXPECT_GT(tunnels, 50u);
   EXPECT_GT(genus, 50u);
 }

@@ -43,7 +43,7 @@ struct McResult {
   /// from f < iso to f > iso (outward when f < iso is inside).
   TriangleMesh mesh;
   std::size_t blocks = 0;                 ///< blocks evaluated
-  std::size_t ambiguous_faces = 0;        ///< face ambiguities resolved by the asymptotic decider
+  std::size_t ambiguous_faces = 0;        ///< ambiguous faces (each counted once) resolved by the asymptotic decider
   std::size_t interior_ambiguities = 0;   ///< cells whose interior test decided the case
   std::size_t tunnels = 0;                ///< cells where the interior test joined two loops by a tunnel
   std::size_t centre_vertices = 0;        ///< polygons that needed an extra centre vertex to stay manifold
@@ -75,8 +75,9 @@ McResult marching_cubes(const GridSpec& grid, std::span<const LatticeIndex> acti
 /// Error(kInvalidArgument) when values has the wrong size.
 McResult marching_cubes_dense(const GridSpec& grid, std::span<const double> values, const McOptions& options = {});
 
-/// The blocks (sorted by z, y, x; unique) whose cells come within `radius` (same unit as the
-/// grid, ≥ 0) of at least one point (3 × n). A narrow band for marching_cubes: pass a radius
+/// The blocks (sorted by z, y, x; unique) with a cell that meets the axis-aligned cube of
+/// half-width `radius` (same unit as the grid, ≥ 0) around at least one point (3 × n): a
+/// superset of the cells within `radius`. A narrow band for marching_cubes: pass a radius
 /// that covers where the surface can be. Points outside the grid only contribute blocks inside it.
 /// Throws Error(kInvalidArgument) on a bad grid, block_cells outside [1, 1024], a negative or
 /// non-finite radius or non-finite points.
