@@ -39,11 +39,13 @@ std::string shape_list() {
 
 int run_sample(const SampleCommandOptions& opts, const GlobalOptions& global) {
   const auto shape = parse_shape(opts.shape);
-  if (!shape) throw Error(ErrorCode::kInvalidArgument, "unknown shape '" + opts.shape + "' (valid: " + shape_list() + ")");
+  if (!shape)
+    throw Error(ErrorCode::kInvalidArgument,
+                "unknown shape '" + opts.shape + "' (valid: " + shape_list() + ")");
   const auto distribution = parse_distribution(opts.distribution);
   if (!distribution) {
-    throw Error(ErrorCode::kInvalidArgument,
-                "--distribution: unknown '" + opts.distribution + "' (valid: uniform, blue-noise, curvature)");
+    throw Error(ErrorCode::kInvalidArgument, "--distribution: unknown '" + opts.distribution +
+                                                 "' (valid: uniform, blue-noise, curvature)");
   }
   // Fail on bad output names before the run.
   const FileFormat cloud_format = format_from_extension(opts.output);
@@ -51,11 +53,12 @@ int run_sample(const SampleCommandOptions& opts, const GlobalOptions& global) {
 
   Progress progress(global);
   progress.stage("sample", 0.0);
-  PointCloud cloud =
-      sample_shape(*shape, {.n = opts.n, .seed = opts.seed, .noise = opts.noise, .distribution = *distribution});
+  PointCloud cloud = sample_shape(
+      *shape, {.n = opts.n, .seed = opts.seed, .noise = opts.noise, .distribution = *distribution});
   progress.stage("sample", 1.0);
   if (!opts.with_normals) cloud.normals.resize(3, 0);
-  write_point_cloud(cloud, opts.output, WriteOptions{.format = cloud_format, .progress = progress.callback()});
+  write_point_cloud(cloud, opts.output,
+                    WriteOptions{.format = cloud_format, .progress = progress.callback()});
 
   const Eigen::AlignedBox3d bounds = shape_bounds(*shape);
   const ExpectedTopology topo = expected_topology(*shape);
@@ -69,19 +72,22 @@ int run_sample(const SampleCommandOptions& opts, const GlobalOptions& global) {
       {"noise_sigma", opts.noise * bounds.diagonal().norm()},
       {"with_normals", opts.with_normals},
       {"output", opts.output},
-      {"bounds", {{"min", {bounds.min().x(), bounds.min().y(), bounds.min().z()}},
-                  {"max", {bounds.max().x(), bounds.max().y(), bounds.max().z()}}}},
-      {"expected_topology", {{"components", topo.components},
-                             {"genus", topo.genus},
-                             {"boundary_loops", topo.boundary_loops},
-                             {"orientable", topo.orientable}}},
+      {"bounds",
+       {{"min", {bounds.min().x(), bounds.min().y(), bounds.min().z()}},
+        {"max", {bounds.max().x(), bounds.max().y(), bounds.max().z()}}}},
+      {"expected_topology",
+       {{"components", topo.components},
+        {"genus", topo.genus},
+        {"boundary_loops", topo.boundary_loops},
+        {"orientable", topo.orientable}}},
   };
   if (!opts.truth.empty()) {
     progress.stage("truth", 0.0);
     const TriangleMesh mesh = truth_mesh(*shape, {.target_faces = opts.truth_faces});
     progress.stage("truth", 1.0);
     write_mesh(mesh, opts.truth, WriteOptions{.format = truth_format, .progress = progress.callback()});
-    summary["truth"] = {{"output", opts.truth}, {"vertices", mesh.num_vertices()}, {"faces", mesh.num_triangles()}};
+    summary["truth"] = {
+        {"output", opts.truth}, {"vertices", mesh.num_vertices()}, {"faces", mesh.num_triangles()}};
   }
   summary["stage_times"] = progress.stage_times();
 
@@ -110,7 +116,8 @@ TESSERA_REGISTER_COMMAND({
           ->required()
           ->check(CLI::Validator(
               [](std::string& name) -> std::string {
-                return parse_shape(name) ? std::string() : "unknown shape '" + name + "' (valid: " + shape_list() + ")";
+                return parse_shape(name) ? std::string()
+                                         : "unknown shape '" + name + "' (valid: " + shape_list() + ")";
               },
               "SHAPE"));
       sub.add_option("-n,--points", opts->n, "Number of points (default 10000)")
@@ -126,8 +133,9 @@ TESSERA_REGISTER_COMMAND({
               },
               "N >= 1"));
       sub.add_option("--seed", opts->seed, "Random seed (default 1); same seed, same points");
-      sub.add_option("--noise", opts->noise,
-                     "Gaussian noise along the normal, sigma as a fraction of the bounding-box diagonal (default 0)")
+      sub.add_option(
+             "--noise", opts->noise,
+             "Gaussian noise along the normal, sigma as a fraction of the bounding-box diagonal (default 0)")
           ->check(CLI::Validator(
               [](std::string& s) -> std::string {
                 try {
@@ -142,16 +150,19 @@ TESSERA_REGISTER_COMMAND({
       sub.add_option("--distribution", opts->distribution, "uniform, blue-noise (default) or curvature")
           ->check(CLI::Validator(
               [](std::string& s) -> std::string {
-                return parse_distribution(s) ? std::string()
-                                             : "unknown distribution '" + s + "' (valid: uniform, blue-noise, curvature)";
+                return parse_distribution(s)
+                           ? std::string()
+                           : "unknown distribution '" + s + "' (valid: uniform, blue-noise, curvature)";
               },
               "DIST"));
       sub.add_flag("--with-normals", opts->with_normals, "Write the exact normals with the points");
       sub.add_option("-o,--output", opts->output, "Output cloud (.ply, .obj, .off, .xyz)")->required();
       sub.add_option("--truth", opts->truth, "Also write the truth tessellation to this mesh file");
-      sub.add_option("--truth-faces", opts->truth_faces, "Approximate face count of the truth mesh (default 200000)")
+      sub.add_option("--truth-faces", opts->truth_faces,
+                     "Approximate face count of the truth mesh (default 200000)")
           ->check(CLI::Range(std::size_t{100}, std::size_t{50000000}));
-      sub.footer("Example: tessera sample knotted-torus -n 10000 --with-normals -o knot.ply --truth knot_truth.ply");
+      sub.footer(
+          "Example: tessera sample knotted-torus -n 10000 --with-normals -o knot.ply --truth knot_truth.ply");
       return [opts](const GlobalOptions& global) { return run_sample(*opts, global); };
     },
 });

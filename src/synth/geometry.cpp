@@ -55,8 +55,8 @@ Patch ellipsoid_patch(double a, double b, double c, double z0) {
     // Ellipsoid x²/a² + y²/b² + z²/c² = 1: with q = Σ x_i²/a_i⁴,
     // K = 1/(a²b²c² q²), H = (|p|² − a² − b² − c²) / (2 a²b²c² q^{3/2}); κ₁² + κ₂² = 4H² − 2K.
     const double abc_sq = a * a * b * b * c * c;
-    const double q = p.x() * p.x() / (a * a * a * a) + p.y() * p.y() / (b * b * b * b) +
-                     p.z() * p.z() / (c * c * c * c);
+    const double q =
+        p.x() * p.x() / (a * a * a * a) + p.y() * p.y() / (b * b * b * b) + p.z() * p.z() / (c * c * c * c);
     const double gauss = 1.0 / (abc_sq * q * q);
     const double mean = (p.squaredNorm() - a * a - b * b - c * c) / (2.0 * abc_sq * std::pow(q, 1.5));
     return std::max(0.0, 4.0 * mean * mean - 2.0 * gauss);
@@ -187,19 +187,19 @@ double torus_sdf(const Vector3d& p, double cx, Vector3d* grad) {
 }  // namespace
 
 Vector3d knot_curve(double t) {
-  return kKnotScale * Vector3d(std::sin(t) + 2.0 * std::sin(2 * t), std::cos(t) - 2.0 * std::cos(2 * t),
-                               -std::sin(3 * t));
+  return kKnotScale *
+         Vector3d(std::sin(t) + 2.0 * std::sin(2 * t), std::cos(t) - 2.0 * std::cos(2 * t), -std::sin(3 * t));
 }
 
 double distance_to_knot_curve(const Vector3d& p) {
   // Global search on a fine parameter grid, then Newton on d/dt |c(t) − p|² = 0.
   constexpr int kSteps = 512;
-  double best_t = 0.0, best = std::numeric_limits<double>::infinity();
+  double best_t = 0.0, best_sq = std::numeric_limits<double>::infinity();
   for (int i = 0; i < kSteps; ++i) {
     const double t = kTwoPi * i / kSteps;
-    const double d = (knot_curve(t) - p).squaredNorm();
-    if (d < best) {
-      best = d;
+    const double d_sq = (knot_curve(t) - p).squaredNorm();
+    if (d_sq < best_sq) {
+      best_sq = d_sq;
       best_t = t;
     }
   }
@@ -214,7 +214,7 @@ double distance_to_knot_curve(const Vector3d& p) {
     t -= std::clamp(step, -0.01, 0.01);
     if (std::abs(step) < 1e-15) break;
   }
-  return std::min(std::sqrt(best), (knot_curve(t) - p).norm());
+  return std::min(std::sqrt(best_sq), (knot_curve(t) - p).norm());
 }
 
 double double_torus_f(const Vector3d& p, Vector3d* gradient) {
@@ -276,10 +276,18 @@ double finite_difference_curvature_sq(const Patch& patch, double u, double v) {
 std::vector<Patch> shape_patches(Shape shape) {
   std::vector<Patch> patches;
   switch (shape) {
-    case Shape::kSphere: patches.push_back(ellipsoid_patch(1.0, 1.0, 1.0, -1.0)); break;
-    case Shape::kEllipsoid: patches.push_back(ellipsoid_patch(1.0, 0.7, 0.5, -1.0)); break;
-    case Shape::kHemisphere: patches.push_back(ellipsoid_patch(1.0, 1.0, 1.0, 0.0)); break;
-    case Shape::kTorus: patches.push_back(torus_patch(0.7, 0.3, Vector3d::Zero(), Eigen::Matrix3d::Identity())); break;
+    case Shape::kSphere:
+      patches.push_back(ellipsoid_patch(1.0, 1.0, 1.0, -1.0));
+      break;
+    case Shape::kEllipsoid:
+      patches.push_back(ellipsoid_patch(1.0, 0.7, 0.5, -1.0));
+      break;
+    case Shape::kHemisphere:
+      patches.push_back(ellipsoid_patch(1.0, 1.0, 1.0, 0.0));
+      break;
+    case Shape::kTorus:
+      patches.push_back(torus_patch(0.7, 0.3, Vector3d::Zero(), Eigen::Matrix3d::Identity()));
+      break;
     case Shape::kThreeRings: {
       Eigen::Matrix3d upright;  // local z → world y: the middle ring lies in the xz plane
       upright << 1, 0, 0, 0, 0, -1, 0, 1, 0;
@@ -320,9 +328,14 @@ std::vector<Patch> shape_patches(Shape shape) {
         patches.push_back(cube_face(axis, -1.0));
       }
       break;
-    case Shape::kKnottedTorus: patches.push_back(knot_patch()); break;
-    case Shape::kMobius: patches.push_back(mobius_patch()); break;
-    case Shape::kDoubleTorus: break;  // implicit
+    case Shape::kKnottedTorus:
+      patches.push_back(knot_patch());
+      break;
+    case Shape::kMobius:
+      patches.push_back(mobius_patch());
+      break;
+    case Shape::kDoubleTorus:
+      break;  // implicit
   }
   return patches;
 }

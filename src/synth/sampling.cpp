@@ -25,8 +25,8 @@ struct SurfaceSample {
   Vector3d n;
 };
 
-constexpr double kCurvatureScale = 0.5;   // w = 1 + (kCurvatureScale κ)²
-constexpr double kCurvatureCap = 100.0;   // density ratio cap
+constexpr double kCurvatureScale = 0.5;  // w = 1 + (kCurvatureScale κ)²
+constexpr double kCurvatureCap = 100.0;  // density ratio cap
 constexpr std::size_t kBlueNoiseOversampling = 4;
 
 double curvature_weight(double curvature_sq) {
@@ -98,7 +98,8 @@ class UniformSampler {
     if (shape_ == Shape::kDoubleTorus) {
       const TriangleMesh& mesh = synth_detail::double_torus_sampling_mesh();
       for (Eigen::Index i = 0; i < mesh.vertices.cols(); ++i) {
-        best = std::max(best, curvature_weight(synth_detail::double_torus_curvature_sq(mesh.vertices.col(i))));
+        best =
+            std::max(best, curvature_weight(synth_detail::double_torus_curvature_sq(mesh.vertices.col(i))));
       }
     } else {
       constexpr int kGrid = 200;
@@ -108,9 +109,10 @@ class UniformSampler {
             const double u = patch.u0 + (patch.u1 - patch.u0) * i / kGrid;
             const double v = patch.v0 + (patch.v1 - patch.v0) * j / kGrid;
             const PatchEval e = patch.eval(u, v);
-            const double k2 = patch.curvature_sq ? patch.curvature_sq(u, v, e.p)
-                                                 : synth_detail::finite_difference_curvature_sq(patch, u, v);
-            best = std::max(best, curvature_weight(k2));
+            const double curvature_sq = patch.curvature_sq
+                                            ? patch.curvature_sq(u, v, e.p)
+                                            : synth_detail::finite_difference_curvature_sq(patch, u, v);
+            best = std::max(best, curvature_weight(curvature_sq));
           }
         }
       }
@@ -224,7 +226,9 @@ std::vector<std::size_t> eliminate(const std::vector<SurfaceSample>& candidates,
     const auto c = static_cast<std::int64_t>(std::floor((p[axis] - box.min()[axis]) / radius));
     return std::clamp<std::int64_t>(c, 0, count - 1);
   };
-  const auto key_of = [&](std::int64_t ix, std::int64_t iy, std::int64_t iz) { return (iz * ny + iy) * nx + ix; };
+  const auto key_of = [&](std::int64_t ix, std::int64_t iy, std::int64_t iz) {
+    return (iz * ny + iy) * nx + ix;
+  };
 
   std::vector<std::int64_t> key(m);
   for (std::size_t i = 0; i < m; ++i) {
@@ -233,9 +237,8 @@ std::vector<std::size_t> eliminate(const std::vector<SurfaceSample>& candidates,
   }
   std::vector<std::uint32_t> order(m);
   for (std::size_t i = 0; i < m; ++i) order[i] = static_cast<std::uint32_t>(i);
-  std::sort(order.begin(), order.end(), [&](std::uint32_t a, std::uint32_t b) {
-    return key[a] != key[b] ? key[a] < key[b] : a < b;
-  });
+  std::sort(order.begin(), order.end(),
+            [&](std::uint32_t a, std::uint32_t b) { return key[a] != key[b] ? key[a] < key[b] : a < b; });
   std::vector<Vector3d> pos(m);
   std::vector<std::uint32_t> cell_index(m);  // sorted candidate → its cell
   std::vector<std::int64_t> cell_key;
@@ -311,7 +314,8 @@ std::vector<std::size_t> eliminate(const std::vector<SurfaceSample>& candidates,
     removed[s] = 1;
     for (std::size_t k = offset[s]; k < offset[s + 1]; ++k) {
       const std::uint32_t t = neighbours[k];
-      if (!removed[t]) heap.decrease(t, heap.weight(t) - weight_of_distance_sq((pos[t] - pos[s]).squaredNorm()));
+      if (!removed[t])
+        heap.decrease(t, heap.weight(t) - weight_of_distance_sq((pos[t] - pos[s]).squaredNorm()));
     }
   }
   std::vector<std::size_t> kept;
@@ -328,14 +332,21 @@ std::vector<std::size_t> eliminate(const std::vector<SurfaceSample>& candidates,
 Eigen::AlignedBox3d shape_bounds(Shape shape) {
   using Box = Eigen::AlignedBox3d;
   switch (shape) {
-    case Shape::kSphere: return Box(Vector3d(-1, -1, -1), Vector3d(1, 1, 1));
-    case Shape::kEllipsoid: return Box(Vector3d(-1, -0.7, -0.5), Vector3d(1, 0.7, 0.5));
-    case Shape::kTorus: return Box(Vector3d(-1, -1, -0.3), Vector3d(1, 1, 0.3));
-    case Shape::kHemisphere: return Box(Vector3d(-1, -1, 0), Vector3d(1, 1, 1));
-    case Shape::kOpenCylinder: return Box(Vector3d(-0.5, -0.5, -1), Vector3d(0.5, 0.5, 1));
+    case Shape::kSphere:
+      return Box(Vector3d(-1, -1, -1), Vector3d(1, 1, 1));
+    case Shape::kEllipsoid:
+      return Box(Vector3d(-1, -0.7, -0.5), Vector3d(1, 0.7, 0.5));
+    case Shape::kTorus:
+      return Box(Vector3d(-1, -1, -0.3), Vector3d(1, 1, 0.3));
+    case Shape::kHemisphere:
+      return Box(Vector3d(-1, -1, 0), Vector3d(1, 1, 1));
+    case Shape::kOpenCylinder:
+      return Box(Vector3d(-0.5, -0.5, -1), Vector3d(0.5, 0.5, 1));
     case Shape::kDisc:
-    case Shape::kPlaneWithHoles: return Box(Vector3d(-1, -1, 0), Vector3d(1, 1, 0));
-    case Shape::kCube: return Box(Vector3d(-0.8, -0.8, -0.8), Vector3d(0.8, 0.8, 0.8));
+    case Shape::kPlaneWithHoles:
+      return Box(Vector3d(-1, -1, 0), Vector3d(1, 1, 0));
+    case Shape::kCube:
+      return Box(Vector3d(-0.8, -0.8, -0.8), Vector3d(0.8, 0.8, 0.8));
     case Shape::kThreeRings:
       // Outer rings: x ∈ ±(0.55 + 0.48), y ∈ ±0.48, z ∈ ±0.08; middle ring: z ∈ ±0.48.
       return Box(Vector3d(-1.03, -0.48, -0.48), Vector3d(1.03, 0.48, 0.48));
@@ -364,7 +375,8 @@ Eigen::AlignedBox3d shape_bounds(Shape shape) {
           const Vector3d tangent =
               (synth_detail::knot_curve(t + 1e-6) - synth_detail::knot_curve(t - 1e-6)).normalized();
           Vector3d reach;
-          for (int a = 0; a < 3; ++a) reach[a] = synth_detail::kKnotTube * std::sqrt(std::max(0.0, 1.0 - tangent[a] * tangent[a]));
+          for (int a = 0; a < 3; ++a)
+            reach[a] = synth_detail::kKnotTube * std::sqrt(std::max(0.0, 1.0 - tangent[a] * tangent[a]));
           b.extend(Vector3d(c + reach));
           b.extend(Vector3d(c - reach));
         }
@@ -389,7 +401,8 @@ Eigen::AlignedBox3d shape_bounds(Shape shape) {
 PointCloud sample_shape(Shape shape, const SampleOptions& options) {
   if (options.n == 0) throw Error(ErrorCode::kInvalidArgument, "sample_shape: n must be at least 1");
   if (options.n > (std::size_t{1} << 31)) {
-    throw Error(ErrorCode::kInvalidArgument, "sample_shape: n = " + std::to_string(options.n) + " exceeds 2^31");
+    throw Error(ErrorCode::kInvalidArgument,
+                "sample_shape: n = " + std::to_string(options.n) + " exceeds 2^31");
   }
   if (!(options.noise >= 0.0) || !std::isfinite(options.noise)) {
     throw Error(ErrorCode::kInvalidArgument,
@@ -410,9 +423,9 @@ PointCloud sample_shape(Shape shape, const SampleOptions& options) {
       const double w_max = sampler.max_curvature_weight();
       samples.reserve(n);
       while (samples.size() < n) {
-        double k2 = 0.0;
-        const SurfaceSample s = sampler.draw(rng, &k2);
-        if (rng.uniform() * w_max < curvature_weight(k2)) samples.push_back(s);
+        double curvature_sq = 0.0;
+        const SurfaceSample s = sampler.draw(rng, &curvature_sq);
+        if (rng.uniform() * w_max < curvature_weight(curvature_sq)) samples.push_back(s);
       }
       break;
     }

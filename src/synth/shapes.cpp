@@ -17,9 +17,9 @@ using Eigen::Vector3d;
 using synth_detail::kTwoPi;
 
 constexpr std::array<Shape, 12> kAllShapes = {
-    Shape::kSphere,         Shape::kEllipsoid, Shape::kTorus,      Shape::kDoubleTorus,
-    Shape::kHemisphere,     Shape::kOpenCylinder, Shape::kDisc,    Shape::kPlaneWithHoles,
-    Shape::kCube,           Shape::kThreeRings, Shape::kKnottedTorus, Shape::kMobius,
+    Shape::kSphere,     Shape::kEllipsoid,    Shape::kTorus,        Shape::kDoubleTorus,
+    Shape::kHemisphere, Shape::kOpenCylinder, Shape::kDisc,         Shape::kPlaneWithHoles,
+    Shape::kCube,       Shape::kThreeRings,   Shape::kKnottedTorus, Shape::kMobius,
 };
 
 std::string normalise_name(std::string_view name) {
@@ -55,7 +55,8 @@ double ellipsoid_distance(const Vector3d& p, const Vector3d& axes) {
   const Vector3d y = p.cwiseAbs();
   const Vector3d a2 = axes.cwiseProduct(axes);
   const auto closest = [&](double t) {
-    return Vector3d(a2.x() * y.x() / (t + a2.x()), a2.y() * y.y() / (t + a2.y()), a2.z() * y.z() / (t + a2.z()));
+    return Vector3d(a2.x() * y.x() / (t + a2.x()), a2.y() * y.y() / (t + a2.y()),
+                    a2.z() * y.z() / (t + a2.z()));
   };
   const auto fn = [&](double t) { return closest(t).cwiseQuotient(axes).squaredNorm() - 1.0; };
   const double lo_limit = -a2.minCoeff();
@@ -81,14 +82,14 @@ double ellipsoid_distance(const Vector3d& p, const Vector3d& axes) {
 // Closest point on a parametric patch by a grid search and projected Gauss–Newton; the
 // u direction is periodic, v is clamped to the patch's range.
 double patch_distance(const synth_detail::Patch& patch, const Vector3d& p, int grid_u, int grid_v) {
-  double best = std::numeric_limits<double>::infinity(), bu = 0.0, bv = 0.0;
+  double best_sq = std::numeric_limits<double>::infinity(), bu = 0.0, bv = 0.0;
   for (int i = 0; i < grid_u; ++i) {
     for (int j = 0; j <= grid_v; ++j) {
       const double u = patch.u0 + (patch.u1 - patch.u0) * i / grid_u;
       const double v = patch.v0 + (patch.v1 - patch.v0) * j / grid_v;
-      const double d = (patch.eval(u, v).p - p).squaredNorm();
-      if (d < best) {
-        best = d;
+      const double d_sq = (patch.eval(u, v).p - p).squaredNorm();
+      if (d_sq < best_sq) {
+        best_sq = d_sq;
         bu = u;
         bv = v;
       }
@@ -105,29 +106,41 @@ double patch_distance(const synth_detail::Patch& patch, const Vector3d& p, int g
     const Eigen::Vector2d step = (jac.transpose() * jac).ldlt().solve(jac.transpose() * (x - p));
     u -= step.x();
     v = std::clamp(v - step.y(), patch.v0, patch.v1);
-    const double d = (patch.eval(u, v).p - p).squaredNorm();
-    if (d < best) best = d;
+    const double d_sq = (patch.eval(u, v).p - p).squaredNorm();
+    if (d_sq < best_sq) best_sq = d_sq;
     if (step.norm() < 1e-14) break;
   }
-  return std::sqrt(best);
+  return std::sqrt(best_sq);
 }
 
 }  // namespace
 
 std::string_view to_string(Shape shape) {
   switch (shape) {
-    case Shape::kSphere: return "sphere";
-    case Shape::kEllipsoid: return "ellipsoid";
-    case Shape::kTorus: return "torus";
-    case Shape::kDoubleTorus: return "double-torus";
-    case Shape::kHemisphere: return "hemisphere";
-    case Shape::kOpenCylinder: return "open-cylinder";
-    case Shape::kDisc: return "disc";
-    case Shape::kPlaneWithHoles: return "plane-with-holes";
-    case Shape::kCube: return "cube";
-    case Shape::kThreeRings: return "three-rings";
-    case Shape::kKnottedTorus: return "knotted-torus";
-    case Shape::kMobius: return "mobius";
+    case Shape::kSphere:
+      return "sphere";
+    case Shape::kEllipsoid:
+      return "ellipsoid";
+    case Shape::kTorus:
+      return "torus";
+    case Shape::kDoubleTorus:
+      return "double-torus";
+    case Shape::kHemisphere:
+      return "hemisphere";
+    case Shape::kOpenCylinder:
+      return "open-cylinder";
+    case Shape::kDisc:
+      return "disc";
+    case Shape::kPlaneWithHoles:
+      return "plane-with-holes";
+    case Shape::kCube:
+      return "cube";
+    case Shape::kThreeRings:
+      return "three-rings";
+    case Shape::kKnottedTorus:
+      return "knotted-torus";
+    case Shape::kMobius:
+      return "mobius";
   }
   return "unknown";
 }
@@ -140,13 +153,18 @@ std::optional<Shape> parse_shape(std::string_view name) {
   return std::nullopt;
 }
 
-std::span<const Shape> all_shapes() { return kAllShapes; }
+std::span<const Shape> all_shapes() {
+  return kAllShapes;
+}
 
 std::string_view to_string(Distribution d) {
   switch (d) {
-    case Distribution::kUniform: return "uniform";
-    case Distribution::kBlueNoise: return "blue-noise";
-    case Distribution::kCurvature: return "curvature";
+    case Distribution::kUniform:
+      return "uniform";
+    case Distribution::kBlueNoise:
+      return "blue-noise";
+    case Distribution::kCurvature:
+      return "curvature";
   }
   return "unknown";
 }
@@ -163,16 +181,24 @@ ExpectedTopology expected_topology(Shape shape) {
   switch (shape) {
     case Shape::kSphere:
     case Shape::kEllipsoid:
-    case Shape::kCube: return {1, 0, 0, true};
+    case Shape::kCube:
+      return {1, 0, 0, true};
     case Shape::kTorus:
-    case Shape::kKnottedTorus: return {1, 1, 0, true};
-    case Shape::kDoubleTorus: return {1, 2, 0, true};
+    case Shape::kKnottedTorus:
+      return {1, 1, 0, true};
+    case Shape::kDoubleTorus:
+      return {1, 2, 0, true};
     case Shape::kHemisphere:
-    case Shape::kDisc: return {1, 0, 1, true};
-    case Shape::kOpenCylinder: return {1, 0, 2, true};
-    case Shape::kPlaneWithHoles: return {1, 0, 4, true};
-    case Shape::kThreeRings: return {3, 3, 0, true};
-    case Shape::kMobius: return {1, 0, 1, false};
+    case Shape::kDisc:
+      return {1, 0, 1, true};
+    case Shape::kOpenCylinder:
+      return {1, 0, 2, true};
+    case Shape::kPlaneWithHoles:
+      return {1, 0, 4, true};
+    case Shape::kThreeRings:
+      return {3, 3, 0, true};
+    case Shape::kMobius:
+      return {1, 0, 1, false};
   }
   return {};
 }
@@ -181,7 +207,8 @@ double distance_to_boundary(Shape shape, const Vector3d& p) {
   constexpr double kInf = std::numeric_limits<double>::infinity();
   switch (shape) {
     case Shape::kHemisphere:
-    case Shape::kDisc: return distance_to_circle(p, 0, 0, 0, 1.0);
+    case Shape::kDisc:
+      return distance_to_circle(p, 0, 0, 0, 1.0);
     case Shape::kOpenCylinder:
       return std::min(distance_to_circle(p, 0, 0, -1.0, 0.5), distance_to_circle(p, 0, 0, 1.0, 0.5));
     case Shape::kPlaneWithHoles: {
@@ -201,12 +228,12 @@ double distance_to_boundary(Shape shape, const Vector3d& p) {
         return Vector3d(rad * std::cos(u), rad * std::sin(u), kW * std::sin(0.5 * u));
       };
       constexpr int kSteps = 4096;
-      double best_u = 0.0, best = kInf;
+      double best_u = 0.0, best_sq = kInf;
       for (int i = 0; i < kSteps; ++i) {
         const double u = 2.0 * kTwoPi * i / kSteps;
-        const double d = (curve(u) - p).squaredNorm();
-        if (d < best) {
-          best = d;
+        const double d_sq = (curve(u) - p).squaredNorm();
+        if (d_sq < best_sq) {
+          best_sq = d_sq;
           best_u = u;
         }
       }
@@ -221,17 +248,21 @@ double distance_to_boundary(Shape shape, const Vector3d& p) {
           a = x1;
         }
       }
-      return std::sqrt(std::min(best, (curve(0.5 * (a + b)) - p).squaredNorm()));
+      return std::sqrt(std::min(best_sq, (curve(0.5 * (a + b)) - p).squaredNorm()));
     }
-    default: return kInf;
+    default:
+      return kInf;
   }
 }
 
 double distance_to_surface(Shape shape, const Vector3d& p) {
   switch (shape) {
-    case Shape::kSphere: return std::abs(p.norm() - 1.0);
-    case Shape::kEllipsoid: return ellipsoid_distance(p, Vector3d(1.0, 0.7, 0.5));
-    case Shape::kTorus: return torus_distance(p, 0.7, 0.3);
+    case Shape::kSphere:
+      return std::abs(p.norm() - 1.0);
+    case Shape::kEllipsoid:
+      return ellipsoid_distance(p, Vector3d(1.0, 0.7, 0.5));
+    case Shape::kTorus:
+      return torus_distance(p, 0.7, 0.3);
     case Shape::kDoubleTorus: {
       Vector3d g;
       const double f = synth_detail::double_torus_f(p, &g);
@@ -240,12 +271,14 @@ double distance_to_surface(Shape shape, const Vector3d& p) {
     case Shape::kHemisphere:
       return p.z() >= 0.0 ? std::abs(p.norm() - 1.0) : distance_to_boundary(shape, p);
     case Shape::kOpenCylinder:
-      return std::abs(p.z()) <= 1.0 ? std::abs(std::hypot(p.x(), p.y()) - 0.5) : distance_to_boundary(shape, p);
-    case Shape::kDisc: return std::hypot(p.x(), p.y()) <= 1.0 ? std::abs(p.z()) : distance_to_boundary(shape, p);
+      return std::abs(p.z()) <= 1.0 ? std::abs(std::hypot(p.x(), p.y()) - 0.5)
+                                    : distance_to_boundary(shape, p);
+    case Shape::kDisc:
+      return std::hypot(p.x(), p.y()) <= 1.0 ? std::abs(p.z()) : distance_to_boundary(shape, p);
     case Shape::kPlaneWithHoles: {
-      const bool inside = std::abs(p.x()) <= 1.0 && std::abs(p.y()) <= 1.0 &&
-                          std::hypot(p.x() + 0.5, p.y() + 0.5) >= 0.3 && std::hypot(p.x() - 0.5, p.y() + 0.5) >= 0.2 &&
-                          std::hypot(p.x() + 0.5, p.y() - 0.5) >= 0.25;
+      const bool inside =
+          std::abs(p.x()) <= 1.0 && std::abs(p.y()) <= 1.0 && std::hypot(p.x() + 0.5, p.y() + 0.5) >= 0.3 &&
+          std::hypot(p.x() - 0.5, p.y() + 0.5) >= 0.2 && std::hypot(p.x() + 0.5, p.y() - 0.5) >= 0.25;
       return inside ? std::abs(p.z()) : distance_to_boundary(shape, p);
     }
     case Shape::kCube: {
@@ -256,9 +289,11 @@ double distance_to_surface(Shape shape, const Vector3d& p) {
     case Shape::kThreeRings: {
       const Vector3d a = p - Vector3d(-0.55, 0, 0), c = p - Vector3d(0.55, 0, 0);
       const Vector3d b(p.x(), -p.z(), p.y());  // middle ring: world y is its axis
-      return std::min({torus_distance(a, 0.4, 0.08), torus_distance(b, 0.4, 0.08), torus_distance(c, 0.4, 0.08)});
+      return std::min(
+          {torus_distance(a, 0.4, 0.08), torus_distance(b, 0.4, 0.08), torus_distance(c, 0.4, 0.08)});
     }
-    case Shape::kKnottedTorus: return std::abs(synth_detail::distance_to_knot_curve(p) - synth_detail::kKnotTube);
+    case Shape::kKnottedTorus:
+      return std::abs(synth_detail::distance_to_knot_curve(p) - synth_detail::kKnotTube);
     case Shape::kMobius: {
       static const synth_detail::Patch mobius = synth_detail::shape_patches(Shape::kMobius).front();
       return patch_distance(mobius, p, 128, 8);

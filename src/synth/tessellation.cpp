@@ -21,7 +21,9 @@ using synth_detail::MeshBuilder;
 using synth_detail::Patch;
 using synth_detail::PatchEval;
 
-int at_least(double x, int lo) { return std::max(lo, static_cast<int>(std::lround(x))); }
+int at_least(double x, int lo) {
+  return std::max(lo, static_cast<int>(std::lround(x)));
+}
 
 enum class Seam : std::uint8_t { kNone, kPeriodicU, kPeriodicUV, kMobius };
 
@@ -55,7 +57,8 @@ void add_grid(const Patch& patch, int nu, int nv, Seam seam, std::int64_t tag, M
   const bool flip = xu.cross(xv).dot(centre.n) < 0.0;
   for (int i = 0; i < nu; ++i) {
     for (int j = 0; j < nv; ++j) {
-      const VertexIndex a = vertex(i, j), b = vertex(i + 1, j), c = vertex(i + 1, j + 1), d = vertex(i, j + 1);
+      const VertexIndex a = vertex(i, j), b = vertex(i + 1, j), c = vertex(i + 1, j + 1),
+                        d = vertex(i, j + 1);
       if (flip) {
         builder.triangle(a, c, b);
         builder.triangle(a, d, c);
@@ -82,8 +85,7 @@ void add_octahedron_sphere(int big_n, bool upper_only, const Vector3d& axes, Mes
         const auto v = [&](int i, int j) { return vertex(sx * i, sy * j, sz * (big_n - i - j)); };
         const auto tri = [&](VertexIndex a, VertexIndex b, VertexIndex c) {
           // Convex and centred: outward iff the face normal points away from the origin.
-          const Vector3d pa = builder.position(a), pb = builder.position(b),
-                         pc = builder.position(c);
+          const Vector3d pa = builder.position(a), pb = builder.position(b), pc = builder.position(c);
           if ((pb - pa).cross(pc - pa).dot(pa + pb + pc) >= 0.0) {
             builder.triangle(a, b, c);
           } else {
@@ -148,13 +150,16 @@ void add_plane_with_holes(int m, MeshBuilder& builder) {
   };
   constexpr Hole kHoles[3] = {{-0.5, -0.5, 0.3}, {0.5, -0.5, 0.2}, {-0.5, 0.5, 0.25}};
   const auto lattice = [&](int gx, int gy) {
-    return builder.vertex({-1, gx, gy, 0}, Vector3d(-1.0 + static_cast<double>(gx) / m, -1.0 + static_cast<double>(gy) / m, 0.0),
-                          Vector3d::UnitZ());
+    return builder.vertex(
+        {-1, gx, gy, 0},
+        Vector3d(-1.0 + static_cast<double>(gx) / m, -1.0 + static_cast<double>(gy) / m, 0.0),
+        Vector3d::UnitZ());
   };
   // The hole-free cell [0, 1]².
   for (int i = m; i < 2 * m; ++i) {
     for (int j = m; j < 2 * m; ++j) {
-      const VertexIndex a = lattice(i, j), b = lattice(i + 1, j), c = lattice(i + 1, j + 1), d = lattice(i, j + 1);
+      const VertexIndex a = lattice(i, j), b = lattice(i + 1, j), c = lattice(i + 1, j + 1),
+                        d = lattice(i, j + 1);
       add_up_triangle(builder, a, b, c);
       add_up_triangle(builder, a, c, d);
     }
@@ -185,7 +190,8 @@ void add_plane_with_holes(int m, MeshBuilder& builder) {
     };
     for (int k = 0; k < ring; ++k) {
       for (int l = 0; l < layers; ++l) {
-        const VertexIndex a = vertex(k, l), b = vertex(k + 1, l), cc = vertex(k + 1, l + 1), d = vertex(k, l + 1);
+        const VertexIndex a = vertex(k, l), b = vertex(k + 1, l), cc = vertex(k + 1, l + 1),
+                          d = vertex(k, l + 1);
         add_up_triangle(builder, a, b, cc);
         add_up_triangle(builder, a, cc, d);
       }
@@ -213,7 +219,8 @@ void add_cube(int m, MeshBuilder& builder) {
       };
       for (int i = 0; i < m; ++i) {
         for (int j = 0; j < m; ++j) {
-          const VertexIndex a = vertex(i, j), b = vertex(i + 1, j), c = vertex(i + 1, j + 1), d = vertex(i, j + 1);
+          const VertexIndex a = vertex(i, j), b = vertex(i + 1, j), c = vertex(i + 1, j + 1),
+                            d = vertex(i, j + 1);
           const Vector3d pa = builder.position(a), pb = builder.position(b), pc = builder.position(c);
           if ((pb - pa).cross(pc - pa).dot(normal) >= 0.0) {
             builder.triangle(a, b, c);
@@ -286,7 +293,8 @@ TriangleMesh double_torus_mesh(double h) {
   };
   // Kuhn triangulation: 6 tetrahedra along the cube diagonal 0 → 7, the same in every cube
   // so neighbouring cubes share faces. Corner bit 1 = +x, 2 = +y, 4 = +z.
-  constexpr int kTets[6][4] = {{0, 1, 3, 7}, {0, 1, 5, 7}, {0, 2, 3, 7}, {0, 2, 6, 7}, {0, 4, 5, 7}, {0, 4, 6, 7}};
+  constexpr int kTets[6][4] = {{0, 1, 3, 7}, {0, 1, 5, 7}, {0, 2, 3, 7},
+                               {0, 2, 6, 7}, {0, 4, 5, 7}, {0, 4, 6, 7}};
   for (int k = 0; k + 1 < nz; ++k) {
     for (int j = 0; j + 1 < ny; ++j) {
       for (int i = 0; i + 1 < nx; ++i) {
@@ -308,11 +316,15 @@ TriangleMesh double_torus_mesh(double h) {
             (value[static_cast<std::size_t>(corner_id[tet[t]])] < 0.0 ? in[n_in++] : out[n_out++]) = tet[t];
           }
           if (n_in == 0 || n_out == 0) continue;
-          const auto ep = [&](int a, int b) { return edge_point(corner_id[a], corner_id[b], corner_pos[a], corner_pos[b]); };
+          const auto ep = [&](int a, int b) {
+            return edge_point(corner_id[a], corner_id[b], corner_pos[a], corner_pos[b]);
+          };
           // Orientation from exact integer offsets: the surface normal must point from the
           // inside corners to the outside ones.
-          const auto orient = [&](const Eigen::Vector3d& q0, const Eigen::Vector3d& q1, const Eigen::Vector3d& q2,
-                                  const Eigen::Vector3d& dir) { return (q1 - q0).cross(q2 - q0).dot(dir) > 0.0; };
+          const auto orient = [&](const Eigen::Vector3d& q0, const Eigen::Vector3d& q1,
+                                  const Eigen::Vector3d& q2, const Eigen::Vector3d& dir) {
+            return (q1 - q0).cross(q2 - q0).dot(dir) > 0.0;
+          };
           const auto off = [&](int c) { return corner_off[c].cast<double>(); };
           const auto mid = [&](int a, int b) { return Vector3d(0.5 * (off(a) + off(b))); };
           if (n_in == 1 || n_out == 1) {
@@ -321,7 +333,8 @@ TriangleMesh double_torus_mesh(double h) {
             const int* others = single_in ? out : in;
             const Vector3d q0 = mid(apex, others[0]), q1 = mid(apex, others[1]), q2 = mid(apex, others[2]);
             const Vector3d centre_others = (off(others[0]) + off(others[1]) + off(others[2])) / 3.0;
-            const Vector3d dir = single_in ? Vector3d(centre_others - off(apex)) : Vector3d(off(apex) - centre_others);
+            const Vector3d dir =
+                single_in ? Vector3d(centre_others - off(apex)) : Vector3d(off(apex) - centre_others);
             const VertexIndex a = ep(apex, others[0]), b = ep(apex, others[1]), c = ep(apex, others[2]);
             if (orient(q0, q1, q2, dir)) {
               triangles.push_back({a, b, c});
@@ -333,7 +346,8 @@ TriangleMesh double_torus_mesh(double h) {
             const Vector3d q0 = mid(in[0], out[0]), q1 = mid(in[0], out[1]), q2 = mid(in[1], out[1]),
                            q3 = mid(in[1], out[0]);
             const Vector3d dir = off(out[0]) + off(out[1]) - off(in[0]) - off(in[1]);
-            VertexIndex quad[4] = {ep(in[0], out[0]), ep(in[0], out[1]), ep(in[1], out[1]), ep(in[1], out[0])};
+            VertexIndex quad[4] = {ep(in[0], out[0]), ep(in[0], out[1]), ep(in[1], out[1]),
+                                   ep(in[1], out[0])};
             if (!orient(q0, q1, q2, dir)) std::swap(quad[1], quad[3]);
             (void)q3;
             triangles.push_back({quad[0], quad[1], quad[2]});
@@ -392,14 +406,16 @@ const TriangleMesh& double_torus_sampling_mesh() {
 
 TriangleMesh truth_mesh(Shape shape, const TruthOptions& options) {
   if (options.target_faces < 100) {
-    throw Error(ErrorCode::kInvalidArgument,
-                "truth_mesh: target_faces must be at least 100 (got " + std::to_string(options.target_faces) + ")");
+    throw Error(ErrorCode::kInvalidArgument, "truth_mesh: target_faces must be at least 100 (got " +
+                                                 std::to_string(options.target_faces) + ")");
   }
   const double faces = static_cast<double>(options.target_faces);
   MeshBuilder builder;
   const std::vector<Patch> patches = synth_detail::shape_patches(shape);
   switch (shape) {
-    case Shape::kSphere: add_octahedron_sphere(at_least(std::sqrt(faces / 8.0), 2), false, Vector3d(1, 1, 1), builder); break;
+    case Shape::kSphere:
+      add_octahedron_sphere(at_least(std::sqrt(faces / 8.0), 2), false, Vector3d(1, 1, 1), builder);
+      break;
     case Shape::kEllipsoid:
       add_octahedron_sphere(at_least(std::sqrt(faces / 8.0), 2), false, Vector3d(1, 0.7, 0.5), builder);
       break;
@@ -419,7 +435,8 @@ TriangleMesh truth_mesh(Shape shape, const TruthOptions& options) {
       break;
     }
     case Shape::kKnottedTorus: {
-      const auto [nu, nv] = grid_dims(faces, knot_length(), synth_detail::kTwoPi * synth_detail::kKnotTube, 12, 3);
+      const auto [nu, nv] =
+          grid_dims(faces, knot_length(), synth_detail::kTwoPi * synth_detail::kKnotTube, 12, 3);
       add_grid(patches.front(), nu, nv, Seam::kPeriodicUV, 0, builder);
       break;
     }
@@ -433,12 +450,16 @@ TriangleMesh truth_mesh(Shape shape, const TruthOptions& options) {
       add_grid(patches.front(), nu, nv, Seam::kMobius, 0, builder);
       break;
     }
-    case Shape::kDisc: add_disc(at_least(std::sqrt(faces / 6.0), 2), builder); break;
+    case Shape::kDisc:
+      add_disc(at_least(std::sqrt(faces / 6.0), 2), builder);
+      break;
     case Shape::kPlaneWithHoles:
       // 2m² faces in the open cell and 8m·⌈m(0.6 − r)⌉ in each holed cell: ≈ 10.4 m².
       add_plane_with_holes(at_least(std::sqrt(faces / 10.4), 4), builder);
       break;
-    case Shape::kCube: add_cube(at_least(std::sqrt(faces / 12.0), 1), builder); break;
+    case Shape::kCube:
+      add_cube(at_least(std::sqrt(faces / 12.0), 1), builder);
+      break;
     case Shape::kDoubleTorus: {
       // Marching tetrahedra give about 8.6 triangles per h² per unit of the area ≈ 6 (measured).
       const double h = std::sqrt(8.6 * 6.0 / faces);

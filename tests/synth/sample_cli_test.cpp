@@ -20,7 +20,9 @@ namespace fs = std::filesystem;
 using test::run_cli;
 using test::ScratchDir;
 
-std::string q(const fs::path& p) { return "'" + p.string() + "'"; }
+std::string q(const fs::path& p) {
+  return "'" + p.string() + "'";
+}
 
 TEST(SampleCli, WritesCloudAndTruthWhoseStatsMatchEveryShape) {
   ScratchDir dir("tessera-sample-cli");
@@ -28,8 +30,8 @@ TEST(SampleCli, WritesCloudAndTruthWhoseStatsMatchEveryShape) {
     const std::string name(to_string(shape));
     SCOPED_TRACE(name);
     const fs::path cloud = dir / (name + ".ply"), truth = dir / (name + "_truth.ply");
-    const auto r = run_cli("--quiet sample " + name + " -n 500 --seed 3 --with-normals -o " + q(cloud) + " --truth " +
-                           q(truth) + " --truth-faces 6000");
+    const auto r = run_cli("--quiet sample " + name + " -n 500 --seed 3 --with-normals -o " + q(cloud) +
+                           " --truth " + q(truth) + " --truth-faces 6000");
     ASSERT_EQ(r.exit_code, 0) << r.err;
     const PointCloud c = read_point_cloud(cloud);
     EXPECT_EQ(c.size(), 500u);
@@ -48,14 +50,16 @@ TEST(SampleCli, WritesCloudAndTruthWhoseStatsMatchEveryShape) {
 
 TEST(SampleCli, NormalsOnlyOnRequestAndJsonSummary) {
   ScratchDir dir("tessera-sample-cli");
-  const auto r = run_cli("--json sample knotted_torus -n 300 --distribution uniform --noise 0.001 -o " + q(dir / "k.xyz"));
+  const auto r = run_cli("--json sample knotted_torus -n 300 --distribution uniform --noise 0.001 -o " +
+                         q(dir / "k.xyz"));
   ASSERT_EQ(r.exit_code, 0) << r.err;
   const auto j = nlohmann::json::parse(r.out);
   EXPECT_EQ(j["command"], "sample");
   EXPECT_EQ(j["shape"], "knotted-torus");
   EXPECT_EQ(j["points"], 300);
   EXPECT_EQ(j["distribution"], "uniform");
-  EXPECT_DOUBLE_EQ(j["noise_sigma"].get<double>(), 0.001 * shape_bounds(Shape::kKnottedTorus).diagonal().norm());
+  EXPECT_DOUBLE_EQ(j["noise_sigma"].get<double>(),
+                   0.001 * shape_bounds(Shape::kKnottedTorus).diagonal().norm());
   EXPECT_EQ(j["expected_topology"]["genus"], 1);
   const PointCloud c = read_point_cloud(dir / "k.xyz");
   EXPECT_EQ(c.size(), 300u);
@@ -66,7 +70,8 @@ TEST(SampleCli, SameSeedSameBytesDifferentSeedDifferentBytes) {
   ScratchDir dir("tessera-sample-cli");
   const std::pair<const char*, const char*> runs[] = {{"7", "a.ply"}, {"7", "b.ply"}, {"8", "c.ply"}};
   for (const auto& [seed, file] : runs) {
-    const auto r = run_cli(std::string("--quiet sample mobius -n 400 --seed ") + seed + " -o " + q(dir / file));
+    const auto r =
+        run_cli(std::string("--quiet sample mobius -n 400 --seed ") + seed + " -o " + q(dir / file));
     ASSERT_EQ(r.exit_code, 0) << r.err;
   }
   const std::string a = test::read_file(dir / "a.ply"), b = test::read_file(dir / "b.ply"),
@@ -83,7 +88,8 @@ TEST(SampleCli, BadOptionsFailClearlyAndWriteNothing) {
     std::string message;
   };
   const Case cases[] = {
-      {"sample teapot -n 10 -o " + q(out), "unknown shape 'teapot' (valid: sphere, ellipsoid, torus, double-torus"},
+      {"sample teapot -n 10 -o " + q(out),
+       "unknown shape 'teapot' (valid: sphere, ellipsoid, torus, double-torus"},
       {"sample sphere -n 0 -o " + q(out), "must be an integer in [1, 2^31]"},
       {"sample sphere -n 10 --noise -0.5 -o " + q(out), "must be a finite number >= 0"},
       {"sample sphere -n 10 --distribution gaussian -o " + q(out), "unknown distribution 'gaussian'"},

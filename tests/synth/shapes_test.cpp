@@ -23,7 +23,9 @@ namespace {
 
 using Eigen::Vector3d;
 
-std::string name_of(Shape s) { return std::string(to_string(s)); }
+std::string name_of(Shape s) {
+  return std::string(to_string(s));
+}
 
 // Nearest-neighbour distances by brute force over a small cloud.
 std::vector<double> nearest_distances(const Eigen::Matrix3Xd& p) {
@@ -85,20 +87,23 @@ TEST(SynthSample, ClosedShapesHaveOutwardNormals) {
   // n · (p − c) > 0 with c the centre of the piece the point belongs to, for the convex or
   // star-shaped closed shapes; tubes: n points away from the core.
   for (Shape shape : {Shape::kSphere, Shape::kEllipsoid, Shape::kCube}) {
-    const PointCloud cloud = sample_shape(shape, {.n = 3000, .seed = 5, .distribution = Distribution::kUniform});
+    const PointCloud cloud =
+        sample_shape(shape, {.n = 3000, .seed = 5, .distribution = Distribution::kUniform});
     for (Eigen::Index i = 0; i < cloud.positions.cols(); ++i) {
       ASSERT_GT(cloud.normals.col(i).dot(cloud.positions.col(i)), 0.0) << name_of(shape) << " point " << i;
     }
   }
   // For tubes and the double torus: moving outward along n must leave the solid, i.e. the
   // implicit/distance value grows: a point at +ε is farther from the core than one at −ε.
-  const PointCloud torus = sample_shape(Shape::kTorus, {.n = 3000, .seed = 5, .distribution = Distribution::kUniform});
+  const PointCloud torus =
+      sample_shape(Shape::kTorus, {.n = 3000, .seed = 5, .distribution = Distribution::kUniform});
   for (Eigen::Index i = 0; i < torus.positions.cols(); ++i) {
     const Vector3d p = torus.positions.col(i), n = torus.normals.col(i);
     const auto core = [](const Vector3d& q) { return std::hypot(std::hypot(q.x(), q.y()) - 0.7, q.z()); };
     ASSERT_GT(core(p + 1e-3 * n), core(p - 1e-3 * n));
   }
-  const PointCloud rings = sample_shape(Shape::kThreeRings, {.n = 3000, .seed = 5, .distribution = Distribution::kUniform});
+  const PointCloud rings =
+      sample_shape(Shape::kThreeRings, {.n = 3000, .seed = 5, .distribution = Distribution::kUniform});
   for (Eigen::Index i = 0; i < rings.positions.cols(); ++i) {
     const Vector3d p = rings.positions.col(i), n = rings.normals.col(i);
     // Inside a ring's solid the distance to the surface decreases towards the core.
@@ -118,9 +123,12 @@ TEST(SynthSample, ClosedShapesHaveOutwardNormals) {
     ASSERT_GT(min_core(outer), 0.08);
   }
   // Open orientable shapes: one consistent side.
-  const PointCloud hemi = sample_shape(Shape::kHemisphere, {.n = 2000, .seed = 5, .distribution = Distribution::kUniform});
-  for (Eigen::Index i = 0; i < hemi.positions.cols(); ++i) ASSERT_GT(hemi.normals.col(i).dot(hemi.positions.col(i)), 0.0);
-  const PointCloud cyl = sample_shape(Shape::kOpenCylinder, {.n = 2000, .seed = 5, .distribution = Distribution::kUniform});
+  const PointCloud hemi =
+      sample_shape(Shape::kHemisphere, {.n = 2000, .seed = 5, .distribution = Distribution::kUniform});
+  for (Eigen::Index i = 0; i < hemi.positions.cols(); ++i)
+    ASSERT_GT(hemi.normals.col(i).dot(hemi.positions.col(i)), 0.0);
+  const PointCloud cyl =
+      sample_shape(Shape::kOpenCylinder, {.n = 2000, .seed = 5, .distribution = Distribution::kUniform});
   for (Eigen::Index i = 0; i < cyl.positions.cols(); ++i) {
     ASSERT_GT(cyl.normals(0, i) * cyl.positions(0, i) + cyl.normals(1, i) * cyl.positions(1, i), 0.0);
   }
@@ -135,7 +143,8 @@ TEST(SynthSample, ClosedShapesHaveOutwardNormals) {
 TEST(SynthSample, KnottedTubeDoesNotSelfIntersect) {
   // Every surface point's nearest core point is at exactly the tube radius; a self-
   // intersecting tube would have points closer to another part of the core.
-  const PointCloud cloud = sample_shape(Shape::kKnottedTorus, {.n = 2000, .seed = 3, .distribution = Distribution::kUniform});
+  const PointCloud cloud =
+      sample_shape(Shape::kKnottedTorus, {.n = 2000, .seed = 3, .distribution = Distribution::kUniform});
   for (Eigen::Index i = 0; i < cloud.positions.cols(); ++i) {
     const Vector3d p = cloud.positions.col(i);
     // Outward: farther from the core at +ε than at −ε.
@@ -161,7 +170,8 @@ TEST(SynthSample, DeterministicPerSeedAndSeedsDiffer) {
 TEST(SynthSample, FixedSeedGivesPinnedFirstPoint) {
   // The generator is std::mt19937_64 with our own transforms, so the first sphere point of
   // seed 1 is the same on every platform: φ = 2πu, z = 2u' − 1 from the 2nd and 3rd draws.
-  const PointCloud cloud = sample_shape(Shape::kSphere, {.n = 1, .seed = 1, .distribution = Distribution::kUniform});
+  const PointCloud cloud =
+      sample_shape(Shape::kSphere, {.n = 1, .seed = 1, .distribution = Distribution::kUniform});
   std::mt19937_64 engine(1);
   engine();  // the first draw picks the patch (the sphere has one)
   const double u0 = static_cast<double>(engine() >> 11) * 0x1.0p-53;
@@ -193,7 +203,8 @@ TEST(SynthSample, UniformIsAreaUniform) {
   // Torus: the share of points on the outer half (cos v > 0) is ∫(R + r cos v) over that
   // half / total = 1/2 + r/(πR). Sphere: z is uniform in [-1, 1] (Archimedes).
   const std::size_t n = 40000;
-  const PointCloud torus = sample_shape(Shape::kTorus, {.n = n, .seed = 21, .distribution = Distribution::kUniform});
+  const PointCloud torus =
+      sample_shape(Shape::kTorus, {.n = n, .seed = 21, .distribution = Distribution::kUniform});
   std::size_t outer = 0;
   for (Eigen::Index i = 0; i < torus.positions.cols(); ++i) {
     outer += std::hypot(torus.positions(0, i), torus.positions(1, i)) > 0.7 ? 1 : 0;
@@ -201,12 +212,15 @@ TEST(SynthSample, UniformIsAreaUniform) {
   const double expected = 0.5 + 0.3 / (std::numbers::pi * 0.7);
   const double sd = std::sqrt(expected * (1 - expected) / n);
   EXPECT_NEAR(static_cast<double>(outer) / n, expected, 5 * sd);
-  const PointCloud sphere = sample_shape(Shape::kSphere, {.n = n, .seed = 22, .distribution = Distribution::kUniform});
+  const PointCloud sphere =
+      sample_shape(Shape::kSphere, {.n = n, .seed = 22, .distribution = Distribution::kUniform});
   std::size_t top_quarter = 0;
-  for (Eigen::Index i = 0; i < sphere.positions.cols(); ++i) top_quarter += sphere.positions(2, i) > 0.5 ? 1 : 0;
+  for (Eigen::Index i = 0; i < sphere.positions.cols(); ++i)
+    top_quarter += sphere.positions(2, i) > 0.5 ? 1 : 0;
   EXPECT_NEAR(static_cast<double>(top_quarter) / n, 0.25, 5 * std::sqrt(0.25 * 0.75 / n));
   // Blue noise stays area-uniform: the same torus share within a looser band.
-  const PointCloud blue = sample_shape(Shape::kTorus, {.n = n, .seed = 23, .distribution = Distribution::kBlueNoise});
+  const PointCloud blue =
+      sample_shape(Shape::kTorus, {.n = n, .seed = 23, .distribution = Distribution::kBlueNoise});
   std::size_t blue_outer = 0;
   for (Eigen::Index i = 0; i < blue.positions.cols(); ++i) {
     blue_outer += std::hypot(blue.positions(0, i), blue.positions(1, i)) > 0.7 ? 1 : 0;
@@ -229,7 +243,8 @@ TEST(SynthSample, UniformMatchesTruthMeshAreaShareForEveryShape) {
       if (in_region((a + b + c) / 3.0)) area_in += fa;
     }
     const std::size_t n = 20000;
-    const PointCloud cloud = sample_shape(shape, {.n = n, .seed = 31, .distribution = Distribution::kUniform});
+    const PointCloud cloud =
+        sample_shape(shape, {.n = n, .seed = 31, .distribution = Distribution::kUniform});
     std::size_t k = 0;
     for (Eigen::Index i = 0; i < cloud.positions.cols(); ++i) k += in_region(cloud.positions.col(i)) ? 1 : 0;
     const double expected = area_in / area;
@@ -249,7 +264,8 @@ TEST(SynthSample, CurvatureDistributionIsDenserWhereCurved) {
     return static_cast<double>(k) / n;
   };
   EXPECT_GT(tip_share(Distribution::kCurvature), 1.5 * tip_share(Distribution::kUniform));
-  const PointCloud cube = sample_shape(Shape::kCube, {.n = n, .seed = 4, .distribution = Distribution::kCurvature});
+  const PointCloud cube =
+      sample_shape(Shape::kCube, {.n = n, .seed = 4, .distribution = Distribution::kCurvature});
   std::size_t near_edge = 0;
   for (Eigen::Index i = 0; i < cube.positions.cols(); ++i) {
     const Vector3d a = cube.positions.col(i).cwiseAbs();
@@ -264,7 +280,8 @@ TEST(SynthSample, CurvatureDistributionIsDenserWhereCurved) {
 TEST(SynthSample, NoiseSigmaMatchesOption) {
   for (Shape shape : {Shape::kSphere, Shape::kDisc}) {
     const double noise = 0.004;
-    const PointCloud cloud = sample_shape(shape, {.n = 20000, .seed = 8, .noise = noise, .distribution = Distribution::kUniform});
+    const PointCloud cloud =
+        sample_shape(shape, {.n = 20000, .seed = 8, .noise = noise, .distribution = Distribution::kUniform});
     const double sigma = noise * shape_bounds(shape).diagonal().norm();
     double sum_sq = 0.0, sum = 0.0;
     for (Eigen::Index i = 0; i < cloud.positions.cols(); ++i) {
@@ -363,7 +380,8 @@ TEST(SynthTruth, VerticesOnSurfaceNormalsExactAndFacesOutward) {
     if (expected_topology(shape).boundary_loops == 0) {
       double volume = 0.0;
       for (const Triangle& t : mesh.triangles) {
-        volume += Vector3d(mesh.vertices.col(t[0])).dot(Vector3d(mesh.vertices.col(t[1])).cross(Vector3d(mesh.vertices.col(t[2]))));
+        volume += Vector3d(mesh.vertices.col(t[0]))
+                      .dot(Vector3d(mesh.vertices.col(t[1])).cross(Vector3d(mesh.vertices.col(t[2]))));
       }
       volume /= 6.0;
       EXPECT_GT(volume, 0.0);
@@ -397,7 +415,8 @@ TEST(SynthBoundary, DistanceToBoundaryMatchesGeometry) {
   EXPECT_NEAR(distance_to_boundary(Shape::kMobius, Vector3d(1.0, 0, 0)), 0.0, 1e-12);
   EXPECT_NEAR(distance_to_boundary(Shape::kMobius, Vector3d(0.7, 0, 0)), 0.3, 1e-9);
   // Truth-mesh boundary vertices lie on the true boundary for every open shape.
-  for (Shape shape : {Shape::kHemisphere, Shape::kOpenCylinder, Shape::kDisc, Shape::kPlaneWithHoles, Shape::kMobius}) {
+  for (Shape shape :
+       {Shape::kHemisphere, Shape::kOpenCylinder, Shape::kDisc, Shape::kPlaneWithHoles, Shape::kMobius}) {
     const TriangleMesh mesh = truth_mesh(shape, {.target_faces = 4000});
     std::map<std::pair<VertexIndex, VertexIndex>, int> edge_count;
     for (const Triangle& t : mesh.triangles) {
@@ -437,11 +456,13 @@ TEST(SynthDistance, DistanceToSurfaceAgreesWithDenseTruthVertices) {
         spacing = std::max(spacing, (mesh.vertices.col(t[k]) - mesh.vertices.col(t[(k + 1) % 3])).norm());
       }
     }
-    const PointCloud base = sample_shape(shape, {.n = 40, .seed = 17, .distribution = Distribution::kUniform});
+    const PointCloud base =
+        sample_shape(shape, {.n = 40, .seed = 17, .distribution = Distribution::kUniform});
     for (Eigen::Index i = 0; i < base.positions.cols(); ++i) {
       const Vector3d q = base.positions.col(i) + 0.05 * Vector3d(unit(rng), unit(rng), unit(rng));
       double brute = std::numeric_limits<double>::infinity();
-      for (Eigen::Index v = 0; v < mesh.vertices.cols(); ++v) brute = std::min(brute, (mesh.vertices.col(v) - q).norm());
+      for (Eigen::Index v = 0; v < mesh.vertices.cols(); ++v)
+        brute = std::min(brute, (mesh.vertices.col(v) - q).norm());
       const double exact = distance_to_surface(shape, q);
       // The double torus's |f|/|∇f| is only first-order accurate in the blend.
       const double slack = shape == Shape::kDoubleTorus ? 2e-3 : 1e-9;

@@ -71,7 +71,7 @@ struct ExpectedTopology {
 };
 
 struct SampleOptions {
-  std::size_t n = 10000;                            ///< number of points, ≥ 1
+  std::size_t n = 10000;  ///< number of points, ≥ 1
   std::uint64_t seed = 1;
   double noise = 0.0;  ///< Gaussian σ along the normal, as a fraction of the bbox diagonal, ≥ 0
   Distribution distribution = Distribution::kBlueNoise;
