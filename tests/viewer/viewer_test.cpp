@@ -63,7 +63,7 @@ void write_open_cube(const fs::path& path) {
 }
 
 std::string chromium_command(const std::string& chromium, const fs::path& profile, const std::string& action,
-                             const fs::path& page) {
+                             const fs::path& page, const std::string& hash = "") {
   // --enable-unsafe-swiftshader: with --disable-gpu, WebGL runs on SwiftShader (software);
   // newer Chromium only allows that fallback when asked. --virtual-time-budget lets the
   // module scripts finish before the screenshot / DOM dump.
@@ -71,7 +71,7 @@ std::string chromium_command(const std::string& chromium, const fs::path& profil
          " --headless --no-sandbox --disable-gpu --enable-unsafe-swiftshader --disable-background-networking"
          " --disable-component-update --disable-sync --no-first-run --user-data-dir='" +
          profile.string() + "' --window-size=800,600 --virtual-time-budget=15000 " + action + " 'file://" +
-         page.string() + "'";
+         page.string() + hash + "'";
 }
 
 TEST(Viewer, MissingThreeJsGivesAnInstallHint) {
@@ -138,6 +138,26 @@ TEST(Viewer, ChromiumShowsTheMeshAndTheFaceCount) {
   EXPECT_NE(text.find("id=\"stat-faces\">10<"), std::string::npos) << "stats panel lacks the face count";
   EXPECT_NE(text.find("id=\"stat-boundary_edges\">4<"), std::string::npos);
   EXPECT_NE(text.find("attribute: alpha"), std::string::npos);
+
+  // Attribute colouring (chosen through the URL hash): viridis colours appear — alpha runs
+  // from 0 to 1 over the cube's vertices, so dark purple-blue and yellow-green both show.
+  const fs::path shot2 = dir / "shot_alpha.png";
+  ASSERT_EQ(shell(chromium_command(chromium, dir / "profile3", "--screenshot='" + shot2.string() + "'", page,
+                                   "#color=attribute:alpha") +
+                  " >/dev/null 2>&1"),
+            0);
+  const Image alpha = read_png(shot2);
+  int purple = 0, yellow = 0;
+  for (int y = 0; y < alpha.height; ++y) {
+    for (int x = 340; x < alpha.width; ++x) {
+      const Rgb8 c = alpha.at(x, y);
+      purple += (c[2] > c[1] + 20 && c[0] < 120) ? 1 : 0;  // viridis low end: blue over green, little red
+      // High end: green and red well over blue, green not far below red (unlike the orange tint).
+      yellow += (c[1] > c[2] + 60 && c[0] > 100 && c[1] + 40 > c[0]) ? 1 : 0;
+    }
+  }
+  EXPECT_GT(purple, region / 200);
+  EXPECT_GT(yellow, region / 200);
 }
 
 }  // namespace
