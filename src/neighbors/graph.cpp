@@ -36,6 +36,8 @@ UndirectedEdges symmetric_edges(const KnnGraph& graph, const SymmetricEdgesOptio
     if (j > i) return true;
     return !row_contains(graph, j, static_cast<std::uint32_t>(i), graph.dist_sq[i * k + t]);
   };
+  // Rows are visited in the graph's spatial order when it has one (cache-friendly).
+  auto row = [&](std::size_t s) -> std::size_t { return graph.order.size() == n ? graph.order[s] : s; };
   constexpr std::size_t kBlock = 4096;
   const std::size_t blocks = (n + kBlock - 1) / kBlock;
   std::vector<std::size_t> offset(blocks + 1, 0);
@@ -43,7 +45,8 @@ UndirectedEdges symmetric_edges(const KnnGraph& graph, const SymmetricEdgesOptio
     tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t b) {
       std::size_t count = 0;
       const std::size_t end = std::min(n, (b + 1) * kBlock);
-      for (std::size_t i = b * kBlock; i < end; ++i) {
+      for (std::size_t s = b * kBlock; s < end; ++s) {
+        const std::size_t i = row(s);
         for (std::size_t t = 0; t < k; ++t) count += emits(i, t) ? 1 : 0;
       }
       offset[b + 1] = count;
@@ -54,7 +57,8 @@ UndirectedEdges symmetric_edges(const KnnGraph& graph, const SymmetricEdgesOptio
     tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t b) {
       std::size_t out = offset[b];
       const std::size_t end = std::min(n, (b + 1) * kBlock);
-      for (std::size_t i = b * kBlock; i < end; ++i) {
+      for (std::size_t s = b * kBlock; s < end; ++s) {
+        const std::size_t i = row(s);
         for (std::size_t t = 0; t < k; ++t) {
           if (!emits(i, t)) continue;
           const std::uint32_t j = graph.indices[i * k + t];

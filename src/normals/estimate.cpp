@@ -221,7 +221,8 @@ NormalResult estimate_normals_with_graph(const PointCloud& cloud, const KnnGraph
   detail::with_threads(options.threads, [&] {
     tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 1024), [&](const tbb::blocked_range<std::size_t>& r) {
       std::vector<std::uint32_t> ring;
-      for (std::size_t i = r.begin(); i != r.end(); ++i) {
+      for (std::size_t s = r.begin(); s != r.end(); ++s) {
+        const std::size_t i = graph.order.size() == n ? graph.order[s] : s;  // spatial order: cache-friendly
         const auto pca = detail::pca_normal(cloud.positions, static_cast<std::uint32_t>(i),
                                             graph.indices.data() + i * k, k, options.quadric_refine);
         auto best = pca;

@@ -13,8 +13,9 @@ namespace tessera {
 
 /// Undirected edges as two parallel arrays: edge e joins u[e] < v[e]. Every unordered pair
 /// {i, j} with j ∈ N(i) or i ∈ N(j) appears exactly once. Order: by the row that emits it
-/// (the smaller index when j ∈ N(i) for i < j, else the larger one), then by neighbour rank
-/// in that row — deterministic and independent of the thread count.
+/// (the smaller index when j ∈ N(i) for i < j, else the larger one), rows taken in
+/// graph.order when present (else index order), then by neighbour rank in that row —
+/// deterministic and independent of the thread count.
 struct UndirectedEdges {
   std::vector<std::uint32_t> u;
   std::vector<std::uint32_t> v;

@@ -1,7 +1,8 @@
 #pragma once
 // The spatial index shared by every stage: k-nearest-neighbour and radius queries on a
 // fixed 3D point set. Wraps nanoflann's kd-tree (src/neighbors/knn_index.cpp is the only
-// file that includes it). All distances in and out are *squared* except `radius`.
+// file that includes it), built over a Morton-ordered copy of the points; indices in and
+// out are always the caller's. All distances in and out are *squared* except `radius`.
 
 #include <Eigen/Core>
 #include <cstddef>
@@ -23,6 +24,9 @@ class KnnIndex {
 
   std::size_t size() const noexcept;
   const Eigen::Matrix3Xd& points() const noexcept;
+  /// All point indices in the index's internal Morton (Z-curve) order. Issuing many queries
+  /// in this order is much more cache-friendly than index order on unsorted clouds.
+  const std::vector<std::uint32_t>& spatial_order() const noexcept;
 
   /// The min(k, n) points nearest to `query`, ascending by squared distance, ties by index.
   /// A point of the set equal to `query` is included. Thread-safe (const).
@@ -46,6 +50,9 @@ struct KnnGraph {
   std::size_t k = 0;
   std::vector<std::uint32_t> indices;
   std::vector<double> dist_sq;
+  /// The rows in spatial (Morton) order, for cache-friendly passes over the graph; empty
+  /// means index order. Only the visiting order of per-row work depends on it.
+  std::vector<std::uint32_t> order;
   std::size_t size() const noexcept { return k == 0 ? 0 : indices.size() / k; }
 };
 
