@@ -40,6 +40,7 @@ struct ReconstructOptions {
   bool no_repair = false;
   std::size_t max_hole_edges = 40;
   std::size_t max_candidates = 32;
+  int smooth = 0;
   std::shared_ptr<KernelCliOptions> kernel;
 };
 
@@ -58,7 +59,8 @@ nlohmann::json ldt_summary(const LdtResult& r, const LdtOptions& o) {
                            {"normal_angle_pruning", o.normal_angle_pruning},
                            {"max_candidates", o.max_candidates},
                            {"repair", o.repair},
-                           {"max_hole_edges", o.max_hole_edges}};
+                           {"max_hole_edges", o.max_hole_edges},
+                           {"smoothing_iterations", o.smoothing_iterations}};
   nlohmann::json times = nlohmann::json::object();
   for (const auto& [name, sec] : r.stage_seconds) times[name] = sec;
   return {{"status", status},
@@ -99,6 +101,7 @@ int run_reconstruct(const ReconstructOptions& opts, const GlobalOptions& global)
     o.repair = !opts.no_repair;
     o.max_hole_edges = opts.max_hole_edges;
     o.max_candidates = opts.max_candidates;
+    o.smoothing_iterations = opts.smooth;
     o.threads = global.threads;
     o.progress = progress.callback();
     LdtResult r = reconstruct_ldt(with_normals.cloud, o);
@@ -164,6 +167,10 @@ TESSERA_REGISTER_COMMAND({
           ->check(CLI::Range(3, 1000));
       sub.add_option("--max-candidates", opts->max_candidates, "LDT: cap on candidates per point (default 32)")
           ->check(CLI::Range(2, 1024));
+      sub.add_option("--smooth", opts->smooth,
+                     "LDT scale-space pass: PCA-projection iterations before meshing, original positions kept "
+                     "(for overlapping noisy scans; default 0)")
+          ->check(CLI::Range(0, 100));
       opts->kernel = add_kernel_options(sub);
       sub.footer("Example: tessera reconstruct bunny.points.ply -o bunny.ply --threads 2 --json");
       return [opts](const GlobalOptions& global) { return run_reconstruct(*opts, global); };

@@ -3,6 +3,7 @@
 
 #include "tessera/ldt/ldt.hpp"
 
+#include <Eigen/Eigenvalues>
 #include <Eigen/Geometry>
 
 #include <tbb/blocked_range.h>
@@ -85,12 +86,50 @@ void check_options(const LdtOptions& o) {
   if (!(o.duplicate_tolerance >= 0.0 && o.duplicate_tolerance < 0.5)) bad("duplicate_tolerance must be in [0, 0.5)");
   if (o.max_hole_edges < 3 || o.max_hole_edges > 1000) bad("max_hole_edges must be in [3, 1000]");
   if (o.threads < 0) bad("threads must be ≥ 0");
+  if (o.smoothing_iterations < 0 || o.smoothing_iterations > 100) bad("smoothing_iterations must be in [0, 100]");
+  if (o.smoothing_neighbors < 3 || o.smoothing_neighbors > 256) bad("smoothing_neighbors must be in [3, 256]");
 }
 
 /// Deterministic tangent frame of a unit normal.
 inline void tangent_frame(const Eigen::Vector3d& n, Eigen::Vector3d& u, Eigen::Vector3d& v) {
   u = n.unitOrthogonal();
   v = n.cross(u);
+}
+
+/// Scale-space pass: a few iterations of projecting every point onto the PCA plane of its
+/// k nearest neighbours (neighbours fixed from the input, double-buffered, so the result does
+/// not depend on the schedule). Thick, noisy layers of overlapping scans collapse onto one
+/// sheet; reconstruct_ldt builds the connectivity there and keeps the original positions.
+Eigen::Matrix3Xd smooth_positions(const Eigen::Matrix3Xd& input, const LdtOptions& options) {
+  const std::size_t n = static_cast<std::size_t>(input.cols());
+  Eigen::Matrix3Xd cur = input, next(3, input.cols());
+  detail::with_threads(options.threads, [&] {
+    const KnnIndex index(input);
+    const KnnGraph g = knn_graph(index, {.k = std::min(options.smoothing_neighbors, n - 1), .threads = options.threads});
+    const std::size_t k = g.k;
+    for (int it = 0; it < options.smoothing_iterations; ++it) {
+      parallel_points(n, [&](std::size_t lo, std::size_t hi) {
+        for (std::size_t p = lo; p < hi; ++p) {
+          const auto pi = static_cast<Eigen::Index>(p);
+          Eigen::Vector3d c = cur.col(pi);
+          for (std::size_t j = 0; j < k; ++j) c += cur.col(g.indices[p * k + j]);
+          c /= static_cast<double>(k + 1);
+          Eigen::Matrix3d cov = (cur.col(pi) - c) * (cur.col(pi) - c).transpose();
+          for (std::size_t j = 0; j < k; ++j) {
+            const Eigen::Vector3d d = cur.col(g.indices[p * k + j]) - c;
+            cov += d * d.transpose();
+          }
+          Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es;
+          es.computeDirect(cov);
+          const Eigen::Vector3d nrm = es.eigenvectors().col(0);
+          const Eigen::Vector3d x = cur.col(pi);
+          next.col(pi) = std::isfinite(nrm.squaredNorm()) ? Eigen::Vector3d(x - (x - c).dot(nrm) * nrm) : x;
+        }
+      });
+      cur.swap(next);
+    }
+  });
+  return cur;
 }
 
 }  // namespace
@@ -108,7 +147,15 @@ LdtResult reconstruct_ldt(const PointCloud& cloud, const LdtOptions& options) {
   }
 
   const std::size_t n = cloud.size();
-  const Eigen::Matrix3Xd& P = cloud.positions;
+  LdtResult result;
+  StageClock clock(options.progress, result);
+  Eigen::Matrix3Xd smoothed;
+  if (options.smoothing_iterations > 0) {
+    clock.begin("ldt.smooth");
+    smoothed = smooth_positions(cloud.positions, options);
+    clock.end();
+  }
+  const Eigen::Matrix3Xd& P = options.smoothing_iterations > 0 ? smoothed : cloud.positions;
   Eigen::Matrix3Xd N = cloud.normals;
   for (Eigen::Index i = 0; i < N.cols(); ++i) {
     const double len = N.col(i).norm();
@@ -118,9 +165,7 @@ LdtResult reconstruct_ldt(const PointCloud& cloud, const LdtOptions& options) {
   const double m = options.multiplier > 0.0 ? options.multiplier : 2.5;
   const double m_sq = m * m;
 
-  LdtResult result;
   result.multiplier = m;
-  StageClock clock(options.progress, result);
   const double diag = (P.rowwise().maxCoeff() - P.rowwise().minCoeff()).norm();
   const double abs_eps_sq = (1e-12 * diag) * (1e-12 * diag);
 
@@ -428,7 +473,7 @@ LdtResult reconstruct_ldt(const PointCloud& cloud, const LdtOptions& options) {
   st.faces = rep_out.triangles.size();
   result.orientable = st.orientation_conflicts == 0;
 
-  result.mesh.vertices = P;
+  result.mesh.vertices = cloud.positions;  // connectivity from the (possibly smoothed) copy
   result.mesh.normals = std::move(N);
   result.mesh.triangles = std::move(rep_out.triangles);
   std::vector<double> status_attr(n);

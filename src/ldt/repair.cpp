@@ -114,6 +114,11 @@ class Repair {
       if (s[i] == kNoSlot || r[i] == kNoSlot) return false;
       if (slot_face_[s[i]] != kNone) return false;  // condition (1)
     }
+    // The same triangle with the other orientation (seen from flipped normals) would pass (1)
+    // and form a two-face "pillow": refuse it.
+    if (slot_face_[r[0]] != kNone && slot_face_[r[0]] == slot_face_[r[1]] && slot_face_[r[1]] == slot_face_[r[2]]) {
+      return false;
+    }
     for (int i = 0; i < 3; ++i) {
       const std::uint32_t x = v[i];
       if (vface_[x] == 0) continue;

@@ -247,3 +247,29 @@ TEST(LdtSynthetic, AllCoincidentOrCollinearNeverCrashes) {
 
 }  // namespace
 }  // namespace tessera
+
+namespace tessera {
+namespace {
+
+TEST(LdtSynthetic, ScaleSpacePassKeepsPositionsAndTopology) {
+  // 0.5% noise breaks many local fans; the scale-space pass meshes a smoothed copy and must
+  // return the original positions with a closed genus-1 surface.
+  const PointCloud cloud = sample_shape(Shape::kTorus, {.n = 8000, .seed = kSeed, .noise = 0.005});
+  LdtOptions o;
+  o.smoothing_iterations = 2;
+  const LdtResult r = reconstruct_ldt(cloud, o);
+  EXPECT_EQ(r.mesh.vertices, cloud.positions);
+  const MeshStats s = mesh_stats(r.mesh);
+  std::printf("torus 8000 noise 0.005 smooth 2: loops=%zu components=%zu genus=%ld unused=%zu\n", s.boundary_loops,
+              s.components, s.genus, s.isolated_vertices);
+  EXPECT_TRUE(s.manifold);
+  EXPECT_TRUE(s.consistently_oriented);
+  EXPECT_EQ(s.genus, 1);
+  EXPECT_EQ(s.components, 1u);
+  EXPECT_LE(s.boundary_loops, 2u);
+  ASSERT_FALSE(r.stage_seconds.empty());
+  EXPECT_EQ(r.stage_seconds.front().first, "ldt.smooth");
+}
+
+}  // namespace
+}  // namespace tessera

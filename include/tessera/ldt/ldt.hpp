@@ -69,8 +69,13 @@ struct LdtOptions {
   double duplicate_tolerance = 1e-3;
   bool repair = true;                ///< add back triangles seen by 1–2 vertices, fill holes
   std::size_t max_hole_edges = 40;   ///< holes up to this many edges may be filled (see repair.cpp), ≥ 3
+  /// Scale-space pass (for overlapping noisy scans): iterations of projecting each point onto
+  /// the PCA plane of its smoothing_neighbors nearest; the connectivity is built on that
+  /// smoothed copy and the output keeps the original positions. 0 = the pure pipeline.
+  int smoothing_iterations = 0;
+  std::size_t smoothing_neighbors = 15;  ///< k of the scale-space pass, ≥ 3
   int threads = 0;                   ///< 0 = all cores; the result does not depend on it
-  ProgressCallback progress;         ///< stages "ldt.knn", "ldt.candidates", "ldt.fans", "ldt.triangles", "ldt.repair"
+  ProgressCallback progress;         ///< stages "ldt.smooth" (if enabled), "ldt.knn", "ldt.candidates", "ldt.fans", "ldt.triangles", "ldt.repair"
 };
 
 struct LdtStats {
