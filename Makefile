@@ -9,6 +9,7 @@ CMAKE_FLAGS ?=
 
 deps:
 	@scripts/install-deps.sh
+	@scripts/install-viewer-deps.sh
 
 build: deps
 	@cmake -S . -B $(BUILD) -DCMAKE_BUILD_TYPE=Release $(CMAKE_FLAGS) >/dev/null
