@@ -1,0 +1,85 @@
+// symmetric_edges against a brute-force set; the Morton order is a permutation; every kNN
+// graph row matches brute force by distance.
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <random>
+#include <set>
+
+#include "tessera/neighbors/graph.hpp"
+#include "tessera/neighbors/knn_index.hpp"
+
+namespace tessera {
+namespace {
+
+Eigen::Matrix3Xd cloud(std::size_t n, unsigned seed) {
+  std::mt19937_64 rng(seed);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  Eigen::Matrix3Xd p(3, static_cast<Eigen::Index>(n));
+  for (Eigen::Index j = 0; j < p.cols(); ++j) p.col(j) = Eigen::Vector3d(u(rng), u(rng), 0.1 * u(rng));
+  return p;
+}
+
+TEST(SymmetricEdges, EachUndirectedPairExactlyOnce) {
+  auto pts = cloud(3000, 21);
+  pts.col(5) = pts.col(6);  // a duplicate
+  const KnnIndex index(pts);
+  const auto g = knn_graph(index, {.k = 8, .threads = 2});
+  std::set<std::pair<std::uint32_t, std::uint32_t>> expected;
+  for (std::uint32_t i = 0; i < g.size(); ++i) {
+    for (std::size_t t = 0; t < g.k; ++t) {
+      const std::uint32_t j = g.indices[i * g.k + t];
+      expected.insert({std::min(i, j), std::max(i, j)});
+    }
+  }
+  const auto e1 = symmetric_edges(g, {.threads = 1});
+  const auto e2 = symmetric_edges(g, {.threads = 2});
+  EXPECT_EQ(e1.u, e2.u);
+  EXPECT_EQ(e1.v, e2.v);
+  ASSERT_EQ(e1.size(), expected.size());
+  std::set<std::pair<std::uint32_t, std::uint32_t>> got;
+  for (std::size_t e = 0; e < e1.size(); ++e) {
+    EXPECT_LT(e1.u[e], e1.v[e]);
+    got.insert({e1.u[e], e1.v[e]});
+  }
+  EXPECT_EQ(got, expected);
+  EXPECT_EQ(symmetric_edges(KnnGraph{}).size(), 0u);
+}
+
+TEST(KnnIndex, SpatialOrderIsAPermutationAndGraphRowsMatchBruteForce) {
+  const auto pts = cloud(1500, 5);
+  const KnnIndex index(pts);
+  auto order = index.spatial_order();
+  ASSERT_EQ(order.size(), 1500u);
+  std::vector<std::uint32_t> sorted = order;
+  std::sort(sorted.begin(), sorted.end());
+  for (std::uint32_t i = 0; i < 1500; ++i) ASSERT_EQ(sorted[i], i);
+  EXPECT_NE(order, sorted);  // a random cloud is not already in Morton order
+  const auto g = knn_graph(index, {.k = 12, .threads = 2});
+  EXPECT_EQ(g.order, order);
+  for (Eigen::Index i = 0; i < pts.cols(); ++i) {
+    std::vector<double> brute;
+    for (Eigen::Index j = 0; j < pts.cols(); ++j)
+      if (j != i) brute.push_back((pts.col(j) - pts.col(i)).squaredNorm());
+    std::partial_sort(brute.begin(), brute.begin() + 12, brute.end());
+    for (std::size_t t = 0; t < 12; ++t) {
+      const auto row = static_cast<std::size_t>(i) * 12 + t;
+      ASSERT_DOUBLE_EQ(g.dist_sq[row], brute[t]);
+      ASSERT_DOUBLE_EQ((pts.col(g.indices[row]) - pts.col(i)).squaredNorm(), g.dist_sq[row]);
+    }
+  }
+}
+
+TEST(KnnIndex, RadiusResultsAreCallerIndices) {
+  const auto pts = cloud(2000, 9);
+  const KnnIndex index(pts);
+  std::vector<std::uint32_t> idx;
+  std::vector<double> d2;
+  index.radius(pts.col(17), 0.2, idx, d2);
+  ASSERT_FALSE(idx.empty());
+  EXPECT_EQ(idx[0], 17u);
+  for (std::size_t t = 0; t < idx.size(); ++t) EXPECT_DOUBLE_EQ((pts.col(idx[t]) - pts.col(17)).squaredNorm(), d2[t]);
+}
+
+}  // namespace
+}  // namespace tessera
