@@ -345,6 +345,12 @@ TEST(SynthTruth, TopologyOfEveryShapeMatchesExpected) {
     if (ex.orientable) {
       EXPECT_TRUE(st.consistently_oriented);
     }
+    // Coarse tessellations keep the topology too.
+    const MeshStats coarse = mesh_stats(truth_mesh(shape, {.target_faces = 300}));
+    EXPECT_EQ(coarse.components, static_cast<std::size_t>(ex.components));
+    EXPECT_EQ(coarse.genus, ex.genus);
+    EXPECT_EQ(coarse.boundary_loops, static_cast<std::size_t>(ex.boundary_loops));
+    EXPECT_TRUE(coarse.manifold);
   }
 }
 
