@@ -1,0 +1,47 @@
+// `tessera reconstruct` end to end through the CLI: exit codes, JSON summary, the mesh file.
+
+#include <gtest/gtest.h>
+
+#include <nlohmann/json.hpp>
+#include <string>
+
+#include "support/support.hpp"
+#include "tessera/eval/mesh_stats.hpp"
+#include "tessera/io/io.hpp"
+
+namespace tessera {
+namespace {
+
+TEST(ReconstructCli, TorusRoundTrip) {
+  test::ScratchDir dir("tessera-ldt-cli");
+  const std::string in = (dir / "torus.ply").string(), out = (dir / "torus_mesh.ply").string();
+  auto r = test::run_cli("sample torus -n 3000 --seed 3 -o '" + in + "' --quiet");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  r = test::run_cli("--json --threads 2 reconstruct '" + in + "' -o '" + out + "'");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const auto j = nlohmann::json::parse(r.out);
+  EXPECT_EQ(j["method"], "ldt");
+  EXPECT_EQ(j["manifold"], true);
+  EXPECT_EQ(j["consistently_oriented"], true);
+  EXPECT_EQ(j["genus"], 1);
+  EXPECT_EQ(j["boundary_loops"], 0);
+  EXPECT_DOUBLE_EQ(j["points_used_fraction"].get<double>(), 1.0);
+  EXPECT_TRUE(j["ldt"]["ldt_stage_seconds"].contains("ldt.repair"));
+  const MeshStats s = mesh_stats(read_mesh(out));
+  EXPECT_EQ(s.faces, j["faces"].get<std::size_t>());
+  EXPECT_EQ(s.genus, 1);
+}
+
+TEST(ReconstructCli, ErrorsAndExitCodes) {
+  test::ScratchDir dir("tessera-ldt-cli");
+  auto r = test::run_cli("reconstruct '" + (dir / "missing.ply").string() + "' -o '" + (dir / "x.ply").string() + "'");
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_NE(r.err.find("tessera: error:"), std::string::npos);
+  r = test::run_cli("reconstruct in.ply -o out.ply --method nope");
+  EXPECT_EQ(r.exit_code, 2);
+  r = test::run_cli("reconstruct in.ply -o out.ply --multiplier -1");
+  EXPECT_EQ(r.exit_code, 2);
+}
+
+}  // namespace
+}  // namespace tessera
