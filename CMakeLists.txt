@@ -109,6 +109,12 @@ if(TESSERA_TOP_LEVEL)
     install(TARGETS tessera_cli RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
   endif()
   install(DIRECTORY include/ DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
+  # `tessera view` looks for its page template and three.js in <prefix>/share/tessera/viewer.
+  install(FILES viewer/template.html DESTINATION ${CMAKE_INSTALL_DATADIR}/tessera/viewer OPTIONAL)
+  install(DIRECTORY viewer/node_modules/three/build
+          DESTINATION ${CMAKE_INSTALL_DATADIR}/tessera/viewer/node_modules/three OPTIONAL)
+  install(DIRECTORY viewer/node_modules/three/examples/jsm/controls
+          DESTINATION ${CMAKE_INSTALL_DATADIR}/tessera/viewer/node_modules/three/examples/jsm OPTIONAL)
   install(EXPORT tesseraTargets NAMESPACE tessera:: DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/tessera)
   configure_package_config_file(cmake/tesseraConfig.cmake.in ${PROJECT_BINARY_DIR}/tesseraConfig.cmake
                                 INSTALL_DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/tessera)

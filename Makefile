@@ -37,7 +37,7 @@ fuzz:
 	@CXX=clang++ cmake -S . -B $(BUILD)-fuzz -DCMAKE_BUILD_TYPE=RelWithDebInfo -DTESSERA_FUZZ=ON \
 	  -DTESSERA_BUILD_TESTS=OFF -DTESSERA_BUILD_BENCH=OFF -DTESSERA_BUILD_APPS=OFF >/dev/null
 	@cmake --build $(BUILD)-fuzz -j $(JOBS)
-	@echo "fuzzers in $(BUILD)-fuzz/fuzz; run e.g. $(BUILD)-fuzz/fuzz/fuzz_ply fuzz/corpus/ply -max_total_time=600"
+	@echo "fuzzers in $(BUILD)-fuzz/fuzz; run e.g. mkdir -p /tmp/corpus-ply && $(BUILD)-fuzz/fuzz/fuzz_ply /tmp/corpus-ply fuzz/corpus/ply -max_total_time=600 -rss_limit_mb=2048 -timeout=10"
 
 clean:
 	rm -rf $(BUILD) $(BUILD)-sanitize $(BUILD)-fuzz
