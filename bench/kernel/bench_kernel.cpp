@@ -53,6 +53,7 @@ double objective(const Eigen::Matrix3Xd& p, const std::vector<double>& a, double
 }  // namespace
 
 int main(int argc, char** argv) {
+  std::setvbuf(stdout, nullptr, _IOLBF, 0);  // rows appear as they finish
   bool skip_libsvm = false;
   std::vector<std::size_t> sizes = {5000, 20000, 35947};
   for (int i = 1; i < argc; ++i) {

@@ -1,0 +1,51 @@
+// `tessera reconstruct --method kernel`: weights file, JSON summary, and the error for a γ
+// that cannot work (exit 1, one line naming a usable value).
+
+#include <gtest/gtest.h>
+
+#include <nlohmann/json.hpp>
+#include <numeric>
+#include <string>
+
+#include "support/support.hpp"
+#include "tessera/io/io.hpp"
+#include "tessera/synth/shapes.hpp"
+
+namespace {
+
+TEST(KernelCli, ReconstructWritesMeshWeightsAndSummary) {
+  if (std::string(TESSERA_CLI_PATH).empty()) GTEST_SKIP() << "tessera CLI not built";
+  tessera::test::ScratchDir dir("tessera-kernel-cli");
+  const tessera::PointCloud cloud = tessera::sample_shape(tessera::Shape::kTorus, {.n = 1500, .seed = 4});
+  tessera::write_point_cloud(cloud, dir / "in.ply");
+  const std::string args = "--json reconstruct " + (dir / "in.ply").string() + " -o " + (dir / "out.ply").string() +
+                           " --method kernel --save-weights " + (dir / "w.ply").string();
+  const tessera::test::CommandResult r = tessera::test::run_cli(args);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const nlohmann::json j = nlohmann::json::parse(r.out);
+  EXPECT_GT(j["kernel"]["parameters"]["gamma"].get<double>(), 0.0);
+  EXPECT_EQ(j["kernel"]["solver"]["converged"].get<bool>(), true);
+  EXPECT_EQ(j["components"].get<int>(), 1);
+  EXPECT_EQ(j["genus"].get<int>(), 1);
+  const tessera::PointCloud w = tessera::read_point_cloud(dir / "w.ply");
+  ASSERT_EQ(w.size(), cloud.size());
+  ASSERT_TRUE(w.attributes.count("alpha") && w.attributes.count("status"));
+  const auto& alpha = w.attributes.at("alpha");
+  EXPECT_NEAR(std::accumulate(alpha.begin(), alpha.end(), 0.0), 1.0, 1e-9);
+  std::size_t free = 0;
+  for (double s : w.attributes.at("status")) free += s == 1.0 ? 1 : 0;
+  EXPECT_EQ(free, j["kernel"]["free_support_vectors"].get<std::size_t>());
+}
+
+TEST(KernelCli, HugeGammaIsAClearError) {
+  if (std::string(TESSERA_CLI_PATH).empty()) GTEST_SKIP() << "tessera CLI not built";
+  tessera::test::ScratchDir dir("tessera-kernel-cli");
+  tessera::write_point_cloud(tessera::sample_shape(tessera::Shape::kSphere, {.n = 300, .seed = 4}), dir / "in.ply");
+  const tessera::test::CommandResult r = tessera::test::run_cli("--quiet reconstruct " + (dir / "in.ply").string() + " -o " +
+                                                                (dir / "out.ply").string() + " --method kernel --gamma 1e9");
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_NE(r.err.find("own component"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("use gamma <="), std::string::npos) << r.err;
+}
+
+}  // namespace
