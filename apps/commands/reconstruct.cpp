@@ -16,14 +16,6 @@
 
 namespace tessera::cli {
 
-// Weak stand-ins until apps/commands/reconstruct_kernel.cpp (the kernel engineer's) is in the
-// build: its strong definitions replace these at link time. Remove once it has landed.
-__attribute__((weak)) std::shared_ptr<KernelCliOptions> add_kernel_options(CLI::App&) { return nullptr; }
-__attribute__((weak)) MethodOutput run_kernel_method(const KernelCliOptions&, const PointCloud&, const GlobalOptions&,
-                                                     Progress&) {
-  throw Error(ErrorCode::kUnsupported, "--method kernel: the kernel method is not part of this build");
-}
-
 namespace {
 
 struct ReconstructOptions {
