@@ -39,6 +39,8 @@ ProgressCallback Progress::callback() {
 void Progress::stage(const std::string& name, double fraction) {
   const auto now = std::chrono::steady_clock::now();
   StageTime* current = stages_.empty() ? nullptr : &stages_.back();
+  // A repeated "done" of the stage that just ended is not a new stage.
+  if (current != nullptr && current->name == name && current->done && fraction >= 1.0) return;
   if (current == nullptr || current->name != name || current->done) {
     if (current != nullptr && !current->done) {
       current->seconds = std::chrono::duration<double>(now - current->start).count();
@@ -83,18 +85,15 @@ void Progress::draw(const std::string& name, double fraction) {
     }
     std::fflush(stderr);
   } else {
-    // Plain lines: the start, every 25%, and the end of each stage.
-    const int quarter = percent / 25;
-    if (percent != 100 && percent != 0 && quarter == last_percent_) return;
-    if (percent == 0 && last_percent_ == 0) return;
-    last_percent_ = percent == 100 ? 100 : quarter;
-    if (percent == 100) {
-      std::fprintf(stderr, "tessera: %s done in %.2fs\n", name.c_str(), elapsed);
-    } else if (percent == 0) {
-      std::fprintf(stderr, "tessera: %s ...\n", name.c_str());
-    } else {
-      std::fprintf(stderr, "tessera: %s %d%%\n", name.c_str(), percent);
+    // Plain lines (a log, a pipe): a stage says nothing until it has run for a second,
+    // then one line every few seconds, and one line when it ends if it took ≥ 0.1 s.
+    if (percent >= 100) {
+      if (elapsed >= 0.1) std::fprintf(stderr, "tessera: %s done in %.2fs\n", name.c_str(), elapsed);
+      return;
     }
+    if (elapsed < 1.0 || now - last_draw_ < std::chrono::seconds(3)) return;
+    last_draw_ = now;
+    std::fprintf(stderr, "tessera: %s %d%%\n", name.c_str(), percent);
   }
 }
 
