@@ -9,10 +9,11 @@ pkgs=(
   build-essential cmake pkg-config
   libeigen3-dev libnanoflann-dev libtbb-dev libcli11-dev libfmt-dev
   nlohmann-json3-dev libgtest-dev libgmock-dev googletest libbenchmark-dev libpng-dev
+  libsvm-dev  # test-only: the LIBSVM one-class SVM is an oracle for the kernel solver
 )
 for arg in "$@"; do
   case "$arg" in
-    --bench) pkgs+=(libpcl-dev libcgal-dev libsvm-dev libsvm-tools) ;;
+    --bench) pkgs+=(libpcl-dev libcgal-dev libsvm-tools) ;;
     --fuzz) pkgs+=(clang libclang-rt-14-dev) ;;
     *) echo "install-deps.sh: unknown option '$arg' (use --bench or --fuzz)" >&2; exit 2 ;;
   esac

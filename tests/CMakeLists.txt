@@ -23,7 +23,9 @@ foreach(dir IN LISTS _dirs)
     continue()
   endif()
   add_executable(test_${name} ${_srcs})
-  target_compile_options(test_${name} PRIVATE ${TESSERA_WARNINGS})
+  # -Wno-restrict: GCC 12 reports a false -Wrestrict inside libstdc++ for `"literal" + std::string`
+  # (GCC bug 105651), which tests use for messages.
+  target_compile_options(test_${name} PRIVATE ${TESSERA_WARNINGS} $<$<CXX_COMPILER_ID:GNU>:-Wno-restrict>)
   target_link_libraries(test_${name} PRIVATE tessera_test_support GTest::gtest_main TBB::tbb)
   if(name STREQUAL "cli" AND TARGET tessera_cli)
     add_dependencies(test_${name} tessera_cli)

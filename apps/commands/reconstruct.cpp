@@ -97,6 +97,15 @@ int run_reconstruct(const ReconstructOptions& opts, const GlobalOptions& global)
     o.threads = global.threads;
     o.progress = progress.callback();
     LdtResult r = reconstruct_ldt(with_normals.cloud, o);
+    if (r.mesh.triangles.empty()) {
+      // Nothing to write: a user must hear why rather than get an empty file.
+      const auto& s = r.stats;
+      throw Error(ErrorCode::kDegenerate,
+                  opts.input + ": no surface could be reconstructed from its " + std::to_string(s.points) +
+                      " points (" + std::to_string(s.duplicates) + " duplicates, " + std::to_string(s.degenerate) +
+                      " with a degenerate neighbourhood, " + std::to_string(s.isolated) +
+                      " in no triangle): are they coincident, on a line, or too few?");
+    }
     summary["ldt"] = ldt_summary(r, o);
     mesh = std::move(r.mesh);
   }

@@ -133,7 +133,9 @@ TEST(NormalsQuality, IndependentAnalyticClouds) {
       } else {
         EXPECT_EQ(std::max(q.outward_share, 1.0 - q.outward_share), 1.0) << test::name(s) << " " << noise;
       }
-      if (s != Analytic::kMobius) EXPECT_TRUE(q.orient.orientable) << test::name(s) << " " << noise;
+      if (s != Analytic::kMobius) {
+        EXPECT_TRUE(q.orient.orientable) << test::name(s) << " " << noise;
+      }
     }
   }
 }
