@@ -19,8 +19,15 @@ int main(int argc, char** argv) {
   app.footer(
       "Examples:\n"
       "  tessera sample torus -n 20000 -o torus.ply --truth torus_truth.ply\n"
-      "  tessera stats torus_truth.ply --json\n"
+      "  tessera reconstruct torus.ply -o torus_mesh.ply              # LDT (default)\n"
+      "  tessera reconstruct torus.ply -o torus_k.ply --method kernel # kernel miniball\n"
+      "  tessera stats torus_mesh.ply --points torus.ply --ref torus_truth.ply --json\n"
+      "  tessera render torus_mesh.ply -o torus.png --views 4\n"
+      "  tessera view torus_mesh.ply -o torus.html\n"
+      "  tessera normals scan.ply -o scan_normals.ply --k 15\n"
       "  tessera convert scan.ply scan.obj\n"
+      "Global options (--quiet, --json, --report, --threads) may follow the command.\n"
+      "Exit codes: 0 success, 1 bad input or failed run, 2 bad command line.\n"
       "Run 'tessera COMMAND --help' for a command's options.");
 
   GlobalOptions global;
