@@ -36,5 +36,29 @@ TEST(CliDegenerateCloud, CoincidentPointsAreRefused) {
   expect_refused("coincident", xyz);
 }
 
+TEST(CliDegenerateCloud, MeshGivenWhereACloudIsRequired) {
+  ScratchDir dir("tessera-meshinput");
+  write_file(dir / "tri.off", "OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n");
+  const auto out = dir / "out.ply";
+  write_file(out, "keep me");  // an existing output must survive a failed run
+  const CommandResult r =
+      run_cli("reconstruct '" + (dir / "tri.off").string() + "' -o '" + out.string() + "' --quiet");
+  EXPECT_EQ(r.exit_code, 1) << r.err;
+  EXPECT_NE(r.err.find("tri.off"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("where a point cloud is required"), std::string::npos) << r.err;
+  EXPECT_EQ(read_file(out), "keep me");
+}
+
+TEST(CliDegenerateCloud, InfiniteCoordinateNamesTheLine) {
+  ScratchDir dir("tessera-inf");
+  write_file(dir / "inf.xyz", "0 0 0\n1 0 0\n0 1 inf\n");
+  const auto out = dir / "out.ply";
+  const CommandResult r =
+      run_cli("reconstruct '" + (dir / "inf.xyz").string() + "' -o '" + out.string() + "' --quiet");
+  EXPECT_EQ(r.exit_code, 1) << r.err;
+  EXPECT_NE(r.err.find("inf.xyz:3:"), std::string::npos) << r.err;
+  EXPECT_FALSE(std::filesystem::exists(out));
+}
+
 }  // namespace
 }  // namespace tessera::test
