@@ -8,6 +8,7 @@
 
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
+#include <tbb/parallel_sort.h>
 
 #include <algorithm>
 #include <atomic>
@@ -15,6 +16,8 @@
 #include <cmath>
 #include <limits>
 #include <string>
+#include <utility>
+#include <vector>
 
 #include "core/parallel.hpp"
 #include "ldt/local_delaunay.hpp"
@@ -53,6 +56,42 @@ template <class F>
 void parallel_points(std::size_t n, F&& body) {
   tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 512),
                     [&](const tbb::blocked_range<std::size_t>& r) { body(r.begin(), r.end()); });
+}
+
+/// Spreads the low 21 bits of x so that two zero bits separate consecutive ones.
+inline std::uint64_t spread_bits(std::uint64_t x) {
+  x &= 0x1fffff;
+  x = (x | x << 32) & 0x1f00000000ffffULL;
+  x = (x | x << 16) & 0x1f0000ff0000ffULL;
+  x = (x | x << 8) & 0x100f00f00f00f00fULL;
+  x = (x | x << 4) & 0x10c30c30c30c30c3ULL;
+  x = (x | x << 2) & 0x1249249249249249ULL;
+  return x;
+}
+
+/// Point ids sorted along a Morton (Z-order) curve, ties by id. The per-point passes visit
+/// points in this order so that the neighbours of consecutively processed points share cache
+/// lines; every pass still writes slots indexed by the original id, so the order changes
+/// nothing in the output (a scanned or shuffled input is otherwise one cache miss per
+/// neighbour access at 1M points).
+std::vector<std::uint32_t> morton_order(const Eigen::Matrix3Xd& P) {
+  const std::size_t n = static_cast<std::size_t>(P.cols());
+  const Eigen::Vector3d lo = P.rowwise().minCoeff();
+  const double extent = (P.rowwise().maxCoeff() - lo).maxCoeff();
+  const double scale = extent > 0.0 ? 2097151.0 / extent : 0.0;
+  std::vector<std::pair<std::uint64_t, std::uint32_t>> keyed(n);
+  parallel_points(n, [&](std::size_t b, std::size_t e) {
+    for (std::size_t p = b; p < e; ++p) {
+      const Eigen::Vector3d q = (P.col(static_cast<Eigen::Index>(p)) - lo) * scale;
+      const auto cell = [](double c) { return static_cast<std::uint64_t>(std::clamp(c, 0.0, 2097151.0)); };
+      keyed[p] = {spread_bits(cell(q.x())) | spread_bits(cell(q.y())) << 1 | spread_bits(cell(q.z())) << 2,
+                  static_cast<std::uint32_t>(p)};
+    }
+  });
+  tbb::parallel_sort(keyed.begin(), keyed.end());
+  std::vector<std::uint32_t> order(n);
+  for (std::size_t i = 0; i < n; ++i) order[i] = keyed[i].second;
+  return order;
 }
 
 class StageClock {
@@ -184,6 +223,7 @@ LdtResult reconstruct_ldt(const PointCloud& cloud, const LdtOptions& options) {
   detail::with_threads(options.threads, [&] {
     // ---- step 1: neighbours, duplicates, spacing L_p --------------------------------------
     clock.begin("ldt.knn");
+    const std::vector<std::uint32_t> order = morton_order(P);
     const KnnIndex index(P);
     const KnnGraph knn = knn_graph(index, {.k = std::min(options.knn, n - 1), .threads = options.threads});
     const std::size_t k = knn.k;
@@ -203,7 +243,8 @@ LdtResult reconstruct_ldt(const PointCloud& cloud, const LdtOptions& options) {
     });
     parallel_points(n, [&](std::size_t lo, std::size_t hi) {
       std::vector<double> vals;
-      for (std::size_t p = lo; p < hi; ++p) {
+      for (std::size_t oi = lo; oi < hi; ++oi) {
+        const std::size_t p = order[oi];
         if (flags[p] & kFlagDuplicate) continue;
         const Eigen::Vector3d pp = P.col(static_cast<Eigen::Index>(p));
         const Eigen::Vector3d np = N.col(static_cast<Eigen::Index>(p));
@@ -238,7 +279,8 @@ LdtResult reconstruct_ldt(const PointCloud& cloud, const LdtOptions& options) {
     parallel_points(n, [&](std::size_t lo, std::size_t hi) {
       std::vector<std::uint32_t> ridx;
       std::vector<double> rd;
-      for (std::size_t p = lo; p < hi; ++p) {
+      for (std::size_t oi = lo; oi < hi; ++oi) {
+        const std::size_t p = order[oi];
         if (flags[p] & (kFlagDuplicate | kFlagDegenerate)) continue;
         const Eigen::Vector3d pp = P.col(static_cast<Eigen::Index>(p));
         const Eigen::Vector3d np = N.col(static_cast<Eigen::Index>(p));
@@ -300,7 +342,8 @@ LdtResult reconstruct_ldt(const PointCloud& cloud, const LdtOptions& options) {
       return std::binary_search(row, row + cand_count[q], p);
     };
     parallel_points(n, [&](std::size_t lo, std::size_t hi) {
-      for (std::size_t p = lo; p < hi; ++p) {
+      for (std::size_t oi = lo; oi < hi; ++oi) {
+        const std::size_t p = order[oi];
         for (std::uint32_t j = 0; j < cand_count[p]; ++j) {
           const std::uint32_t q = cand[p * maxc + j];
           if (!has(q, static_cast<std::uint32_t>(p))) extra[q].fetch_add(1, std::memory_order_relaxed);
@@ -318,7 +361,8 @@ LdtResult reconstruct_ldt(const PointCloud& cloud, const LdtOptions& options) {
       }
     });
     parallel_points(n, [&](std::size_t lo, std::size_t hi) {
-      for (std::size_t p = lo; p < hi; ++p) {
+      for (std::size_t oi = lo; oi < hi; ++oi) {
+        const std::size_t p = order[oi];
         for (std::uint32_t j = 0; j < cand_count[p]; ++j) {
           const std::uint32_t q = cand[p * maxc + j];
           if (!has(q, static_cast<std::uint32_t>(p))) {
@@ -345,7 +389,8 @@ LdtResult reconstruct_ldt(const PointCloud& cloud, const LdtOptions& options) {
       std::vector<std::uint32_t> ids;
       detail::LocalFanScratch scratch;
       detail::LocalFan fan;
-      for (std::size_t p = lo; p < hi; ++p) {
+      for (std::size_t oi = lo; oi < hi; ++oi) {
+        const std::size_t p = order[oi];
         if (flags[p] & (kFlagDuplicate | kFlagDegenerate)) continue;
         const Eigen::Vector3d pp = P.col(static_cast<Eigen::Index>(p));
         Eigen::Vector3d u, v;
@@ -394,7 +439,8 @@ LdtResult reconstruct_ldt(const PointCloud& cloud, const LdtOptions& options) {
       return false;
     };
     parallel_points(n, [&](std::size_t lo, std::size_t hi) {
-      for (std::size_t p = lo; p < hi; ++p) {
+      for (std::size_t oi = lo; oi < hi; ++oi) {
+        const std::size_t p = order[oi];
         const auto pu = static_cast<std::uint32_t>(p);
         const std::uint64_t o = graph.offsets[p];
         for (std::uint32_t j = 0; j < fan_count[p]; ++j) {

@@ -150,6 +150,26 @@ class Repair {
     return true;
   }
 
+  /// Software prefetch for the serial pass of step A, which visits the triangles in id
+  /// order: with a shuffled input every vertex record is a cache (and TLB) miss, so the
+  /// records of a triangle a few steps ahead are requested while the current one is tested.
+  /// Stage 1 touches the per-vertex arrays, stage 2 (later, once offsets_ is cached) the rows.
+  void prefetch_vertex(std::uint32_t v) const {
+    __builtin_prefetch(&g_.offsets[v]);
+    __builtin_prefetch(&vface_[v]);
+    __builtin_prefetch(&vopen_[v]);
+    __builtin_prefetch(&dirty_flag_[v]);
+  }
+  void prefetch_row(std::uint32_t v) const {
+    const std::uint64_t o = g_.offsets[v];
+    const std::uint64_t last = g_.offsets[v + 1];
+    if (last == o) return;
+    __builtin_prefetch(g_.indices.data() + o);
+    __builtin_prefetch(slot_face_.data() + o);
+    __builtin_prefetch(g_.indices.data() + last - 1);
+    __builtin_prefetch(slot_face_.data() + last - 1);
+  }
+
   void remove(std::uint32_t f) {
     if (!alive_[f]) return;
     alive_[f] = 0;
@@ -261,8 +281,10 @@ class Repair {
       return t[0] == v ? t[1] : (t[1] == v ? t[2] : t[0]);
     };
     // Back to the start of the path (or once around a cycle), then count forward.
+    // With no open edge at v every component is a cycle, so the backward walk would come
+    // round to `first` again: skip it (it reads other vertices' rows, the costly part).
     std::uint32_t start = first;
-    for (std::uint32_t i = 0; i < faces; ++i) {
+    for (std::uint32_t i = 0; i < faces && vopen_[v] != 0; ++i) {
       const std::uint32_t prev = face_on(corner_w(start), v);
       if (prev == kNone || prev == first) break;
       start = prev;
@@ -479,7 +501,19 @@ RepairOutcome repair_mesh(const CandidateGraph& graph, std::span<const FanTriang
                           std::span<const std::uint8_t> open_cell, const RepairSettings& settings) {
   Repair r(graph, positions, normals, open_cell);
   RepairOutcome out;
-  for (const FanTriangle& t : candidates) {
+  // Prefetch distances (in triangles) for the two stages; the order of the adds is unchanged.
+  constexpr std::size_t kFar = 16, kNear = 8;
+  const std::size_t count = candidates.size();
+  for (std::size_t i = 0; i < count; ++i) {
+    if (i + kFar < count) {
+      const FanTriangle& f = candidates[i + kFar];
+      r.prefetch_vertex(f.a), r.prefetch_vertex(f.b), r.prefetch_vertex(f.c);
+    }
+    if (i + kNear < count) {
+      const FanTriangle& f = candidates[i + kNear];
+      r.prefetch_row(f.a), r.prefetch_row(f.b), r.prefetch_row(f.c);
+    }
+    const FanTriangle& t = candidates[i];
     if (t.seen == 3) r.try_add(t.a, t.b, t.c, false);
   }
   out.removed_nonmanifold += r.fix_dirty_vertices();
