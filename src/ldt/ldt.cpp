@@ -356,7 +356,7 @@ LdtResult reconstruct_ldt(const PointCloud& cloud, const LdtOptions& options) {
     std::vector<std::atomic<std::uint64_t>> cursor(n);
     parallel_points(n, [&](std::size_t lo, std::size_t hi) {
       for (std::size_t p = lo; p < hi; ++p) {
-        std::copy_n(&cand[p * maxc], cand_count[p], &graph.indices[graph.offsets[p]]);
+        std::copy_n(&cand[p * maxc], cand_count[p], graph.indices.data() + graph.offsets[p]);
         cursor[p].store(graph.offsets[p] + cand_count[p], std::memory_order_relaxed);
       }
     });
