@@ -7,6 +7,7 @@
 #include <fstream>
 
 #include "tessera/core/error.hpp"
+#include "tessera/eval/mesh_stats.hpp"
 #include "tessera/core/version.hpp"
 
 namespace tessera::cli {
@@ -105,6 +106,39 @@ nlohmann::json Progress::stage_times() const {
     times.push_back({{"stage", st.name}, {"seconds", s}});
   }
   return times;
+}
+
+nlohmann::json mesh_stats_json(const MeshStats& s) {
+  nlohmann::json components = nlohmann::json::array();
+  for (const ComponentStats& c : s.per_component) {
+    components.push_back({{"vertices", c.vertices},
+                          {"edges", c.edges},
+                          {"faces", c.faces},
+                          {"euler_characteristic", c.euler_characteristic},
+                          {"boundary_loops", c.boundary_loops},
+                          {"genus", c.genus},
+                          {"orientable", c.orientable}});
+  }
+  return {{"vertices", s.vertices},
+          {"isolated_vertices", s.isolated_vertices},
+          {"faces", s.faces},
+          {"degenerate_faces", s.degenerate_faces},
+          {"duplicate_faces", s.duplicate_faces},
+          {"edges", s.edges},
+          {"boundary_edges", s.boundary_edges},
+          {"nonmanifold_edges", s.nonmanifold_edges},
+          {"nonmanifold_vertices", s.nonmanifold_vertices},
+          {"boundary_loops", s.boundary_loops},
+          {"components", s.components},
+          {"euler_characteristic", s.euler_characteristic},
+          {"genus", s.genus},
+          {"manifold", s.manifold},
+          {"consistently_oriented", s.consistently_oriented},
+          {"orientable", s.orientable},
+          {"min_angle_deg", s.min_angle_deg},
+          {"min_angle_p01_deg", s.min_angle_p01_deg},
+          {"share_min_angle_under_10deg", s.share_min_angle_under_10deg},
+          {"per_component", components}};
 }
 
 std::size_t peak_memory_bytes() {

@@ -12,6 +12,10 @@
 
 #include "tessera/core/progress.hpp"
 
+namespace tessera {
+struct MeshStats;
+}
+
 namespace tessera::cli {
 
 struct GlobalOptions {
@@ -69,6 +73,9 @@ class Progress {
 
 /// Prints `summary` on stdout when --json, writes it to --report when set. Adds "version".
 void emit_json(const GlobalOptions& options, nlohmann::json summary);
+
+/// Every MeshStats number (and the per-component list) as JSON, for --json and the viewer.
+nlohmann::json mesh_stats_json(const MeshStats& stats);
 
 /// Peak resident memory of this process in bytes (0 when unknown).
 std::size_t peak_memory_bytes();

@@ -31,40 +31,8 @@ const char* yes_no(bool b) {
   return b ? "yes" : "no";
 }
 
-nlohmann::json to_json(const MeshStats& s) {
-  nlohmann::json components = nlohmann::json::array();
-  for (const ComponentStats& c : s.per_component) {
-    components.push_back({{"vertices", c.vertices},
-                          {"edges", c.edges},
-                          {"faces", c.faces},
-                          {"euler_characteristic", c.euler_characteristic},
-                          {"boundary_loops", c.boundary_loops},
-                          {"genus", c.genus},
-                          {"orientable", c.orientable}});
-  }
-  return {{"vertices", s.vertices},
-          {"isolated_vertices", s.isolated_vertices},
-          {"faces", s.faces},
-          {"degenerate_faces", s.degenerate_faces},
-          {"duplicate_faces", s.duplicate_faces},
-          {"edges", s.edges},
-          {"boundary_edges", s.boundary_edges},
-          {"nonmanifold_edges", s.nonmanifold_edges},
-          {"nonmanifold_vertices", s.nonmanifold_vertices},
-          {"boundary_loops", s.boundary_loops},
-          {"components", s.components},
-          {"euler_characteristic", s.euler_characteristic},
-          {"genus", s.genus},
-          {"manifold", s.manifold},
-          {"consistently_oriented", s.consistently_oriented},
-          {"orientable", s.orientable},
-          {"min_angle_deg", s.min_angle_deg},
-          {"min_angle_p01_deg", s.min_angle_p01_deg},
-          {"share_min_angle_under_10deg", s.share_min_angle_under_10deg},
-          {"per_component", components}};
-}
 
-nlohmann::json to_json(const DistanceStats& d) {
+nlohmann::json distance_json(const DistanceStats& d) {
   return {{"hausdorff", d.hausdorff},
           {"mean", d.mean},
           {"rms", d.rms},
@@ -173,7 +141,7 @@ int run_stats(const StatsOptions& opts, const GlobalOptions& global) {
   const MeshStats stats = mesh_stats(mesh, {.threads = global.threads});
   progress.stage("topology", 1.0);
   summary["kind"] = "mesh";
-  summary.update(to_json(stats));
+  summary.update(mesh_stats_json(stats));
 
   double used_fraction = 0.0;
   std::size_t cloud_size = 0;
@@ -192,7 +160,7 @@ int run_stats(const StatsOptions& opts, const GlobalOptions& global) {
     DistanceOptions dopts{.samples = opts.samples, .seed = opts.seed, .threads = global.threads};
     dopts.progress = progress.callback();
     distance = surface_distance(mesh, reference, dopts);
-    summary["distance"] = to_json(distance);
+    summary["distance"] = distance_json(distance);
     summary["distance"]["reference"] = opts.reference;
     summary["distance"]["seed"] = opts.seed;
   }

@@ -124,28 +124,6 @@ void replace_once(std::string& text, const std::string& slot, const std::string&
   text.replace(at, slot.size(), value);
 }
 
-nlohmann::json stats_json(const MeshStats& s) {
-  return {
-      {"vertices", s.vertices},
-      {"isolated_vertices", s.isolated_vertices},
-      {"faces", s.faces},
-      {"degenerate_faces", s.degenerate_faces},
-      {"duplicate_faces", s.duplicate_faces},
-      {"edges", s.edges},
-      {"boundary_edges", s.boundary_edges},
-      {"nonmanifold_edges", s.nonmanifold_edges},
-      {"nonmanifold_vertices", s.nonmanifold_vertices},
-      {"boundary_loops", s.boundary_loops},
-      {"components", s.components},
-      {"euler_characteristic", s.euler_characteristic},
-      {"genus", s.genus},
-      {"manifold", s.manifold},
-      {"consistently_oriented", s.consistently_oriented},
-      {"orientable", s.orientable},
-      {"min_angle_deg", s.min_angle_deg},
-      {"share_min_angle_under_10deg", s.share_min_angle_under_10deg},
-  };
-}
 
 void write_text_atomically(const std::string& text, const fs::path& path) {
   fs::path tmp = path;
@@ -231,7 +209,7 @@ int run_view(const ViewArgs& args, const GlobalOptions& global) {
       {"nonmanifold", base64(nonmanifold)},
       {"nonmanifold_count", nonmanifold.size() / 2},
       {"attributes", attributes},
-      {"stats", stats_json(stats)},
+      {"stats", mesh_stats_json(stats)},
       {"centre", {centre.x(), centre.y(), centre.z()}},
   };
   // Inside <script> only "</" can end the element early; "<\/" means the same in JSON.
@@ -264,7 +242,7 @@ int run_view(const ViewArgs& args, const GlobalOptions& global) {
                         {"input", args.input},
                         {"output", args.output},
                         {"parameters", {{"viewer_dir", viewer_dir.string()}}},
-                        {"output_stats", {{"bytes", page.size()}, {"mesh", stats_json(stats)}}},
+                        {"output_stats", {{"bytes", page.size()}, {"mesh", mesh_stats_json(stats)}}},
                         {"stage_times", progress.stage_times()},
                     });
   return 0;
