@@ -22,6 +22,7 @@
 #include "core/parallel.hpp"
 #include "ldt/local_delaunay.hpp"
 #include "ldt/repair.hpp"
+#include "ldt/scale_space.hpp"
 #include "tessera/core/error.hpp"
 #include "tessera/neighbors/knn_index.hpp"
 
@@ -135,42 +136,6 @@ inline void tangent_frame(const Eigen::Vector3d& n, Eigen::Vector3d& u, Eigen::V
   v = n.cross(u);
 }
 
-/// Scale-space pass: a few iterations of projecting every point onto the PCA plane of its
-/// k nearest neighbours (neighbours fixed from the input, double-buffered, so the result does
-/// not depend on the schedule). Thick, noisy layers of overlapping scans collapse onto one
-/// sheet; reconstruct_ldt builds the connectivity there and keeps the original positions.
-Eigen::Matrix3Xd smooth_positions(const Eigen::Matrix3Xd& input, const LdtOptions& options) {
-  const std::size_t n = static_cast<std::size_t>(input.cols());
-  Eigen::Matrix3Xd cur = input, next(3, input.cols());
-  detail::with_threads(options.threads, [&] {
-    const KnnIndex index(input);
-    const KnnGraph g = knn_graph(index, {.k = std::min(options.smoothing_neighbors, n - 1), .threads = options.threads});
-    const std::size_t k = g.k;
-    for (int it = 0; it < options.smoothing_iterations; ++it) {
-      parallel_points(n, [&](std::size_t lo, std::size_t hi) {
-        for (std::size_t p = lo; p < hi; ++p) {
-          const auto pi = static_cast<Eigen::Index>(p);
-          Eigen::Vector3d c = cur.col(pi);
-          for (std::size_t j = 0; j < k; ++j) c += cur.col(g.indices[p * k + j]);
-          c /= static_cast<double>(k + 1);
-          Eigen::Matrix3d cov = (cur.col(pi) - c) * (cur.col(pi) - c).transpose();
-          for (std::size_t j = 0; j < k; ++j) {
-            const Eigen::Vector3d d = cur.col(g.indices[p * k + j]) - c;
-            cov += d * d.transpose();
-          }
-          Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es;
-          es.computeDirect(cov);
-          const Eigen::Vector3d nrm = es.eigenvectors().col(0);
-          const Eigen::Vector3d x = cur.col(pi);
-          next.col(pi) = std::isfinite(nrm.squaredNorm()) ? Eigen::Vector3d(x - (x - c).dot(nrm) * nrm) : x;
-        }
-      });
-      cur.swap(next);
-    }
-  });
-  return cur;
-}
-
 }  // namespace
 
 LdtResult reconstruct_ldt(const PointCloud& cloud, const LdtOptions& options) {
@@ -191,7 +156,7 @@ LdtResult reconstruct_ldt(const PointCloud& cloud, const LdtOptions& options) {
   Eigen::Matrix3Xd smoothed;
   if (options.smoothing_iterations > 0) {
     clock.begin("ldt.smooth");
-    smoothed = smooth_positions(cloud.positions, options);
+    smoothed = detail::smooth_positions(cloud.positions, options);
     clock.end();
   }
   const Eigen::Matrix3Xd& P = options.smoothing_iterations > 0 ? smoothed : cloud.positions;
