@@ -214,7 +214,10 @@ LdtResult reconstruct_ldt(const PointCloud& cloud, const LdtOptions& options) {
         const Eigen::Vector3d pp = P.col(static_cast<Eigen::Index>(p));
         const Eigen::Vector3d np = N.col(static_cast<Eigen::Index>(p));
         vals.clear();
-        for (std::size_t j = 0; j < k; ++j) {
+        // kMedian looks at the s nearest distinct samples only (the rule in ldt.hpp), so the
+        // spacing does not depend on how many neighbours were fetched.
+        const std::size_t wanted = options.spacing == SpacingRule::kMedian ? options.spacing_neighbors : k;
+        for (std::size_t j = 0; j < k && vals.size() < wanted; ++j) {
           const std::uint32_t q = knn.indices[p * k + j];
           if (flags[q] & kFlagDuplicate || rep[q] == rep[p]) continue;
           double v = knn.dist_sq[p * k + j];
@@ -286,7 +289,11 @@ LdtResult reconstruct_ldt(const PointCloud& cloud, const LdtOptions& options) {
           }
           consider(knn.indices[p * k + j], d_sq);
         }
-        if (!reached_limit && k == options.knn && !options.complete_candidates) {
+        // When P_p is already full, the ball's further points (all farther than the knn
+        // fetched, taken in the same distance order) would only be cut off again.
+        if (!reached_limit && k == options.knn && count == maxc) {
+          truncated[p] = 1;
+        } else if (!reached_limit && k == options.knn && !options.complete_candidates) {
           truncated[p] = 1;
         } else if (!reached_limit && k == options.knn) {
           // The kNN list ended inside the candidate ball: ask for the whole ball.

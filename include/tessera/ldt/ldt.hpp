@@ -59,7 +59,10 @@ struct LdtOptions {
   /// Eq. 6.23: also reject q when Q_p(q) > L_q² + L_q² sin²θ + 1.5 L_p² + 2 L_p L_q (sinθ + cosθ),
   /// θ = angle between the normals. Only with kAnisotropic.
   bool normal_angle_pruning = false;
-  std::size_t knn = 20;              ///< neighbours fetched per point before the radius test, ≥ 2
+  /// Neighbours fetched per point before the radius test, ≥ 2. The default equals
+  /// max_candidates: then a radius query is needed only where fewer than max_candidates of the
+  /// knn nearest pass the bound yet none lies beyond it (the result never depends on knn).
+  std::size_t knn = 32;
   /// true: when all `knn` neighbours pass the bound, a radius query completes P_p (exact, slower).
   /// false: P_p is cut to the knn nearest (counted in truncated_candidates); measured in docs/ldt.md.
   bool complete_candidates = true;
