@@ -1,8 +1,10 @@
 #include "tessera/neighbors/knn_index.hpp"
 
 #include <tbb/parallel_for.h>
+#include <tbb/parallel_sort.h>
 
 #include <algorithm>
+#include <limits>
 #include <nanoflann.hpp>
 #include <numeric>
 
@@ -59,7 +61,85 @@ std::uint64_t spread_bits(std::uint64_t v) {
   return v;
 }
 
+// A k-nearest result set for nanoflann whose content is canonical: the k smallest by
+// (squared distance, caller index), independent of the tree's visiting order. nanoflann only
+// offers a point when its distance is below worstDist(); reporting the worst distance
+// slightly enlarged lets equal-distance points through, and addPoint() decides by index.
+// The enlargement (relative 1e-12, far above the few ulps of rounding in the tree's
+// incremental box distances) only costs a few extra visits.
+class CanonicalKnnResult {
+ public:
+  CanonicalKnnResult(std::size_t capacity, const std::uint32_t* order, std::uint32_t* indices, double* dist_sq)
+      : capacity_(capacity), order_(order), indices_(indices), dist_sq_(dist_sq) {}
+  std::size_t size() const { return count_; }
+  bool full() const { return count_ == capacity_; }
+  double worstDist() const {
+    if (count_ < capacity_) return std::numeric_limits<double>::max();
+    const double w = dist_sq_[capacity_ - 1];
+    return w + w * 1e-12 + std::numeric_limits<double>::denorm_min();
+  }
+  bool addPoint(double dist, std::uint32_t sorted_index) {
+    const std::uint32_t index = order_[sorted_index];
+    std::size_t i = count_;
+    if (count_ == capacity_) {
+      if (!before(dist, index, dist_sq_[capacity_ - 1], indices_[capacity_ - 1])) return true;
+      --i;
+    } else {
+      ++count_;
+    }
+    for (; i > 0 && before(dist, index, dist_sq_[i - 1], indices_[i - 1]); --i) {
+      dist_sq_[i] = dist_sq_[i - 1];
+      indices_[i] = indices_[i - 1];
+    }
+    dist_sq_[i] = dist;
+    indices_[i] = index;
+    return true;
+  }
+
+ private:
+  static bool before(double d, std::uint32_t i, double d_other, std::uint32_t i_other) {
+    return d < d_other || (d == d_other && i < i_other);
+  }
+  std::size_t capacity_;
+  std::size_t count_ = 0;
+  const std::uint32_t* order_;
+  std::uint32_t* indices_;
+  double* dist_sq_;
+};
+
 }  // namespace
+
+std::vector<std::uint32_t> spatial_order(const Eigen::Matrix3Xd& points, int threads) {
+  if (points.cols() > static_cast<Eigen::Index>(UINT32_MAX)) {
+    throw Error(ErrorCode::kInvalidArgument, "spatial_order: more than 2^32 points");
+  }
+  const auto n = static_cast<std::size_t>(points.cols());
+  std::vector<std::uint32_t> order(n);
+  if (n == 0) return order;
+  const Eigen::Vector3d lo = points.rowwise().minCoeff(), hi = points.rowwise().maxCoeff();
+  const double extent = std::max((hi - lo).maxCoeff(), 1e-300);
+  const double scale = static_cast<double>((1u << 21) - 1) / extent;
+  // The index in the low bits makes every key unique, so any sort (parallel too) gives the
+  // same order: by Morton code, ties by index.
+  std::vector<std::pair<std::uint64_t, std::uint32_t>> keyed(n);
+  detail::with_threads(threads, [&] {
+    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 4096), [&](const tbb::blocked_range<std::size_t>& r) {
+      for (std::size_t i = r.begin(); i != r.end(); ++i) {
+        const Eigen::Vector3d q = (points.col(static_cast<Eigen::Index>(i)) - lo) * scale;
+        const auto cx = static_cast<std::uint64_t>(q.x()), cy = static_cast<std::uint64_t>(q.y()),
+                   cz = static_cast<std::uint64_t>(q.z());
+        keyed[i] = {spread_bits(cx) | spread_bits(cy) << 1 | spread_bits(cz) << 2, static_cast<std::uint32_t>(i)};
+      }
+    });
+    if (n > 65536) {
+      tbb::parallel_sort(keyed.begin(), keyed.end());
+    } else {
+      std::sort(keyed.begin(), keyed.end());
+    }
+  });
+  for (std::size_t s = 0; s < n; ++s) order[s] = keyed[s].second;
+  return order;
+}
 
 struct KnnIndex::Impl {
   Eigen::Matrix3Xd points;            // caller order
@@ -75,23 +155,11 @@ KnnIndex::KnnIndex(const Eigen::Matrix3Xd& points) : impl_(std::make_unique<Impl
   }
   impl_->points = points;
   const auto n = static_cast<std::size_t>(points.cols());
-  impl_->order.resize(n);
   if (n > 0) {
-    const Eigen::Vector3d lo = points.rowwise().minCoeff(), hi = points.rowwise().maxCoeff();
-    const double extent = std::max((hi - lo).maxCoeff(), 1e-300);
-    const double scale = static_cast<double>((1u << 21) - 1) / extent;
-    std::vector<std::pair<std::uint64_t, std::uint32_t>> keyed(n);
-    for (std::size_t i = 0; i < n; ++i) {
-      const Eigen::Vector3d q = (points.col(static_cast<Eigen::Index>(i)) - lo) * scale;
-      const auto cx = static_cast<std::uint64_t>(q.x()), cy = static_cast<std::uint64_t>(q.y()),
-                 cz = static_cast<std::uint64_t>(q.z());
-      keyed[i] = {spread_bits(cx) | spread_bits(cy) << 1 | spread_bits(cz) << 2, static_cast<std::uint32_t>(i)};
-    }
-    std::sort(keyed.begin(), keyed.end());  // keys are unique by index: deterministic
+    impl_->order = tessera::spatial_order(points, 1);
     impl_->sorted.resize(3, points.cols());
     for (std::size_t s = 0; s < n; ++s) {
-      impl_->order[s] = keyed[s].second;
-      impl_->sorted.col(static_cast<Eigen::Index>(s)) = points.col(static_cast<Eigen::Index>(keyed[s].second));
+      impl_->sorted.col(static_cast<Eigen::Index>(s)) = points.col(static_cast<Eigen::Index>(impl_->order[s]));
     }
   }
   impl_->adaptor.points = &impl_->sorted;
@@ -115,14 +183,10 @@ void KnnIndex::knn(const Eigen::Vector3d& query, std::size_t k, std::vector<std:
   indices.resize(k);
   dist_sq.resize(k);
   if (k == 0) return;
-  nanoflann::KNNResultSet<double, std::uint32_t, std::size_t> result(k);
-  result.init(indices.data(), dist_sq.data());
+  CanonicalKnnResult result(k, impl_->order.data(), indices.data(), dist_sq.data());
   impl_->tree->findNeighbors(result, query.data(), nanoflann::SearchParams());
-  const std::size_t found = result.size();
-  indices.resize(found);
-  dist_sq.resize(found);
-  for (auto& i : indices) i = impl_->order[i];
-  sort_by_distance_then_index(indices, dist_sq);
+  indices.resize(result.size());
+  dist_sq.resize(result.size());
 }
 
 void KnnIndex::radius(const Eigen::Vector3d& query, double radius, std::vector<std::uint32_t>& indices,

@@ -161,9 +161,9 @@ constexpr double kQuickAgreement = 0.8;     // mean |n_i·n_j| above this: clear
 // Consensus of the neighbours' unoriented normals: the principal axis of Σ n_j n_jᵀ (sign
 // free, so it runs before orientation). A PCA normal far from a strong consensus is an
 // estimation outlier; its neighbours know the surface better than its own thin patch.
-void replace_outliers(const KnnGraph& graph, NormalResult& result) {
+void replace_outliers(const KnnGraph& graph, std::size_t k, NormalResult& result) {
   const std::size_t n = result.status.size();
-  const std::size_t k = graph.k;
+  const std::size_t stride = graph.k;
   // Read-only copies: every point sees the PCA result only, so the pass is order-free.
   const Eigen::Matrix3Xd pca = result.normals;
   const std::vector<NormalStatus> pca_status = result.status;
@@ -171,7 +171,7 @@ void replace_outliers(const KnnGraph& graph, NormalResult& result) {
     for (std::size_t i = r.begin(); i != r.end(); ++i) {
       if (pca_status[i] != NormalStatus::kOk) continue;
       const Eigen::Vector3d ni = pca.col(static_cast<Eigen::Index>(i));
-      const std::uint32_t* nb = graph.indices.data() + i * k;
+      const std::uint32_t* nb = graph.indices.data() + i * stride;
       double agree = 0.0;
       for (std::size_t t = 0; t < k; ++t) agree += std::abs(ni.dot(pca.col(nb[t])));
       if (agree >= kQuickAgreement * static_cast<double>(k)) continue;
@@ -208,33 +208,35 @@ NormalResult estimate_normals_with_graph(const PointCloud& cloud, const KnnGraph
     throw Error(ErrorCode::kInvalidArgument, "estimate_normals: kNN graph has " + std::to_string(graph.size()) +
                                                  " rows for " + std::to_string(n) + " points");
   }
-  if (graph.k < 2) {
-    throw Error(ErrorCode::kInvalidArgument,
-                "estimate_normals: k must be at least 2, got " + std::to_string(graph.k));
+  if (graph.k < 2 || options.k < 2) {
+    throw Error(ErrorCode::kInvalidArgument, "estimate_normals: k must be at least 2, got " +
+                                                 std::to_string(std::min(graph.k, options.k)));
   }
   NormalResult result;
   result.normals.resize(3, static_cast<Eigen::Index>(n));
   result.confidence.assign(n, 0.0);
   result.status.assign(n, NormalStatus::kOk);
   report(options.progress, "pca", 0.0);
-  const std::size_t k = graph.k;
+  // The first k entries of each row are the k-nearest graph (KnnGraph's prefix property).
+  const std::size_t stride = graph.k;
+  const std::size_t k = std::min(options.k, stride);
   detail::with_threads(options.threads, [&] {
     tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 1024), [&](const tbb::blocked_range<std::size_t>& r) {
       std::vector<std::uint32_t> ring;
       for (std::size_t s = r.begin(); s != r.end(); ++s) {
         const std::size_t i = graph.order.size() == n ? graph.order[s] : s;  // spatial order: cache-friendly
         const auto pca = detail::pca_normal(cloud.positions, static_cast<std::uint32_t>(i),
-                                            graph.indices.data() + i * k, k, options.quadric_refine);
+                                            graph.indices.data() + i * stride, k, options.quadric_refine);
         auto best = pca;
         if (pca.status == NormalStatus::kOk && pca.ambiguity > detail::kAmbiguous) {
           // λ_min close to λ_mid: the patch is about as thin across one tangent direction
           // (e.g. a one-sided neighbourhood at an open boundary) as the noise is deep, so the
           // plane is ill-defined. The graph's 2-ring is wider; keep it if it is less ambiguous.
           ring.clear();
-          const std::uint32_t* nb = graph.indices.data() + i * k;
+          const std::uint32_t* nb = graph.indices.data() + i * stride;
           for (std::size_t t = 0; t < k; ++t) {
             ring.push_back(nb[t]);
-            const std::uint32_t* nb2 = graph.indices.data() + std::size_t{nb[t]} * k;
+            const std::uint32_t* nb2 = graph.indices.data() + std::size_t{nb[t]} * stride;
             ring.insert(ring.end(), nb2, nb2 + k);
           }
           std::sort(ring.begin(), ring.end());
@@ -249,7 +251,7 @@ NormalResult estimate_normals_with_graph(const PointCloud& cloud, const KnnGraph
       }
     });
   });
-  if (options.replace_outliers) detail::with_threads(options.threads, [&] { replace_outliers(graph, result); });
+  if (options.replace_outliers) detail::with_threads(options.threads, [&] { replace_outliers(graph, k, result); });
   for (NormalStatus s : result.status) {
     result.coincident += s == NormalStatus::kCoincident ? 1 : 0;
     result.collinear += s == NormalStatus::kCollinear ? 1 : 0;

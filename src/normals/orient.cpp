@@ -211,7 +211,8 @@ std::size_t bridge_components(const PointCloud& cloud, const Eigen::Matrix3Xd& n
                               const OrientOptions& options, DisjointSets& sets, std::vector<std::uint32_t>& tree_u,
                               std::vector<std::uint32_t>& tree_v) {
   const std::size_t n = cloud.size();
-  const std::size_t k = graph.k;
+  const std::size_t stride = graph.k;
+  const std::size_t k = std::min(options.k, stride);
   if (k == 0) return 0;
   std::vector<std::uint32_t> label(n);
   std::uint32_t largest = 0;
@@ -233,7 +234,7 @@ std::size_t bridge_components(const PointCloud& cloud, const Eigen::Matrix3Xd& n
         if (label[i] == largest_label) continue;
         const Eigen::Vector3d pi = cloud.positions.col(static_cast<Eigen::Index>(i));
         const Eigen::Vector3d ni = normals.col(static_cast<Eigen::Index>(i));
-        const double reach = options.bridge_factor * std::sqrt(graph.dist_sq[i * k + k - 1]);
+        const double reach = options.bridge_factor * std::sqrt(graph.dist_sq[i * stride + k - 1]);
         const double reach_sq = reach * reach;
         index.knn(pi, kb, idx, d2);
         seen.clear();
@@ -295,6 +296,12 @@ OrientResult orient_normals_with_graph(const PointCloud& cloud, const KnnGraph& 
     throw Error(ErrorCode::kInvalidArgument, "orient_normals: kNN graph has " + std::to_string(graph.size()) +
                                                  " rows for " + std::to_string(n) + " points");
   }
+  if (options.k < 2) {
+    throw Error(ErrorCode::kInvalidArgument, "orient_normals: k must be at least 2, got " + std::to_string(options.k));
+  }
+  // The first k entries of each row are the k-nearest graph (KnnGraph's prefix property).
+  const std::size_t stride = graph.k;
+  const std::size_t k = std::min(options.k, stride);
   if (!(options.max_normal_alignment >= 0.0 && options.max_normal_alignment <= 1.0)) {
     throw Error(ErrorCode::kInvalidArgument, "orient_normals: max_normal_alignment must be in [0, 1]");
   }
@@ -314,7 +321,7 @@ OrientResult orient_normals_with_graph(const PointCloud& cloud, const KnnGraph& 
   }
 
   // 1. Symmetrised kNN graph, weights, and the sort order of the kept edges.
-  const UndirectedEdges edges = symmetric_edges(graph, {.threads = options.threads});
+  const UndirectedEdges edges = symmetric_edges(graph, {.threads = options.threads, .k = k});
   const std::size_t m = edges.size();
   if (m >= std::numeric_limits<std::uint32_t>::max()) {
     throw Error(ErrorCode::kInvalidArgument, "orient_normals: more than 2^32 graph edges");
@@ -427,11 +434,10 @@ OrientResult orient_normals_with_graph(const PointCloud& cloud, const KnnGraph& 
   for (std::size_t c = 0; c < comps; ++c) centroid[c] /= static_cast<double>(count[c]);
   std::vector<double> flux(comps, 0.0), flux_abs(comps, 0.0);
   std::vector<Eigen::Vector3d> mean_normal(comps, Eigen::Vector3d::Zero());
-  const std::size_t k = graph.k;
   for (std::size_t i = 0; i < n; ++i) {
     const auto ii = static_cast<std::uint32_t>(i);
     const std::uint32_t c = comp_of[i];
-    const double area = k > 0 ? graph.dist_sq[i * k + k - 1] : 1.0;
+    const double area = k > 0 ? graph.dist_sq[i * stride + k - 1] : 1.0;
     const Eigen::Vector3d ni = static_cast<double>(sign[i]) * col(normals, ii);
     const double f = area * ni.dot(col(pos, ii) - centroid[c]);
     flux[c] += f;
@@ -497,7 +503,7 @@ OrientResult orient_normals_with_graph(const PointCloud& cloud, const KnnGraph& 
       if (marked[i]) seam[comp_of[i]] = std::max<std::size_t>(seam[comp_of[i]], clusters.size_of(i));
     }
   }
-  const std::size_t min_seam = std::max<std::size_t>(kMinSeamPoints, 2 * graph.k);
+  const std::size_t min_seam = std::max<std::size_t>(kMinSeamPoints, 2 * k);
   for (std::size_t c = 0; c < comps; ++c) {
     result.largest_seam = std::max(result.largest_seam, seam[c]);
     if (seam[c] >= min_seam) result.non_orientable_components.push_back(rank[c]);

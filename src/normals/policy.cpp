@@ -1,6 +1,7 @@
 // "Make sure a cloud has oriented normals": input normals when allowed and usable, else
 // PCA estimation + MST orientation on one shared kNN graph (DESIGN.md §1).
 
+#include <algorithm>
 #include <cmath>
 #include <string>
 
@@ -60,11 +61,12 @@ OrientedNormals compute_oriented_normals(const PointCloud& cloud, const Oriented
                 "normals: need at least 3 points to estimate normals, got " + std::to_string(cloud.size()));
   }
   report(options.progress, "index", 0.0);
-  const KnnIndex index(cloud.positions);
+  out.index.emplace(cloud.positions);
   report(options.progress, "index", 1.0);
   report(options.progress, "knn", 0.0);
-  const KnnGraph graph = knn_graph(index, {.k = options.k, .threads = options.threads});
+  out.graph = knn_graph(*out.index, {.k = std::max(options.k, options.graph_k), .threads = options.threads});
   report(options.progress, "knn", 1.0);
+  const KnnGraph& graph = out.graph;
   out.estimated = true;
   out.estimate = estimate_normals_with_graph(cloud, graph, {.k = options.k, .threads = options.threads, .progress = options.progress});
   out.cloud = cloud;
@@ -79,7 +81,7 @@ OrientedNormals compute_oriented_normals(const PointCloud& cloud, const Oriented
 }
 
 PointCloud with_oriented_normals(const PointCloud& cloud, NormalsPolicy policy, std::size_t k, int threads) {
-  return compute_oriented_normals(cloud, {.policy = policy, .k = k, .threads = threads, .progress = {}}).cloud;
+  return compute_oriented_normals(cloud, {.policy = policy, .k = k, .graph_k = 0, .threads = threads, .progress = {}}).cloud;
 }
 
 }  // namespace tessera

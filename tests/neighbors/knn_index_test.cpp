@@ -84,5 +84,64 @@ TEST(KnnGraph, ExcludesSelfAndIsThreadCountIndependent) {
   EXPECT_DOUBLE_EQ(g1.dist_sq[10 * 10], 0.0);
 }
 
+// Integer lattice points: almost every query has many neighbours tied at the k-th distance.
+// The contract fixes the set too (lowest indices among ties), so indices compare exactly
+// against a brute-force (distance, index) sort; the distances are computed like the tree does.
+TEST(KnnIndex, TiesAtTheKthDistanceTakeTheLowestIndices) {
+  std::mt19937_64 rng(21);  // seed 21: shuffled lattice
+  std::vector<Eigen::Vector3d> lattice;
+  for (int x = 0; x < 12; ++x)
+    for (int y = 0; y < 12; ++y)
+      for (int z = 0; z < 6; ++z) lattice.emplace_back(x, y, z);
+  std::shuffle(lattice.begin(), lattice.end(), rng);
+  Eigen::Matrix3Xd pts(3, static_cast<Eigen::Index>(lattice.size()));
+  for (std::size_t i = 0; i < lattice.size(); ++i) pts.col(static_cast<Eigen::Index>(i)) = lattice[i];
+  const KnnIndex index(pts);
+  std::vector<std::uint32_t> idx;
+  std::vector<double> d2;
+  for (Eigen::Index q = 0; q < pts.cols(); q += 7) {
+    std::vector<std::pair<double, std::uint32_t>> brute;
+    for (Eigen::Index j = 0; j < pts.cols(); ++j) {
+      const Eigen::Vector3d d = pts.col(q) - pts.col(j);
+      brute.emplace_back(d.x() * d.x() + d.y() * d.y() + d.z() * d.z(), static_cast<std::uint32_t>(j));
+    }
+    std::sort(brute.begin(), brute.end());
+    for (std::size_t k : {std::size_t{7}, std::size_t{16}, std::size_t{27}}) {
+      index.knn(pts.col(q), k, idx, d2);
+      ASSERT_EQ(idx.size(), k);
+      for (std::size_t t = 0; t < k; ++t) {
+        ASSERT_EQ(idx[t], brute[t].second) << "query " << q << " k " << k << " rank " << t;
+        ASSERT_EQ(d2[t], brute[t].first);
+      }
+    }
+  }
+  // Prefix property of the graph: rows of a wider graph extend the narrower ones.
+  const auto g8 = knn_graph(index, {.k = 8, .threads = 2});
+  const auto g20 = knn_graph(index, {.k = 20, .threads = 1});
+  for (std::size_t i = 0; i < g8.size(); ++i)
+    for (std::size_t t = 0; t < 8; ++t) ASSERT_EQ(g20.indices[i * 20 + t], g8.indices[i * 8 + t]);
+}
+
+TEST(KnnGraph, DuplicatesBeyondKKeepThePrefixProperty) {
+  Eigen::Matrix3Xd pts = random_points(300, 31);  // seed 31
+  for (Eigen::Index j = 0; j < 12; ++j) pts.col(40 + j) = pts.col(5);  // 13 coincident points
+  const KnnIndex index(pts);
+  const auto g4 = knn_graph(index, {.k = 4, .threads = 1});
+  const auto g16 = knn_graph(index, {.k = 16, .threads = 2});
+  for (std::size_t i = 0; i < g4.size(); ++i)
+    for (std::size_t t = 0; t < 4; ++t) ASSERT_EQ(g16.indices[i * 16 + t], g4.indices[i * 4 + t]) << i;
+  // Point 5's 12 duplicates come first, by index.
+  for (std::size_t t = 0; t < 12; ++t) EXPECT_EQ(g16.indices[5 * 16 + t], 40u + t);
+}
+
+TEST(SpatialOrder, FreeFunctionMatchesTheIndexForAnyThreadCount) {
+  const auto pts = random_points(100000, 41);  // seed 41; above the parallel-sort threshold
+  const KnnIndex index(pts);
+  EXPECT_EQ(spatial_order(pts, 1), index.spatial_order());
+  EXPECT_EQ(spatial_order(pts, 2), index.spatial_order());
+  EXPECT_EQ(spatial_order(pts), index.spatial_order());
+  EXPECT_TRUE(spatial_order(Eigen::Matrix3Xd(3, 0)).empty());
+}
+
 }  // namespace
 }  // namespace tessera

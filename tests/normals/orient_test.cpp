@@ -115,12 +115,12 @@ TEST(Normals, BitIdenticalForAnyThreadCount) {
   in.positions = truth.positions;
   OrientedNormals ref;
   for (int threads : {1, 2, 3, 0}) {
-    const auto out = compute_oriented_normals(
-        in, {.policy = NormalsPolicy::kEstimate, .k = 15, .threads = threads, .progress = {}});
+    auto out = compute_oriented_normals(in, {.policy = NormalsPolicy::kEstimate, .k = 15, .threads = threads, .progress = {}});
     if (threads == 1) {
-      ref = out;
+      ref = std::move(out);
       continue;
     }
+    EXPECT_EQ(out.graph.indices, ref.graph.indices);
     EXPECT_EQ(out.cloud.normals, ref.cloud.normals) << threads;  // exact, not approximate
     EXPECT_EQ(out.estimate.confidence, ref.estimate.confidence);
     EXPECT_EQ(out.estimate.status, ref.estimate.status);
@@ -130,12 +130,52 @@ TEST(Normals, BitIdenticalForAnyThreadCount) {
   }
 }
 
+// A wider shared graph (graph_k > k) must not change the normals: estimation and orientation
+// read only the first k of each row. Coordinates snapped to a coarse lattice make distance
+// ties common, the case where a non-canonical kNN set at the k-th distance would differ.
+TEST(Normals, WiderGraphGivesIdenticalNormals) {
+  const auto truth = test::analytic_cloud(Analytic::kTorus, 20000, 91, 0.0);  // seed 91
+  PointCloud in;
+  in.positions = (truth.positions * 64.0).array().round().matrix() / 64.0;
+  auto base = compute_oriented_normals(in, {.policy = NormalsPolicy::kEstimate, .k = 15, .threads = 2, .progress = {}});
+  ASSERT_TRUE(base.index.has_value());
+  EXPECT_EQ(base.index->size(), in.size());
+  EXPECT_EQ(base.graph.k, 15u);
+  for (std::size_t graph_k : {std::size_t{8}, std::size_t{15}, std::size_t{16}, std::size_t{32}}) {
+    const auto wide = compute_oriented_normals(
+        in, {.policy = NormalsPolicy::kEstimate, .k = 15, .graph_k = graph_k, .threads = 2, .progress = {}});
+    ASSERT_EQ(wide.graph.k, std::max<std::size_t>(15, graph_k));
+    EXPECT_EQ(wide.cloud.normals, base.cloud.normals) << graph_k;  // exact
+    EXPECT_EQ(wide.estimate.confidence, base.estimate.confidence);
+    EXPECT_EQ(wide.estimate.status, base.estimate.status);
+    EXPECT_EQ(wide.orientation.component, base.orientation.component);
+    EXPECT_EQ(wide.orientation.flipped, base.orientation.flipped);
+    EXPECT_EQ(wide.orientation.inconsistent_edges, base.orientation.inconsistent_edges);
+    // The graph's rows extend the k = 15 rows.
+    const std::size_t kw = wide.graph.k;
+    for (std::size_t i = 0; i < in.size(); i += 97) {
+      for (std::size_t t = 0; t < 15; ++t) ASSERT_EQ(wide.graph.indices[i * kw + t], base.graph.indices[i * 15 + t]);
+    }
+  }
+  // The lower-level entry points take a wider graph too.
+  const auto wide_graph = knn_graph(*base.index, {.k = 24, .threads = 2});
+  const auto est = estimate_normals_with_graph(in, wide_graph, {.k = 15, .threads = 1, .progress = {}});
+  EXPECT_EQ(est.confidence, base.estimate.confidence);
+  PointCloud unoriented = in;
+  unoriented.normals = est.normals;
+  const auto ori = orient_normals_with_graph(unoriented, wide_graph, {.k = 15, .threads = 1, .progress = {}});
+  EXPECT_EQ(ori.normals, base.cloud.normals);
+  EXPECT_THROW(estimate_normals_with_graph(in, wide_graph, {.k = 1, .threads = 1, .progress = {}}), Error);
+}
+
 TEST(Normals, PolicyAutoInputEstimate) {
   const auto truth = test::analytic_cloud(Analytic::kSphere, 2000, 3);
   PointCloud with = truth;
   with.normals *= 3.0;
   const auto a = compute_oriented_normals(with, {});
   EXPECT_FALSE(a.estimated);
+  EXPECT_FALSE(a.index.has_value());
+  EXPECT_EQ(a.graph.size(), 0u);
   EXPECT_TRUE(a.cloud.normals.isApprox(truth.normals, 1e-14));
   EXPECT_EQ(a.cloud.attributes.count("confidence"), 0u);
 

@@ -24,6 +24,9 @@ struct UndirectedEdges {
 
 struct SymmetricEdgesOptions {
   int threads = 0;  ///< 0 = all cores; the result does not depend on it
+  /// Use only the first k entries of each row (the graph of the k nearest, KnnGraph's prefix
+  /// property); 0 or ≥ graph.k uses all of them.
+  std::size_t k = 0;
 };
 
 /// The symmetrised edge set of `graph`. Self loops (possible only with ≥ k+1 exact

@@ -12,6 +12,12 @@
 
 namespace tessera {
 
+/// All point indices of `points` (3 × n) in Morton (Z-curve) order: coordinates quantised to
+/// 21 bits per axis over the bounding cube, bits interleaved, ties by index. The same order
+/// KnnIndex::spatial_order() gives. Deterministic for any `threads` (0 = all cores).
+/// Throws Error(kInvalidArgument) for more than 2^32 points.
+std::vector<std::uint32_t> spatial_order(const Eigen::Matrix3Xd& points, int threads = 0);
+
 class KnnIndex {
  public:
   /// Builds the index over a copy of `points` (3 × n). n may be 0 (queries return nothing).
@@ -29,6 +35,8 @@ class KnnIndex {
   const std::vector<std::uint32_t>& spatial_order() const noexcept;
 
   /// The min(k, n) points nearest to `query`, ascending by squared distance, ties by index.
+  /// The set itself is canonical too: among points tied at the k-th distance the lowest
+  /// indices are taken, so a query with k' < k returns exactly the first k' of this one.
   /// A point of the set equal to `query` is included. Thread-safe (const).
   void knn(const Eigen::Vector3d& query, std::size_t k, std::vector<std::uint32_t>& indices,
            std::vector<double>& dist_sq) const;
@@ -45,7 +53,9 @@ class KnnIndex {
 
 /// k nearest *other* points of every point, as a flat n × k array (CSR with fixed stride):
 /// neighbours of point i are indices[i*k .. i*k+k), ascending by distance, ties by index.
-/// When n − 1 < k the graph has stride n − 1.
+/// When n − 1 < k the graph has stride n − 1. Rows are prefixes of each other across k: the
+/// first k' entries of a row of the graph built with k ≥ k' equal that row of the graph built
+/// with k' (ties resolved by the lowest index), so one graph can serve several consumers.
 struct KnnGraph {
   std::size_t k = 0;
   std::vector<std::uint32_t> indices;

@@ -59,8 +59,11 @@ struct NormalResult {
 /// Error(kInvalidArgument) for k < 2, a cloud of < 3 points, or NaN/Inf positions.
 NormalResult estimate_normals(const PointCloud& cloud, const NormalOptions& options = {});
 
-/// Same, on a precomputed kNN graph of `cloud.positions` (graph.k ≥ 2 is the k used;
-/// options.k is ignored). Throws Error(kInvalidArgument) when the graph's size differs.
+/// Same, on a precomputed kNN graph of `cloud.positions` (knn_graph of a KnnIndex of them).
+/// The k used is min(options.k, graph.k): a wider graph is fine, only the first k entries of
+/// each row are read (KnnGraph's prefix property), so the result equals that of the graph
+/// built with k. Throws Error(kInvalidArgument) when the graph's size differs from the
+/// cloud's, or when that k is < 2.
 NormalResult estimate_normals_with_graph(const PointCloud& cloud, const KnnGraph& graph, const NormalOptions& options = {});
 
 struct OrientOptions {
@@ -104,7 +107,9 @@ struct OrientResult {
 /// are missing, zero or non-finite, or for k < 2.
 OrientResult orient_normals(const PointCloud& cloud, const OrientOptions& options = {});
 
-/// Same, on a precomputed kNN graph of `cloud.positions` (options.k is ignored).
+/// Same, on a precomputed kNN graph of `cloud.positions`. The k used is min(options.k,
+/// graph.k): only the first k entries of each row are read, so a wider graph gives the same
+/// result as the graph built with k. Throws Error(kInvalidArgument) also for options.k < 2.
 OrientResult orient_normals_with_graph(const PointCloud& cloud, const KnnGraph& graph, const OrientOptions& options = {});
 
 // ---- "make sure a cloud has oriented normals" (used by `tessera normals`, `reconstruct`) ----
@@ -122,6 +127,10 @@ std::string_view to_string(NormalsPolicy policy);
 struct OrientedNormalsOptions {
   NormalsPolicy policy = NormalsPolicy::kAuto;
   std::size_t k = 15;  ///< NormalOptions::k and OrientOptions::k (one shared kNN graph)
+  /// When normals are estimated, build the kNN graph with max(k, graph_k) neighbours and
+  /// return it (OrientedNormals::graph) for a later stage that needs more than k; estimation
+  /// and orientation read only its first k (the normals do not depend on graph_k).
+  std::size_t graph_k = 0;
   int threads = 0;
   ProgressCallback progress;  ///< stages "index", "knn", "pca", "orient"
 };
@@ -132,6 +141,11 @@ struct OrientedNormals {
   bool estimated = false;    ///< false: the input normals were used (only normalised)
   NormalResult estimate;     ///< filled when estimated
   OrientResult orientation;  ///< filled when estimated
+  /// When estimated: the index over cloud.positions and its kNN graph with
+  /// max(k, graph_k) neighbours (KnnGraph semantics), for the caller to reuse. Empty
+  /// (nullopt / size 0) when the input normals were used.
+  std::optional<KnnIndex> index;
+  KnnGraph graph;
 };
 
 /// Applies the policy. Input normals are used as they are, only normalised (DESIGN.md §1);
@@ -139,7 +153,7 @@ struct OrientedNormals {
 /// kAuto estimate instead.
 OrientedNormals compute_oriented_normals(const PointCloud& cloud, const OrientedNormalsOptions& options = {});
 
-/// Shorthand: compute_oriented_normals(cloud, {policy, k, threads}).cloud.
+/// Shorthand: compute_oriented_normals(cloud, {policy, k, 0, threads}).cloud.
 PointCloud with_oriented_normals(const PointCloud& cloud, NormalsPolicy policy = NormalsPolicy::kAuto,
                                  std::size_t k = 15, int threads = 0);
 
