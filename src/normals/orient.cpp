@@ -67,6 +67,12 @@ constexpr double kMinFluxShare = 0.05;
 
 // A cluster of disagreeing edges' endpoints at least this large (and ≥ 2k) is a seam.
 constexpr std::size_t kMinSeamPoints = 24;
+// ... and at least this × √(component size): a Möbius seam runs across the whole strip, so
+// it grows like the strip's width in samples (∝ √n at a fixed aspect ratio: 200–280 points
+// on a 20k-point strip, 4–6× this bound), while a cluster left by a scan's registration
+// error stays a fixed size as the scan gets denser (46 points on the 71k-point srb_dc_scan,
+// a third of this bound).
+constexpr double kMinSeamSqrtShare = 0.5;
 // Seam edges lie in both tangent planes: |n_i·ê|·|n_j·ê| below this.
 constexpr double kSeamMaxAlignment = 0.05;
 
@@ -503,8 +509,9 @@ OrientResult orient_normals_with_graph(const PointCloud& cloud, const KnnGraph& 
       if (marked[i]) seam[comp_of[i]] = std::max<std::size_t>(seam[comp_of[i]], clusters.size_of(i));
     }
   }
-  const std::size_t min_seam = std::max<std::size_t>(kMinSeamPoints, 2 * k);
   for (std::size_t c = 0; c < comps; ++c) {
+    const auto by_size = static_cast<std::size_t>(std::ceil(kMinSeamSqrtShare * std::sqrt(static_cast<double>(count[c]))));
+    const std::size_t min_seam = std::max({kMinSeamPoints, 2 * k, by_size});
     result.largest_seam = std::max(result.largest_seam, seam[c]);
     if (seam[c] >= min_seam) result.non_orientable_components.push_back(rank[c]);
   }

@@ -152,6 +152,8 @@ TEST(NormalsRealData, OrientationShareAgainstReferenceMeshes) {
       bound = std::min(bound, own.share());
     }
     EXPECT_GE(s.share(), bound) << c.points;
+    // Every one of these scans is an orientable surface: a reported seam is a false alarm.
+    EXPECT_TRUE(out.orientation.orientable) << c.points << ": seam of " << out.orientation.largest_seam << " points";
   }
 }
 

@@ -92,7 +92,8 @@ struct OrientResult {
   /// Tangential graph edges whose normals clearly disagree after orientation (n_i·n_j < −0.5).
   std::size_t inconsistent_edges = 0;
   /// Points in the largest connected cluster of inconsistent edges' endpoints; a component
-  /// whose cluster reaches max(24, 2k) points is judged non-orientable (a seam).
+  /// of m points whose cluster reaches max(24, 2k, ⌈0.5·√m⌉) points is judged
+  /// non-orientable (a seam across a Möbius-like strip grows like √m; noise clusters do not).
   std::size_t largest_seam = 0;
   std::vector<std::uint32_t> non_orientable_components;  ///< ids of components judged non-orientable
 };
