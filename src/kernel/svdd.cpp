@@ -10,6 +10,7 @@
 // the selection scans; no gradient reconstruction is ever needed.
 
 #include <algorithm>
+#include <bit>
 #include <cmath>
 #include <limits>
 #include <memory>
@@ -39,12 +40,131 @@ void check_options(std::size_t n, const SvddOptions& o) {
   if (!(o.kernel_tolerance > 0.0 && o.kernel_tolerance < 1.0)) invalid("svdd: kernel_tolerance must be in (0, 1)");
 }
 
+// Kernel rows as a few contiguous runs of variables. The solver numbers the points in
+// "column order": columns of side h = r_c/4 in x and y (ascending column key), and by z inside
+// a column (ties by index). The points within r_c of x_i then lie in at most 9 × 9 columns,
+// and within each column in one z-interval [z_i − r_c, z_i + r_c], i.e. one contiguous run of
+// variables. A row stores those runs with a dense kernel value per variable, exactly 0 where
+// ‖x_t − x_i‖ > r_c (adding 0 leaves a gradient entry unchanged, so this is the truncated
+// kernel K̃ exactly). Contiguous runs make the gradient update and the selection-structure
+// update streaming loops; the squared distance is computed the same way in both directions,
+// so K̃ stays exactly symmetric.
+class ColumnGrid {
+ public:
+  ColumnGrid(const Eigen::Matrix3Xd& p, double cutoff) : n_(static_cast<std::size_t>(p.cols())), cutoff_(cutoff) {
+    lo_ = p.rowwise().minCoeff();
+    const double extent = (p.rowwise().maxCoeff() - lo_).maxCoeff();
+    // 31 bits per axis in the key; beyond that the columns grow (more zeros, same rows).
+    h_ = std::max({cutoff / kColumnsPerCutoff, extent / static_cast<double>(kMaxCell - 1), 1e-300});
+    struct Key {
+      std::uint64_t column;
+      double z;
+      std::uint32_t index;
+      bool operator<(const Key& o) const {
+        if (column != o.column) return column < o.column;
+        if (z != o.z) return z < o.z;
+        return index < o.index;
+      }
+    };
+    std::vector<Key> keyed(n_);
+    for (std::size_t i = 0; i < n_; ++i) {
+      const auto c = static_cast<Eigen::Index>(i);
+      keyed[i] = {pack(cell(p(0, c), 0), cell(p(1, c), 1)), p(2, c), static_cast<std::uint32_t>(i)};
+    }
+    std::sort(keyed.begin(), keyed.end());
+    order_.resize(n_);
+    xyz_.resize(3 * n_);
+    for (std::size_t s = 0; s < n_; ++s) {
+      const std::uint32_t i = keyed[s].index;
+      order_[s] = i;
+      for (int d = 0; d < 3; ++d) xyz_[3 * s + static_cast<std::size_t>(d)] = p(d, i);
+      if (s == 0 || keyed[s].column != keyed[s - 1].column) {
+        keys_.push_back(keyed[s].column);
+        start_.push_back(static_cast<std::uint32_t>(s));
+      }
+    }
+    start_.push_back(static_cast<std::uint32_t>(n_));
+  }
+
+  /// slot → index of the point in the caller's order.
+  const std::vector<std::uint32_t>& order() const { return order_; }
+
+  // Row of slot i: runs [begin, end) and one value per variable of each run, concatenated.
+  void row(std::uint32_t i, double gamma, detail::KernelRow& out) const {
+    out.runs.clear();
+    out.value.clear();
+    out.nonzeros = 0;
+    const double* x = &xyz_[3 * static_cast<std::size_t>(i)];
+    const double cut_sq = cutoff_ * cutoff_;
+    const std::int64_t cx = cell(x[0], 0), cy = cell(x[1], 1);
+    const std::int64_t reach = static_cast<std::int64_t>(std::ceil(cutoff_ / h_));
+    for (std::int64_t ax = std::max<std::int64_t>(cx - reach, 0); ax <= std::min(cx + reach, kMaxCell - 1); ++ax) {
+      const std::int64_t ay0 = std::max<std::int64_t>(cy - reach, 0), ay1 = std::min(cy + reach, kMaxCell - 1);
+      // The columns (ax, ay0..ay1) have consecutive keys: one search finds the first.
+      auto it = std::lower_bound(keys_.begin(), keys_.end(), pack(ax, ay0));
+      for (; it != keys_.end() && *it <= pack(ax, ay1); ++it) {
+        const std::size_t c = static_cast<std::size_t>(it - keys_.begin());
+        std::size_t s0 = start_[c], s1 = start_[c + 1];
+        // z-interval by bisection on the column's sorted z.
+        const double zlo = x[2] - cutoff_, zhi = x[2] + cutoff_;
+        std::size_t lo = s0, hi = s1;
+        while (lo < hi) {
+          const std::size_t m = (lo + hi) / 2;
+          if (xyz_[3 * m + 2] < zlo) lo = m + 1; else hi = m;
+        }
+        s0 = lo;
+        hi = s1;
+        while (lo < hi) {
+          const std::size_t m = (lo + hi) / 2;
+          if (xyz_[3 * m + 2] <= zhi) lo = m + 1; else hi = m;
+        }
+        s1 = lo;
+        // Trim variables beyond the cut-off at both ends of the run.
+        auto d_sq = [&](std::size_t s) {
+          const double ex = x[0] - xyz_[3 * s], ey = x[1] - xyz_[3 * s + 1], ez = x[2] - xyz_[3 * s + 2];
+          return ex * ex + ey * ey + ez * ez;
+        };
+        while (s0 < s1 && d_sq(s0) > cut_sq) ++s0;
+        while (s1 > s0 && d_sq(s1 - 1) > cut_sq) --s1;
+        if (s0 == s1) continue;
+        out.runs.push_back({static_cast<std::uint32_t>(s0), static_cast<std::uint32_t>(s1)});
+        for (std::size_t s = s0; s < s1; ++s) {
+          const double e_sq = d_sq(s);
+          if (e_sq <= cut_sq) {
+            out.value.push_back(std::exp(-gamma * e_sq));
+            ++out.nonzeros;
+          } else {
+            out.value.push_back(0.0);
+          }
+        }
+      }
+    }
+  }
+
+ private:
+  static constexpr double kColumnsPerCutoff = 4.0;
+  static constexpr std::int64_t kMaxCell = std::int64_t{1} << 31;
+  static std::uint64_t pack(std::int64_t x, std::int64_t y) { return (static_cast<std::uint64_t>(x) << 32) | static_cast<std::uint64_t>(y); }
+  std::int64_t cell(double v, int d) const {
+    return std::clamp<std::int64_t>(static_cast<std::int64_t>(std::floor((v - lo_[d]) / h_)), 0, kMaxCell - 1);
+  }
+
+  std::size_t n_;
+  double cutoff_;
+  Eigen::Vector3d lo_;
+  double h_ = 1.0;
+  std::vector<std::uint32_t> order_;
+  std::vector<double> xyz_;           // coordinates in slot order
+  std::vector<std::uint64_t> keys_;   // occupied columns, ascending
+  std::vector<std::uint32_t> start_;  // their first slot; start_.back() = n
+};
+
 // Kernel rows on demand. Rows are cached until the memory budget is exhausted, then the cache
 // is flushed wholesale (the working set after shrinking is small, so that is rare).
 class RowCache {
  public:
-  RowCache(const KnnIndex& index, double gamma, double cutoff, std::size_t budget_bytes)
-      : index_(index), gamma_(gamma), cutoff_(cutoff), budget_(budget_bytes), slot_(index.size(), -1) {}
+  RowCache(const ColumnGrid& grid, std::size_t n, double gamma, std::size_t budget_bytes)
+      : grid_(grid), gamma_(gamma), budget_(budget_bytes), slot_(n, -1) {}
 
   // Makes sure both rows are resident; the returned references stay valid until the next call.
   void fetch_pair(std::uint32_t i, std::uint32_t j, const detail::KernelRow*& ri, const detail::KernelRow*& rj) {
@@ -55,10 +175,10 @@ class RowCache {
   const detail::KernelRow& get(std::uint32_t i) {
     if (slot_[i] >= 0) return *rows_[static_cast<std::size_t>(slot_[i])];
     auto row = std::make_unique<detail::KernelRow>();
-    detail::compute_row(index_, i, gamma_, cutoff_, *row, dist_sq_);
-    used_ += row->index.size() * (sizeof(std::uint32_t) + sizeof(double)) + sizeof(detail::KernelRow);
+    grid_.row(i, gamma_, *row);
+    used_ += row->value.size() * sizeof(double) + row->runs.size() * sizeof(row->runs[0]) + sizeof(detail::KernelRow);
     ++computed_;
-    entries_ += row->index.size();
+    entries_ += row->nonzeros;
     slot_[i] = static_cast<std::int32_t>(rows_.size());
     owner_.push_back(i);
     rows_.push_back(std::move(row));
@@ -74,8 +194,8 @@ class RowCache {
     rows_.clear();
     used_ = 0;
   }
-  const KnnIndex& index_;
-  double gamma_, cutoff_;
+  const ColumnGrid& grid_;
+  double gamma_;
   std::size_t budget_;
   std::size_t used_ = 0;
   std::size_t computed_ = 0;
@@ -83,7 +203,6 @@ class RowCache {
   std::vector<std::int32_t> slot_;
   std::vector<std::uint32_t> owner_;
   std::vector<std::unique_ptr<detail::KernelRow>> rows_;
-  std::vector<double> dist_sq_;
 };
 
 }  // namespace
@@ -92,12 +211,6 @@ namespace detail {
 
 double cutoff_radius(double gamma, double kernel_tolerance) { return std::sqrt(std::log(1.0 / kernel_tolerance) / gamma); }
 
-void compute_row(const KnnIndex& index, std::uint32_t i, double gamma, double cutoff, KernelRow& row,
-                 std::vector<double>& dist_sq_scratch) {
-  index.radius(index.points().col(i), cutoff, row.index, dist_sq_scratch);
-  row.value.resize(row.index.size());
-  for (std::size_t k = 0; k < row.index.size(); ++k) row.value[k] = std::exp(-gamma * dist_sq_scratch[k]);
-}
 
 }  // namespace detail
 
@@ -133,75 +246,45 @@ SvddSolution solve_svdd(const Eigen::Matrix3Xd& points, const SvddOptions& optio
 
 namespace {
 
-// Morton (Z-order) permutation: neighbours in space get nearby indices, so a kernel row
-// touches few blocks of the selection structure below. Ties by original index.
-std::vector<std::uint32_t> morton_order(const Eigen::Matrix3Xd& p) {
-  const std::size_t n = static_cast<std::size_t>(p.cols());
-  const Eigen::Vector3d lo = p.rowwise().minCoeff();
-  const double extent = std::max((p.rowwise().maxCoeff() - lo).maxCoeff(), 1e-300);
-  auto spread = [](std::uint64_t v) {  // 21 bits → every third bit
-    v &= 0x1fffff;
-    v = (v | v << 32) & 0x1f00000000ffffULL;
-    v = (v | v << 16) & 0x1f0000ff0000ffULL;
-    v = (v | v << 8) & 0x100f00f00f00f00fULL;
-    v = (v | v << 4) & 0x10c30c30c30c30c3ULL;
-    v = (v | v << 2) & 0x1249249249249249ULL;
-    return v;
-  };
-  std::vector<std::pair<std::uint64_t, std::uint32_t>> key(n);
-  for (std::size_t i = 0; i < n; ++i) {
-    std::uint64_t c = 0;
-    for (int d = 0; d < 3; ++d) {
-      const double u = (p(d, static_cast<Eigen::Index>(i)) - lo[d]) / extent;
-      c |= spread(static_cast<std::uint64_t>(std::clamp(u, 0.0, 1.0) * 2097151.0)) << d;
-    }
-    key[i] = {c, static_cast<std::uint32_t>(i)};
-  }
-  std::sort(key.begin(), key.end());
-  std::vector<std::uint32_t> order(n);
-  for (std::size_t i = 0; i < n; ++i) order[i] = key[i].second;
-  return order;
-}
-
 // Two-level tournament over the variables: per block of 16 and per group of 64 blocks, the
-// minimum of G over {α < C} (candidates for i) and the maximum over {α > 0} (for the
-// violation and j's first-order fallback), ties by lowest index. A pair update changes G only
-// on two kernel rows, so only the blocks those rows touch are recomputed.
+// minimum of G over {α < C, active} (candidates for i) and the maximum over {α > 0, active}
+// (for the violation and j's first-order fallback), ties by lowest index. Eligibility is kept
+// as additive penalties (0 or +∞) so a block's extremes are plain min/max loops over
+// G + penalty; the block holding an extreme is found through the groups and its lowest
+// variable attaining it by one scan. A pair update changes G only on two kernel rows, so only
+// the blocks those rows touch are recomputed.
 class Tournament {
  public:
-  static constexpr std::size_t kShift = 4;   // 16 variables per block
+  static constexpr std::size_t kShift = 4;       // 16 variables per block
+  static constexpr std::size_t kBlock = std::size_t{1} << kShift;
   static constexpr std::size_t kGroupShift = 6;  // 64 blocks per group
-  Tournament(const std::vector<double>& g, const std::vector<double>& a, const std::vector<char>& active, double c)
-      : g_(g), a_(a), active_(active), c_(c), n_(g.size()) {
-    nb_ = (n_ + (std::size_t{1} << kShift) - 1) >> kShift;
+  static constexpr double kInf = std::numeric_limits<double>::infinity();
+  Tournament(const std::vector<double>& g, const std::vector<double>& up_pen, const std::vector<double>& low_pen)
+      : g_(g), up_pen_(up_pen), low_pen_(low_pen), n_(g.size()) {
+    nb_ = (n_ + kBlock - 1) >> kShift;
     ng_ = (nb_ + (std::size_t{1} << kGroupShift) - 1) >> kGroupShift;
-    blk_.resize(nb_);
+    bup_.resize(nb_);
+    blow_.resize(nb_);
     grp_.resize(ng_);
     bdirty_.assign(nb_, 0);
     gdirty_.assign(ng_, 0);
     rebuild();
   }
   struct Best {
-    double up = std::numeric_limits<double>::infinity();
+    double up = kInf;
     std::int64_t up_arg = -1;
-    double low = -std::numeric_limits<double>::infinity();
+    double low = -kInf;
     std::int64_t low_arg = -1;
-    void take(const Best& o) {
-      if (o.up < up) up = o.up, up_arg = o.up_arg;
-      if (o.low > low) low = o.low, low_arg = o.low_arg;
-    }
   };
   void rebuild() {
     for (std::size_t b = 0; b < nb_; ++b) block(b);
     for (std::size_t q = 0; q < ng_; ++q) group(q);
   }
-  // Marks t's block for a full recompute (α_t changed, so its eligibility may have).
-  void touch(std::uint32_t t) {
-    const std::size_t b = t >> kShift;
-    if (!bdirty_[b]) {
-      bdirty_[b] = 1;
-      dirty_.push_back(b);
-    }
+  // Marks t's block for a recompute.
+  void touch(std::uint32_t t) { mark(t >> kShift); }
+  // Marks the blocks of variables [s0, s1) (their G changed).
+  void touch_run(std::uint32_t s0, std::uint32_t s1) {
+    for (std::size_t b = s0 >> kShift, e = ((s1 - 1) >> kShift); b <= e; ++b) mark(b);
   }
   void update() {
     for (std::size_t b : dirty_) {
@@ -222,62 +305,115 @@ class Tournament {
   }
   Best best() const {
     Best r;
-    for (const Best& q : grp_) r.take(q);
+    std::size_t qu = 0, ql = 0;
+    for (std::size_t q = 0; q < ng_; ++q) {
+      if (grp_[q].up < r.up) r.up = grp_[q].up, qu = q;
+      if (grp_[q].low > r.low) r.low = grp_[q].low, ql = q;
+    }
+    if (r.up < kInf) {
+      const std::size_t b = grp_[qu].up_block, end = std::min(n_, (b + 1) << kShift);
+      for (std::size_t t = b << kShift; t < end; ++t)
+        if (g_[t] + up_pen_[t] == r.up) {
+          r.up_arg = static_cast<std::int64_t>(t);
+          break;
+        }
+    }
+    if (r.low > -kInf) {
+      const std::size_t b = grp_[ql].low_block, end = std::min(n_, (b + 1) << kShift);
+      for (std::size_t t = b << kShift; t < end; ++t)
+        if (g_[t] - low_pen_[t] == r.low) {
+          r.low_arg = static_cast<std::int64_t>(t);
+          break;
+        }
+    }
     return r;
   }
 
  private:
-  void block(std::size_t b) {
-    Best r;
-    const std::size_t end = std::min(n_, (b + 1) << kShift);
-    for (std::size_t t = b << kShift; t < end; ++t) {
-      if (!active_[t]) continue;
-      const double g = g_[t];
-      if (a_[t] < c_ && g < r.up) r.up = g, r.up_arg = static_cast<std::int64_t>(t);
-      if (a_[t] > 0.0 && g > r.low) r.low = g, r.low_arg = static_cast<std::int64_t>(t);
+  struct Group {
+    double up = kInf, low = -kInf;
+    std::size_t up_block = 0, low_block = 0;
+  };
+  void mark(std::size_t b) {
+    if (!bdirty_[b]) {
+      bdirty_[b] = 1;
+      dirty_.push_back(b);
     }
-    blk_[b] = r;
+  }
+  void block(std::size_t b) {
+    const std::size_t begin = b << kShift;
+    const double* g = g_.data() + begin;
+    const double* pu = up_pen_.data() + begin;
+    const double* pl = low_pen_.data() + begin;
+    double up[4] = {kInf, kInf, kInf, kInf}, low[4] = {-kInf, -kInf, -kInf, -kInf};
+    if (begin + kBlock <= n_) {
+      // Four independent accumulators: no loop-carried dependency through one min/max.
+      for (std::size_t t = 0; t < kBlock; t += 4)
+        for (std::size_t l = 0; l < 4; ++l) {
+          up[l] = std::min(up[l], g[t + l] + pu[t + l]);
+          low[l] = std::max(low[l], g[t + l] - pl[t + l]);
+        }
+    } else {
+      for (std::size_t t = 0; begin + t < n_; ++t) {
+        up[0] = std::min(up[0], g[t] + pu[t]);
+        low[0] = std::max(low[0], g[t] - pl[t]);
+      }
+    }
+    bup_[b] = std::min(std::min(up[0], up[1]), std::min(up[2], up[3]));
+    blow_[b] = std::max(std::max(low[0], low[1]), std::max(low[2], low[3]));
   }
   void group(std::size_t q) {
-    Best r;
+    Group r;
     const std::size_t end = std::min(nb_, (q + 1) << kGroupShift);
-    for (std::size_t b = q << kGroupShift; b < end; ++b) r.take(blk_[b]);
+    for (std::size_t b = q << kGroupShift; b < end; ++b) {
+      if (bup_[b] < r.up) r.up = bup_[b], r.up_block = b;
+      if (blow_[b] > r.low) r.low = blow_[b], r.low_block = b;
+    }
     grp_[q] = r;
   }
   const std::vector<double>& g_;
-  const std::vector<double>& a_;
-  const std::vector<char>& active_;
-  double c_;
+  const std::vector<double>& up_pen_;
+  const std::vector<double>& low_pen_;
   std::size_t n_, nb_ = 0, ng_ = 0;
-  std::vector<Best> blk_, grp_;
+  std::vector<double> bup_, blow_;
+  std::vector<Group> grp_;
   std::vector<char> bdirty_, gdirty_;
   std::vector<std::size_t> dirty_, gdirty_list_;
 };
 
 }  // namespace
 
-SvddSolution solve_svdd(const KnnIndex& original_index, const SvddOptions& options) {
-  const std::size_t n = original_index.size();
-  check_options(n, options);
-  const double C = std::min(options.C, 1.0);  // C ≥ 1 never binds when Σα = 1
-  const double eps = options.kkt_tolerance;
-  const double cutoff = detail::cutoff_radius(options.gamma, options.kernel_tolerance);
-  const std::size_t max_iter = options.max_iterations != 0 ? options.max_iterations : 100 * n + 1000000;
+namespace {
 
-  // Work in Morton order on an index of the permuted points; map back at the end.
-  const std::vector<std::uint32_t> order = morton_order(original_index.points());
-  Eigen::Matrix3Xd permuted(3, static_cast<Eigen::Index>(n));
-  for (std::size_t k = 0; k < n; ++k) permuted.col(static_cast<Eigen::Index>(k)) = original_index.points().col(order[k]);
-  const KnnIndex index(permuted);
+struct SmoRun {
+  std::vector<double> alpha, grad;
+  std::size_t iterations = 0;
+  double gap = 0.0;
+  bool converged = false;
+  std::size_t rows = 0;
+  double mean_row = 0.0;
+};
 
+// Adds `scale` × row to `grad`, run by run (streaming loops).
+void add_row(std::vector<double>& grad, const detail::KernelRow& row, double scale) {
+  const double* v = row.value.data();
+  for (const auto& run : row.runs) {
+    double* g = grad.data() + run[0];
+    const std::size_t len = run[1] - run[0];
+    for (std::size_t q = 0; q < len; ++q) g[q] += scale * v[q];
+    v += len;
+  }
+}
+
+// SMO over the variables in the grid's slot order.
+SmoRun run_smo(const ColumnGrid& grid, std::size_t n, const SvddOptions& options, double C, double eps, std::size_t max_iter) {
   std::vector<double> alpha(n, 0.0);
   std::vector<double> grad(n, 0.0);
-  RowCache cache(index, options.gamma, cutoff, options.cache_mb << 20);
-  report(options.progress, "solve", 0.0);
-
-  // Start like LIBSVM's one-class solver (mass C on ⌈1/C⌉ points) but spread the points evenly
-  // over the Morton order, i.e. over space, instead of taking the first ones.
+  RowCache cache(grid, n, options.gamma, options.cache_mb << 20);
+  auto progress = [&](double f) { report(options.progress, "solve", f); };
   {
+    // Start like LIBSVM's one-class solver (mass C on ⌈1/C⌉ points) but spread the points
+    // evenly over the column order, i.e. over space, instead of taking the first ones.
     const std::size_t m = std::min<std::size_t>(n, static_cast<std::size_t>(std::ceil(1.0 / C - 1e-9)));
     double left = 1.0;
     for (std::size_t k = 0; k < m; ++k) {
@@ -285,14 +421,26 @@ SvddSolution solve_svdd(const KnnIndex& original_index, const SvddOptions& optio
       const double a = (k + 1 == m) ? left : C;
       alpha[p] = a;
       left -= a;
-      const detail::KernelRow& r = cache.get(static_cast<std::uint32_t>(p));
-      for (std::size_t q = 0; q < r.index.size(); ++q) grad[r.index[q]] += a * r.value[q];
+      add_row(grad, cache.get(static_cast<std::uint32_t>(p)), a);
     }
   }
 
   std::vector<char> active(n, 1);
   std::size_t active_count = n;
-  Tournament tour(grad, alpha, active, C);
+  constexpr double kInf = std::numeric_limits<double>::infinity();
+  std::vector<double> up_pen(n), low_pen(n);  // 0 where eligible as i (resp. j), else +∞
+  // The same j-eligibility as bits, so the scan of row i visits only active α > 0 (a few
+  // tenths of the row) by counting trailing zeros.
+  std::vector<std::uint64_t> low_bits((n + 63) / 64, 0);
+  auto refresh = [&](std::size_t t) {
+    up_pen[t] = active[t] && alpha[t] < C ? 0.0 : kInf;
+    const bool low = active[t] && alpha[t] > 0.0;
+    low_pen[t] = low ? 0.0 : kInf;
+    const std::uint64_t bit = std::uint64_t{1} << (t & 63);
+    low_bits[t >> 6] = low ? (low_bits[t >> 6] | bit) : (low_bits[t >> 6] & ~bit);
+  };
+  for (std::size_t t = 0; t < n; ++t) refresh(t);
+  Tournament tour(grad, up_pen, low_pen);
   const std::size_t shrink_period = std::min<std::size_t>(n, 1000);
   std::size_t shrink_counter = shrink_period;
   bool unshrunk = false;
@@ -302,6 +450,7 @@ SvddSolution solve_svdd(const KnnIndex& original_index, const SvddOptions& optio
   auto reactivate_all = [&] {
     std::fill(active.begin(), active.end(), 1);
     active_count = n;
+    for (std::size_t t = 0; t < n; ++t) refresh(t);
     tour.rebuild();
   };
 
@@ -340,20 +489,33 @@ SvddSolution solve_svdd(const KnnIndex& original_index, const SvddOptions& optio
     bool low_seen = false;
     {
       const detail::KernelRow& row = cache.get(ui);
-      for (std::size_t q = 0; q < row.index.size(); ++q) {
-        const std::uint32_t t = row.index[q];
-        low_seen |= (t == t_low);
-        if (!active[t] || !(alpha[t] > 0.0)) continue;
-        const double b = grad[t] - g_up;
-        if (!(b > 0.0)) continue;
-        double a = 2.0 - 2.0 * row.value[q];
-        if (a <= 0.0) a = kTau;
-        const double v = -(b * b) / a;
-        if (v < best || (v == best && t < j)) {
-          best = v;
-          j = t;
-          kij = row.value[q];
+      const double* val = row.value.data();
+      for (const auto& run : row.runs) {
+        const std::uint32_t s0 = run[0], s1 = run[1];
+        for (std::uint32_t w = s0 >> 6; w <= (s1 - 1) >> 6; ++w) {
+          std::uint64_t m = low_bits[w];
+          if (w == s0 >> 6) m &= ~std::uint64_t{0} << (s0 & 63);
+          if (w == (s1 - 1) >> 6 && (s1 & 63) != 0) m &= ~std::uint64_t{0} >> (64 - (s1 & 63));
+          // Ascending t, so the first of equal values has the lowest index.
+          while (m != 0) {
+            const std::uint32_t t = (w << 6) + static_cast<std::uint32_t>(std::countr_zero(m));
+            m &= m - 1;
+            const double k = val[t - s0];
+            if (k == 0.0) continue;  // beyond the cut-off: off the row
+            low_seen |= (t == t_low);
+            const double b = grad[t] - g_up;
+            if (!(b > 0.0)) continue;
+            double a = 2.0 - 2.0 * k;
+            if (a <= 0.0) a = kTau;
+            const double v = -(b * b) / a;
+            if (v < best) {
+              best = v;
+              j = t;
+              kij = k;
+            }
+          }
         }
+        val += s1 - s0;
       }
     }
     if (!low_seen) {
@@ -391,12 +553,14 @@ SvddSolution solve_svdd(const KnnIndex& original_index, const SvddOptions& optio
       alpha[ui] += delta;
       alpha[uj] -= delta;
     }
-    for (std::size_t q = 0; q < ri->index.size(); ++q) grad[ri->index[q]] += delta * ri->value[q];
-    for (std::size_t q = 0; q < rj->index.size(); ++q) grad[rj->index[q]] -= delta * rj->value[q];
+    add_row(grad, *ri, delta);
+    add_row(grad, *rj, -delta);
+    refresh(ui);
+    refresh(uj);
     tour.touch(ui);
     tour.touch(uj);
-    for (std::uint32_t t : ri->index) tour.touch(t);
-    for (std::uint32_t t : rj->index) tour.touch(t);
+    for (const auto& run : ri->runs) tour.touch_run(run[0], run[1]);
+    for (const auto& run : rj->runs) tour.touch_run(run[0], run[1]);
     ++iter;
 
     // Shrinking (LIBSVM's rule for y = +1): a variable at a bound whose gradient says it would
@@ -408,6 +572,7 @@ SvddSolution solve_svdd(const KnnIndex& original_index, const SvddOptions& optio
         const bool drop = (alpha[t] >= C && grad[t] < g_up) || (alpha[t] <= 0.0 && grad[t] > g_low);
         if (drop) {
           active[t] = 0;
+          refresh(t);
           --active_count;
         }
       }
@@ -417,9 +582,40 @@ SvddSolution solve_svdd(const KnnIndex& original_index, const SvddOptions& optio
     }
     if (options.progress && iter % 1000 == 0 && first_gap > eps) {
       const double f = std::log(first_gap / std::max(gap, eps)) / std::log(first_gap / eps);
-      report(options.progress, "solve", std::clamp(f, 0.0, 0.99));
+      progress(std::clamp(f, 0.0, 0.99));
     }
   }
+  SmoRun out;
+  out.iterations = iter;
+  out.gap = gap;
+  out.converged = converged;
+  out.rows = cache.computed();
+  out.mean_row = cache.mean_row_size();
+  out.alpha = std::move(alpha);
+  out.grad = std::move(grad);
+  return out;
+}
+
+}  // namespace
+
+SvddSolution solve_svdd(const KnnIndex& original_index, const SvddOptions& options) {
+  const std::size_t n = original_index.size();
+  check_options(n, options);
+  const double C = std::min(options.C, 1.0);  // C ≥ 1 never binds when Σα = 1
+  const double eps = options.kkt_tolerance;
+  const double cutoff = detail::cutoff_radius(options.gamma, options.kernel_tolerance);
+  const std::size_t max_iter = options.max_iterations != 0 ? options.max_iterations : 100 * n + 1000000;
+
+  // Work in the grid's column order (rows are contiguous runs there); map back at the end.
+  const ColumnGrid grid(original_index.points(), cutoff);
+  const std::vector<std::uint32_t>& order = grid.order();
+  report(options.progress, "solve", 0.0);
+  SmoRun run = run_smo(grid, n, options, C, eps, max_iter);
+  const std::vector<double>& alpha = run.alpha;
+  const std::vector<double>& grad = run.grad;
+  const bool converged = run.converged;
+  const std::size_t iter = run.iterations;
+  const double gap = run.gap;
 
   SvddSolution sol;
   sol.gamma = options.gamma;
@@ -449,8 +645,8 @@ SvddSolution solve_svdd(const KnnIndex& original_index, const SvddOptions& optio
     }
   }
   sol.objective = objective;
-  sol.kernel_rows_computed = cache.computed();
-  sol.mean_row_size = cache.mean_row_size();
+  sol.kernel_rows_computed = run.rows;
+  sol.mean_row_size = run.mean_row;
   report(options.progress, "solve", 1.0);
   return sol;
 }

@@ -1,6 +1,8 @@
 #pragma once
 // Private pieces of the SVDD solver shared with the model and the reconstruction.
 
+#include <array>
+#include <cstddef>
 #include <cstdint>
 #include <vector>
 
@@ -8,18 +10,17 @@ namespace tessera {
 class KnnIndex;
 namespace detail {
 
-/// One truncated kernel row: the neighbours within the cut-off radius (self included),
-/// ascending by distance, and their kernel values exp(−γ d²).
+/// One truncated kernel row of the solver, over variables in its internal order: contiguous
+/// runs [begin, end) of variables and one value per variable of each run, concatenated;
+/// a value is exp(−γ d²) within the cut-off radius and exactly 0 beyond it.
 struct KernelRow {
-  std::vector<std::uint32_t> index;
+  std::vector<std::array<std::uint32_t, 2>> runs;
   std::vector<double> value;
+  std::size_t nonzeros = 0;
 };
 
 /// r_c = sqrt(ln(1/tol)/γ): exp(−γ r²) < tol beyond it.
 double cutoff_radius(double gamma, double kernel_tolerance);
-
-void compute_row(const KnnIndex& index, std::uint32_t i, double gamma, double cutoff, KernelRow& row,
-                 std::vector<double>& dist_sq_scratch);
 
 }  // namespace detail
 }  // namespace tessera

@@ -13,7 +13,9 @@
 // Sparsity and the error it introduces. The n × n matrix is never formed: the solver uses the
 // truncated kernel k̃(x, y) = k(x, y) when ‖x − y‖ ≤ r_c and 0 otherwise, with the cut-off
 // radius r_c = sqrt(ln(1/kernel_tolerance) / γ), so that every dropped entry is below
-// kernel_tolerance (default 1e-12). Kernel rows come from the shared KnnIndex radius query.
+// kernel_tolerance (default 1e-12). Kernel rows are fixed-radius neighbour sets found on a grid of
+// columns (r_c/4 wide, sorted by z) whose order the solver also uses for its variables, so a
+// row is a few contiguous runs (see svdd.cpp).
 // Because Σα = 1 and α ≥ 0, for any feasible α the truncation changes
 //   - each gradient entry (Kα)_i by at most kernel_tolerance,
 //   - the objective αᵀKα by at most kernel_tolerance,
