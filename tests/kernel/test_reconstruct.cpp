@@ -164,11 +164,8 @@ TEST(KernelReconstruct, StanfordBunny) {
   TESSERA_REQUIRE_DATA(points, "bunny.points.ply");
   TESSERA_REQUIRE_DATA(truth, "bunny.ply");
   const tessera::PointCloud cloud = tessera::read_point_cloud(points);
-  // The defaults (c = 2) give a Hausdorff distance right at the 1% line (1.00% at σ/2 cells,
-  // 0.99–1.01% at 256 cells); c = 1.75 gives 0.89% (docs/kernel.md), so the test uses it.
-  tessera::KernelOptions o;
-  o.spacing_factor = 1.75;
-  const tessera::KernelResult r = tessera::reconstruct_kernel(cloud, o);
+  // The defaults, as `tessera reconstruct --method kernel` runs them (docs/kernel.md).
+  const tessera::KernelResult r = tessera::reconstruct_kernel(cloud);
   const tessera::MeshStats st = tessera::mesh_stats(r.mesh);
   std::printf("  bunny: %zu SVs, %zu faces, %zu components, genus %ld, boundary loops %zu\n", r.solution.support_vectors, st.faces,
               st.components, st.genus, st.boundary_loops);

@@ -29,7 +29,7 @@
 namespace tessera {
 
 /// Default c in γ = 1/(2(c·s)²), chosen by experiment (docs/kernel.md).
-inline constexpr double kDefaultSpacingFactor = 2.0;
+inline constexpr double kDefaultSpacingFactor = 1.75;
 /// Default target share of outliers (α = C), i.e. the one-class SVM's ν.
 inline constexpr double kDefaultOutlierFraction = 0.02;
 /// Default relative level offset ε (docs/kernel.md).
