@@ -47,6 +47,15 @@ namespace {
 
 constexpr std::uint32_t kNone = std::numeric_limits<std::uint32_t>::max();
 constexpr std::uint64_t kNoSlot = std::numeric_limits<std::uint64_t>::max();
+/// Step F: a boundary corner is a notch when the ear that would close it is at most this
+/// sharp (a mild bend of a sampled boundary, or a round hole of more than ~4 samples, is
+/// never this sharp, so real boundaries keep their shape).
+constexpr double kMaxEarAngleRad = 100.0 * 3.14159265358979323846 / 180.0;
+constexpr double kBridgeMinCos = 0.5;    ///< step G: triangle vs vertex normals, within 60°
+constexpr double kBridgeMinShape = 0.2;  ///< step G: 2·area / longest edge² (0.5 for a right isosceles)
+/// Step F: b's faces plus the ear must turn 2π about b within this (curved surfaces have an
+/// angle defect; an ear that overlaps b's faces is off by far more).
+constexpr double kFanTurnToleranceRad = 30.0 * 3.14159265358979323846 / 180.0;
 
 class Repair {
  public:
@@ -387,6 +396,187 @@ class Repair {
     }
   }
 
+  /// Step F (see the header comment): close sharp concave boundary corners ("notches").
+  /// Returns the triangles added.
+  std::size_t fill_notches() {
+    const std::size_t n = g_.size();
+    constexpr double kPi = 3.14159265358979323846;
+    const double cos_max_ear = std::cos(kMaxEarAngleRad);
+    std::vector<std::uint32_t> work, next;
+    for (std::uint32_t v = 0; v < n; ++v) {
+      if (vface_[v] > 0 && vopen_[v] == 2) work.push_back(v);
+    }
+    std::size_t added = 0;
+    // Each pass only revisits the two neighbours of a filled corner; a deep notch or a slit
+    // closes in a few passes. The bound keeps a pathological input linear.
+    for (int pass = 0; pass < 64 && !work.empty(); ++pass) {
+      next.clear();
+      for (std::uint32_t b : work) {
+        if (vopen_[b] != 2) continue;
+        // The loop through b: hole half-edges a→b and b→c (unused, opposite one used).
+        std::uint32_t a = kNone, c = kNone;
+        int ins = 0, outs = 0;
+        double mesh_angle = 0.0;
+        const Eigen::Vector3d pb = pos_.col(b);
+        for_each_out(b, [&](std::uint64_t s, std::uint32_t w) {
+          const std::uint32_t f = slot_face_[s];
+          const bool back = face_on(w, b) != kNone;
+          if (f == kNone && back) c = w, ++outs;
+          if (f != kNone && !back) a = w, ++ins;
+          if (f != kNone) {
+            // Angle at b of face f = (b, w, x).
+            const Triangle& t = faces_[f];
+            const std::uint32_t x = t[0] == b ? t[2] : (t[1] == b ? t[0] : t[1]);
+            const Eigen::Vector3d e1 = pos_.col(w) - pb, e2 = pos_.col(x) - pb;
+            mesh_angle += std::atan2(e1.cross(e2).norm(), e1.dot(e2));
+          }
+        });
+        if (ins != 1 || outs != 1 || a == c) continue;
+        const Eigen::Vector3d pa = pos_.col(a), pc = pos_.col(c);
+        const Eigen::Vector3d ba = pa - pb, bc = pc - pb;
+        const double lab_sq = ba.squaredNorm(), lbc_sq = bc.squaredNorm();
+        if (lab_sq == 0.0 || lbc_sq == 0.0) continue;
+        const double cos_ear = ba.dot(bc) / std::sqrt(lab_sq * lbc_sq);
+        if (cos_ear < cos_max_ear) continue;  // a mild bend of the boundary: keep it
+        const double ear = std::acos(std::clamp(cos_ear, -1.0, 1.0));
+        // The ear must fill the gap around b and not overlap b's faces: b's faces plus the
+        // ear make (about) a full turn.
+        if (std::abs(mesh_angle + ear - 2.0 * kPi) > kFanTurnToleranceRad) continue;
+        const Eigen::Vector3d t = (pb - pa).cross(pc - pa);
+        if (!(t.dot(nrm_.col(a)) > 0.0 && t.dot(nrm_.col(b)) > 0.0 && t.dot(nrm_.col(c)) > 0.0)) continue;
+        if (slot(c, a) == kNoSlot) {
+          // No candidate edge: allowed when no longer than the ear's longest side (the angle
+          // bound already keeps it under 2·sin(50°) ≈ 1.53 times that).
+          add_extra_edge(c, a);
+        }
+        if (try_add(a, b, c, true)) {
+          ++added;
+          next.push_back(a);
+          next.push_back(c);
+        }
+      }
+      std::sort(next.begin(), next.end());
+      next.erase(std::unique(next.begin(), next.end()), next.end());
+      work.swap(next);
+    }
+    return added;
+  }
+
+  /// The hole half-edge leaving v (v→w unused, w→v used), when v has exactly one.
+  std::uint32_t hole_next(std::uint32_t v) const {
+    std::uint32_t next = kNone;
+    int count = 0;
+    for_each_out(v, [&](std::uint64_t s, std::uint32_t w) {
+      if (slot_face_[s] == kNone && face_on(w, v) != kNone) next = w, ++count;
+    });
+    return count == 1 ? next : kNone;
+  }
+
+  /// true when triangle (a, b, c) faces the way of all three vertex normals within 60°.
+  bool agrees_with_normals(std::uint32_t a, std::uint32_t b, std::uint32_t c) const {
+    const Eigen::Vector3d t = (pos_.col(b) - pos_.col(a)).cross(pos_.col(c) - pos_.col(a));
+    const double len = t.norm();
+    const double longest_sq = std::max({(pos_.col(b) - pos_.col(a)).squaredNorm(), (pos_.col(c) - pos_.col(b)).squaredNorm(),
+                                        (pos_.col(a) - pos_.col(c)).squaredNorm()});
+    // Slivers (smallest angle under ~10°) would hide a fold: refuse them.
+    if (!(len > kBridgeMinShape * longest_sq)) return false;
+    for (std::uint32_t v : {a, b, c}) {
+      if (t.dot(nrm_.col(v)) < kBridgeMinCos * len) return false;
+    }
+    return true;
+  }
+
+  /// Step G (see the header comment): bridge a strip-shaped gap with a quad of two
+  /// triangles (a, b, x), (a, x, y) across hole half-edges a→b and x→y that face each other.
+  /// One triangle alone would pinch x (or b); the pair attaches to both sides. Returns the
+  /// quads added.
+  std::size_t bridge_strips(std::size_t max_hole_edges) {
+    const std::size_t n = g_.size();
+    // Loop labels: a quad across one loop splits it (genus unchanged); across two loops of
+    // different components it joins them; across two loops of one component it would add a
+    // handle, so that is refused. Labels go stale after a bridge: the loops it touched are
+    // skipped for the rest of this pass (the next round relabels).
+    std::vector<std::uint32_t> loop_id(n, kNone);
+    std::vector<std::uint32_t> loop_component;
+    std::vector<std::uint8_t> loop_stale;
+    std::vector<std::uint8_t> loop_small;  // small holes are step D's (one polygon, better shaped)
+    std::vector<std::uint32_t> parent(n);
+    for (std::uint32_t v = 0; v < n; ++v) parent[v] = v;
+    auto find = [&](std::uint32_t v) {
+      while (parent[v] != v) v = parent[v] = parent[parent[v]];
+      return v;
+    };
+    for (std::size_t f = 0; f < faces_.size(); ++f) {
+      if (!alive_[f]) continue;
+      const Triangle& t = faces_[f];
+      for (int i = 1; i < 3; ++i) {
+        const std::uint32_t r0 = find(t[0]), r1 = find(t[static_cast<std::size_t>(i)]);
+        if (r0 != r1) parent[std::max(r0, r1)] = std::min(r0, r1);
+      }
+    }
+    std::vector<std::uint32_t> walk;
+    for (std::uint32_t v = 0; v < n; ++v) {
+      if (vface_[v] == 0 || vopen_[v] != 2 || loop_id[v] != kNone) continue;
+      walk.clear();
+      std::uint32_t cur = v;
+      bool closed = false;
+      while (walk.size() <= n) {
+        walk.push_back(cur);
+        loop_id[cur] = kNone - 1;  // visiting
+        cur = hole_next(cur);
+        if (cur == kNone || vopen_[cur] != 2) break;
+        if (cur == v) {
+          closed = true;
+          break;
+        }
+        if (loop_id[cur] != kNone) break;  // ran into another walk: not a simple loop
+      }
+      const std::uint32_t id = static_cast<std::uint32_t>(loop_component.size());
+      loop_component.push_back(find(v));
+      loop_stale.push_back(closed ? 0 : 1);
+      loop_small.push_back(walk.size() <= max_hole_edges ? 1 : 0);
+      for (std::uint32_t w : walk) loop_id[w] = id;
+    }
+    std::size_t added = 0;
+    for (std::uint32_t a = 0; a < n; ++a) {
+      if (vface_[a] == 0 || vopen_[a] != 2 || loop_id[a] >= loop_stale.size() || loop_stale[loop_id[a]]) continue;
+      const std::uint32_t la = loop_id[a];
+      const std::uint32_t b = hole_next(a);
+      if (b == kNone || vopen_[b] != 2 || loop_id[b] != la) continue;
+      const Eigen::Vector3d pa = pos_.col(a), pb = pos_.col(b);
+      // Candidates x of b on a boundary, with their hole half-edge x→y, y a candidate of a.
+      std::uint32_t best_x = kNone, best_y = kNone;
+      double best_len = std::numeric_limits<double>::infinity();
+      for (std::uint64_t s = g_.offsets[b]; s < g_.offsets[b + 1]; ++s) {
+        const std::uint32_t x = g_.indices[s];
+        if (x == a || vface_[x] == 0 || vopen_[x] != 2) continue;
+        const std::uint32_t lx = loop_id[x];
+        if (lx >= loop_stale.size() || loop_stale[lx]) continue;
+        if (lx != la && loop_component[lx] == loop_component[la]) continue;  // would add a handle
+        if (lx == la && loop_small[la]) continue;
+        if (edge_has_face(b, x) || edge_has_face(a, x)) continue;
+        const std::uint32_t y = hole_next(x);
+        if (y == kNone || y == a || y == b || vopen_[y] != 2 || loop_id[y] != lx) continue;
+        if (slot(a, y) == kNoSlot || slot(a, x) == kNoSlot || edge_has_face(a, y)) continue;
+        if (!agrees_with_normals(a, b, x) || !agrees_with_normals(a, x, y)) continue;
+        // Shortest diagonals: the pair closest to a Delaunay split of the quad.
+        const double len = (pos_.col(x) - pa).squaredNorm() + (pos_.col(y) - pb).squaredNorm();
+        if (len < best_len) best_len = len, best_x = x, best_y = y;
+      }
+      if (best_x == kNone) continue;
+      const std::uint32_t first = static_cast<std::uint32_t>(faces_.size());
+      if (!try_add(a, b, best_x, false)) continue;
+      if (!try_add(a, best_x, best_y, true)) {
+        remove(first);
+        continue;
+      }
+      loop_stale[la] = 1;
+      loop_stale[loop_id[best_x]] = 1;
+      ++added;
+    }
+    return added;
+  }
+
   /// Ear clipping of a loop whose half-edges v_i→v_{i+1} are unused (the hole runs
   /// counter-clockwise about the mean normal). All-or-nothing.
   std::size_t clip_ears(std::vector<std::uint32_t> loop) {
@@ -524,6 +714,10 @@ RepairOutcome repair_mesh(const CandidateGraph& graph, std::span<const FanTriang
           if (t.seen == want && r.try_add(t.a, t.b, t.c, true)) ++out.added_back;
         }
       }
+      out.bridges += r.bridge_strips(settings.max_hole_edges);
+      const std::size_t notches = r.fill_notches();
+      out.notch_triangles += notches;
+      out.hole_triangles += notches;
       r.fill_holes(std::max<std::size_t>(settings.max_hole_edges, 3), out);
       const std::size_t removed = r.fix_dirty_vertices();
       out.removed_nonmanifold += removed;

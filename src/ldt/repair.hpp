@@ -39,7 +39,9 @@ struct RepairOutcome {
   std::size_t added_back = 0;
   std::size_t three_edge_holes = 0;
   std::size_t holes_filled = 0;
-  std::size_t hole_triangles = 0;
+  std::size_t hole_triangles = 0;    ///< includes notch_triangles
+  std::size_t notch_triangles = 0;   ///< step F: sharp concave boundary corners closed
+  std::size_t bridges = 0;           ///< step G: quads added across strip-shaped gaps
   std::size_t removed_nonmanifold = 0;
 };
 
