@@ -459,7 +459,7 @@ LdtResult reconstruct_ldt(const PointCloud& cloud, const LdtOptions& options) {
   detail::RepairOutcome rep_out;
   detail::with_threads(options.threads, [&] {
     rep_out = detail::repair_mesh(graph, tris, P, N, open_cell,
-                                  {.add_back = options.repair, .max_hole_edges = options.max_hole_edges});
+                                  {.add_back = options.repair, .max_hole_edges = options.max_hole_edges, .remove_debris = options.smoothing_iterations > 0});
   });
   clock.end();
 

@@ -53,6 +53,12 @@ constexpr std::uint64_t kNoSlot = std::numeric_limits<std::uint64_t>::max();
 constexpr double kMaxEarAngleRad = 100.0 * 3.14159265358979323846 / 180.0;
 constexpr double kBridgeMinCos = 0.5;    ///< step G: triangle vs vertex normals, within 60°
 constexpr double kBridgeMinShape = 0.2;  ///< step G: 2·area / longest edge² (0.5 for a right isosceles)
+/// Step H: components of at most this many faces are debris when another component has at
+/// least kDebrisRatio times as many (overlapping scans leave flaps and tiny closed bubbles
+/// between their layers; degenerate grids leave lone triangles). A real part of a surface
+/// sampled densely enough to be reconstructed has far more than 16 triangles.
+constexpr std::uint32_t kDebrisFaces = 16;
+constexpr std::uint32_t kDebrisRatio = 64;
 /// Step F: b's faces plus the ear must turn 2π about b within this (curved surfaces have an
 /// angle defect; an ear that overlaps b's faces is off by far more).
 constexpr double kFanTurnToleranceRad = 30.0 * 3.14159265358979323846 / 180.0;
@@ -577,6 +583,40 @@ class Repair {
     return added;
   }
 
+  /// Step H (see the header comment): remove components of at most kDebrisFaces faces when
+  /// another component is at least kDebrisRatio times larger. Returns the faces removed.
+  std::size_t remove_debris() {
+    const std::size_t n = g_.size();
+    std::vector<std::uint32_t> parent(n);
+    for (std::uint32_t v = 0; v < n; ++v) parent[v] = v;
+    auto find = [&](std::uint32_t v) {
+      while (parent[v] != v) v = parent[v] = parent[parent[v]];
+      return v;
+    };
+    for (std::size_t f = 0; f < faces_.size(); ++f) {
+      if (!alive_[f]) continue;
+      const Triangle& t = faces_[f];
+      for (int i = 1; i < 3; ++i) {
+        const std::uint32_t r0 = find(t[0]), r1 = find(t[static_cast<std::size_t>(i)]);
+        if (r0 != r1) parent[std::max(r0, r1)] = std::min(r0, r1);
+      }
+    }
+    std::vector<std::uint32_t> size(n, 0);
+    std::uint32_t largest = 0;
+    for (std::size_t f = 0; f < faces_.size(); ++f) {
+      if (alive_[f]) largest = std::max(largest, ++size[find(faces_[f][0])]);
+    }
+    if (largest < kDebrisRatio * kDebrisFaces) return 0;
+    std::size_t removed = 0;
+    for (std::size_t f = 0; f < faces_.size(); ++f) {
+      if (alive_[f] && size[find(faces_[f][0])] <= kDebrisFaces) {
+        remove(static_cast<std::uint32_t>(f));
+        ++removed;
+      }
+    }
+    return removed;
+  }
+
   /// Ear clipping of a loop whose half-edges v_i→v_{i+1} are unused (the hole runs
   /// counter-clockwise about the mean normal). All-or-nothing.
   std::size_t clip_ears(std::vector<std::uint32_t> loop) {
@@ -724,6 +764,7 @@ RepairOutcome repair_mesh(const CandidateGraph& graph, std::span<const FanTriang
       if (removed == 0 && round > 0) break;
     }
   }
+  if (settings.add_back && settings.remove_debris) out.removed_debris = r.remove_debris();
   return r.finish(std::move(out));
 }
 

@@ -30,6 +30,10 @@ struct CandidateGraph {
 struct RepairSettings {
   bool add_back = true;
   std::size_t max_hole_edges = 40;
+  /// Step H: drop tiny components next to a large one. On for overlapping scans (the
+  /// scale-space mode), where they are flaps between layers; off for clean samples, where
+  /// they sit in holes and dropping them only loses samples.
+  bool remove_debris = false;
 };
 
 struct RepairOutcome {
@@ -41,6 +45,7 @@ struct RepairOutcome {
   std::size_t holes_filled = 0;
   std::size_t hole_triangles = 0;    ///< includes notch_triangles
   std::size_t notch_triangles = 0;   ///< step F: sharp concave boundary corners closed
+  std::size_t removed_debris = 0;    ///< step H: faces of tiny components next to a large one
   std::size_t bridges = 0;           ///< step G: quads added across strip-shaped gaps
   std::size_t removed_nonmanifold = 0;
 };
