@@ -15,6 +15,7 @@
 #include <chrono>
 #include <cmath>
 #include <limits>
+#include <optional>
 #include <string>
 #include <utility>
 #include <vector>
@@ -59,42 +60,6 @@ void parallel_points(std::size_t n, F&& body) {
                     [&](const tbb::blocked_range<std::size_t>& r) { body(r.begin(), r.end()); });
 }
 
-/// Spreads the low 21 bits of x so that two zero bits separate consecutive ones.
-inline std::uint64_t spread_bits(std::uint64_t x) {
-  x &= 0x1fffff;
-  x = (x | x << 32) & 0x1f00000000ffffULL;
-  x = (x | x << 16) & 0x1f0000ff0000ffULL;
-  x = (x | x << 8) & 0x100f00f00f00f00fULL;
-  x = (x | x << 4) & 0x10c30c30c30c30c3ULL;
-  x = (x | x << 2) & 0x1249249249249249ULL;
-  return x;
-}
-
-/// Point ids sorted along a Morton (Z-order) curve, ties by id. The per-point passes visit
-/// points in this order so that the neighbours of consecutively processed points share cache
-/// lines; every pass still writes slots indexed by the original id, so the order changes
-/// nothing in the output (a scanned or shuffled input is otherwise one cache miss per
-/// neighbour access at 1M points).
-std::vector<std::uint32_t> morton_order(const Eigen::Matrix3Xd& P) {
-  const std::size_t n = static_cast<std::size_t>(P.cols());
-  const Eigen::Vector3d lo = P.rowwise().minCoeff();
-  const double extent = (P.rowwise().maxCoeff() - lo).maxCoeff();
-  const double scale = extent > 0.0 ? 2097151.0 / extent : 0.0;
-  std::vector<std::pair<std::uint64_t, std::uint32_t>> keyed(n);
-  parallel_points(n, [&](std::size_t b, std::size_t e) {
-    for (std::size_t p = b; p < e; ++p) {
-      const Eigen::Vector3d q = (P.col(static_cast<Eigen::Index>(p)) - lo) * scale;
-      const auto cell = [](double c) { return static_cast<std::uint64_t>(std::clamp(c, 0.0, 2097151.0)); };
-      keyed[p] = {spread_bits(cell(q.x())) | spread_bits(cell(q.y())) << 1 | spread_bits(cell(q.z())) << 2,
-                  static_cast<std::uint32_t>(p)};
-    }
-  });
-  tbb::parallel_sort(keyed.begin(), keyed.end());
-  std::vector<std::uint32_t> order(n);
-  for (std::size_t i = 0; i < n; ++i) order[i] = keyed[i].second;
-  return order;
-}
-
 class StageClock {
  public:
   StageClock(const ProgressCallback& cb, LdtResult& result) : cb_(cb), result_(result) {}
@@ -136,20 +101,22 @@ inline void tangent_frame(const Eigen::Vector3d& n, Eigen::Vector3d& u, Eigen::V
   v = n.cross(u);
 }
 
-}  // namespace
 
-LdtResult reconstruct_ldt(const PointCloud& cloud, const LdtOptions& options) {
-  validate(cloud, "reconstruct_ldt input");
-  check_options(options);
-  if (cloud.size() < 3) throw Error(ErrorCode::kDegenerate, "reconstruct_ldt: need at least 3 points");
-  if (!cloud.has_normals()) {
-    throw Error(ErrorCode::kInvalidArgument,
-                "reconstruct_ldt: the cloud has no normals (estimate and orient them first)");
-  }
-  if (cloud.size() >= std::numeric_limits<std::uint32_t>::max() / 2) {
-    throw Error(ErrorCode::kInvalidArgument, "reconstruct_ldt: too many points");
-  }
+/// Neighbour rows handed to the core, in the core's (spatially sorted) ids.
+struct SortedRows {
+  const KnnGraph* graph = nullptr;  ///< first `k` entries of each row are used
+  std::size_t k = 0;
+  const KnnIndex* index = nullptr;  ///< for radius queries; its ids are mapped through `rank`
+  const std::vector<std::uint32_t>* rank = nullptr;  ///< caller id → sorted id (null: identity)
+  /// sorted id → caller id (null: identity). Duplicates keep the caller's lowest index, as a
+  /// user expects (the first occurrence in the file is the one kept).
+  const std::vector<std::uint32_t>* caller = nullptr;
+};
 
+/// The whole reconstruction on a cloud whose ids are already in spatial order (so that the
+/// neighbours of consecutive points are close in memory: at 1M shuffled points every
+/// neighbour access was a cache miss, ~2× the time of the sorted run).
+LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options, const SortedRows& reuse) {
   const std::size_t n = cloud.size();
   LdtResult result;
   StageClock clock(options.progress, result);
@@ -188,28 +155,41 @@ LdtResult reconstruct_ldt(const PointCloud& cloud, const LdtOptions& options) {
   detail::with_threads(options.threads, [&] {
     // ---- step 1: neighbours, duplicates, spacing L_p --------------------------------------
     clock.begin("ldt.knn");
-    const std::vector<std::uint32_t> order = morton_order(P);
-    const KnnIndex index(P);
-    const KnnGraph knn = knn_graph(index, {.k = std::min(options.knn, n - 1), .threads = options.threads});
-    const std::size_t k = knn.k;
+    std::optional<KnnIndex> own_index;
+    KnnGraph own_graph;
+    const bool reuse_rows = reuse.graph != nullptr && options.smoothing_iterations == 0;
+    if (!reuse_rows) {
+      own_index.emplace(P);
+      own_graph = knn_graph(*own_index, {.k = std::min(options.knn, n - 1), .threads = options.threads});
+    }
+    const KnnGraph& knn = reuse_rows ? *reuse.graph : own_graph;
+    const std::size_t stride = knn.k;  // rows of a reused graph may be longer than k
+    const std::size_t k = reuse_rows ? reuse.k : knn.k;
+    auto radius_query = [&](const Eigen::Vector3d& q, double r, std::vector<std::uint32_t>& idx, std::vector<double>& d2) {
+      if (!reuse_rows) return own_index->radius(q, r, idx, d2);
+      reuse.index->radius(q, r, idx, d2);
+      if (reuse.rank != nullptr) {
+        for (auto& i : idx) i = (*reuse.rank)[i];
+      }
+    };
+    auto caller_id = [&](std::uint32_t q) { return reuse.caller != nullptr ? (*reuse.caller)[q] : q; };
     const std::size_t s_rank = std::min<std::size_t>((options.spacing_neighbors + 1) / 2, k) - 1;
     parallel_points(n, [&](std::size_t lo, std::size_t hi) {
       for (std::size_t p = lo; p < hi; ++p) {
         rep[p] = static_cast<std::uint32_t>(p);
-        const double* d = &knn.dist_sq[p * k];
-        const std::uint32_t* idx = &knn.indices[p * k];
+        const double* d = &knn.dist_sq[p * stride];
+        const std::uint32_t* idx = &knn.indices[p * stride];
         const double robust_sq = d[std::min(options.spacing_neighbors, k) / 2];
         const double tol_sq = std::max(options.duplicate_tolerance * options.duplicate_tolerance * robust_sq, abs_eps_sq);
         for (std::size_t j = 0; j < k && d[j] <= tol_sq; ++j) {
-          if (idx[j] < rep[p]) rep[p] = idx[j];
+          if (caller_id(idx[j]) < caller_id(rep[p])) rep[p] = idx[j];
         }
         if (rep[p] != p) flags[p] |= kFlagDuplicate;
       }
     });
     parallel_points(n, [&](std::size_t lo, std::size_t hi) {
       std::vector<double> vals;
-      for (std::size_t oi = lo; oi < hi; ++oi) {
-        const std::size_t p = order[oi];
+      for (std::size_t p = lo; p < hi; ++p) {
         if (flags[p] & kFlagDuplicate) continue;
         const Eigen::Vector3d pp = P.col(static_cast<Eigen::Index>(p));
         const Eigen::Vector3d np = N.col(static_cast<Eigen::Index>(p));
@@ -218,9 +198,9 @@ LdtResult reconstruct_ldt(const PointCloud& cloud, const LdtOptions& options) {
         // spacing does not depend on how many neighbours were fetched.
         const std::size_t wanted = options.spacing == SpacingRule::kMedian ? options.spacing_neighbors : k;
         for (std::size_t j = 0; j < k && vals.size() < wanted; ++j) {
-          const std::uint32_t q = knn.indices[p * k + j];
+          const std::uint32_t q = knn.indices[p * stride + j];
           if (flags[q] & kFlagDuplicate || rep[q] == rep[p]) continue;
-          double v = knn.dist_sq[p * k + j];
+          double v = knn.dist_sq[p * stride + j];
           if (anisotropic) {
             const double h = np.dot(P.col(q) - pp);
             v += h * h;
@@ -247,8 +227,7 @@ LdtResult reconstruct_ldt(const PointCloud& cloud, const LdtOptions& options) {
     parallel_points(n, [&](std::size_t lo, std::size_t hi) {
       std::vector<std::uint32_t> ridx;
       std::vector<double> rd;
-      for (std::size_t oi = lo; oi < hi; ++oi) {
-        const std::size_t p = order[oi];
+      for (std::size_t p = lo; p < hi; ++p) {
         if (flags[p] & (kFlagDuplicate | kFlagDegenerate)) continue;
         const Eigen::Vector3d pp = P.col(static_cast<Eigen::Index>(p));
         const Eigen::Vector3d np = N.col(static_cast<Eigen::Index>(p));
@@ -282,23 +261,23 @@ LdtResult reconstruct_ldt(const PointCloud& cloud, const LdtOptions& options) {
           }
         };
         for (std::size_t j = 0; j < k; ++j) {
-          const double d_sq = knn.dist_sq[p * k + j];
+          const double d_sq = knn.dist_sq[p * stride + j];
           if (d_sq > limit) {
             reached_limit = true;
             break;
           }
-          consider(knn.indices[p * k + j], d_sq);
+          consider(knn.indices[p * stride + j], d_sq);
         }
         // When P_p is already full, the ball's further points (all farther than the knn
         // fetched, taken in the same distance order) would only be cut off again.
-        if (!reached_limit && k == options.knn && count == maxc) {
+        if (!reached_limit && k < n - 1 && count == maxc) {
           truncated[p] = 1;
-        } else if (!reached_limit && k == options.knn && !options.complete_candidates) {
+        } else if (!reached_limit && k < n - 1 && !options.complete_candidates) {
           truncated[p] = 1;
-        } else if (!reached_limit && k == options.knn) {
+        } else if (!reached_limit && k < n - 1) {
           // The kNN list ended inside the candidate ball: ask for the whole ball.
           count = 0;
-          index.radius(pp, std::sqrt(limit), ridx, rd);
+          radius_query(pp, std::sqrt(limit), ridx, rd);
           for (std::size_t j = 0; j < ridx.size(); ++j) consider(ridx[j], rd[j]);
         }
         cand_count[p] = count;
@@ -314,8 +293,7 @@ LdtResult reconstruct_ldt(const PointCloud& cloud, const LdtOptions& options) {
       return std::binary_search(row, row + cand_count[q], p);
     };
     parallel_points(n, [&](std::size_t lo, std::size_t hi) {
-      for (std::size_t oi = lo; oi < hi; ++oi) {
-        const std::size_t p = order[oi];
+      for (std::size_t p = lo; p < hi; ++p) {
         for (std::uint32_t j = 0; j < cand_count[p]; ++j) {
           const std::uint32_t q = cand[p * maxc + j];
           if (!has(q, static_cast<std::uint32_t>(p))) extra[q].fetch_add(1, std::memory_order_relaxed);
@@ -333,8 +311,7 @@ LdtResult reconstruct_ldt(const PointCloud& cloud, const LdtOptions& options) {
       }
     });
     parallel_points(n, [&](std::size_t lo, std::size_t hi) {
-      for (std::size_t oi = lo; oi < hi; ++oi) {
-        const std::size_t p = order[oi];
+      for (std::size_t p = lo; p < hi; ++p) {
         for (std::uint32_t j = 0; j < cand_count[p]; ++j) {
           const std::uint32_t q = cand[p * maxc + j];
           if (!has(q, static_cast<std::uint32_t>(p))) {
@@ -361,8 +338,7 @@ LdtResult reconstruct_ldt(const PointCloud& cloud, const LdtOptions& options) {
       std::vector<std::uint32_t> ids;
       detail::LocalFanScratch scratch;
       detail::LocalFan fan;
-      for (std::size_t oi = lo; oi < hi; ++oi) {
-        const std::size_t p = order[oi];
+      for (std::size_t p = lo; p < hi; ++p) {
         if (flags[p] & (kFlagDuplicate | kFlagDegenerate)) continue;
         const Eigen::Vector3d pp = P.col(static_cast<Eigen::Index>(p));
         Eigen::Vector3d u, v;
@@ -411,8 +387,7 @@ LdtResult reconstruct_ldt(const PointCloud& cloud, const LdtOptions& options) {
       return false;
     };
     parallel_points(n, [&](std::size_t lo, std::size_t hi) {
-      for (std::size_t oi = lo; oi < hi; ++oi) {
-        const std::size_t p = order[oi];
+      for (std::size_t p = lo; p < hi; ++p) {
         const auto pu = static_cast<std::uint32_t>(p);
         const std::uint64_t o = graph.offsets[p];
         for (std::uint32_t j = 0; j < fan_count[p]; ++j) {
@@ -498,6 +473,112 @@ LdtResult reconstruct_ldt(const PointCloud& cloud, const LdtOptions& options) {
   for (std::size_t p = 0; p < n; ++p) status_attr[p] = static_cast<double>(result.status[p]);
   result.mesh.vertex_attributes["ldt_status"] = std::move(status_attr);
   return result;
+}
+
+void check_input(const PointCloud& cloud, const LdtOptions& options) {
+  validate(cloud, "reconstruct_ldt input");
+  check_options(options);
+  if (cloud.size() < 3) throw Error(ErrorCode::kDegenerate, "reconstruct_ldt: need at least 3 points");
+  if (!cloud.has_normals()) {
+    throw Error(ErrorCode::kInvalidArgument,
+                "reconstruct_ldt: the cloud has no normals (estimate and orient them first)");
+  }
+  if (cloud.size() >= std::numeric_limits<std::uint32_t>::max() / 2) {
+    throw Error(ErrorCode::kInvalidArgument, "reconstruct_ldt: too many points");
+  }
+}
+
+}  // namespace
+
+LdtResult reconstruct_ldt(const PointCloud& cloud, const LdtOptions& options) {
+  return reconstruct_ldt(cloud, options, LdtNeighborhoods{});
+}
+
+LdtResult reconstruct_ldt(const PointCloud& cloud, const LdtOptions& options, const LdtNeighborhoods& reuse) {
+  check_input(cloud, options);
+  const std::size_t n = cloud.size();
+  if (reuse.graph != nullptr || reuse.index != nullptr) {
+    if (reuse.graph == nullptr || reuse.index == nullptr || reuse.graph->size() != n || reuse.index->size() != n ||
+        reuse.graph->k < 1) {
+      throw Error(ErrorCode::kInvalidArgument,
+                  "reconstruct_ldt: the reused neighbourhoods must hold both an index and a kNN graph of the cloud's positions");
+    }
+  }
+  const auto t0 = Clock::now();
+  // The fixed total order of the samples: Morton rank (the same order KnnIndex uses).
+  const std::vector<std::uint32_t> order = reuse.index != nullptr ? reuse.index->spatial_order() : KnnIndex(cloud.positions).spatial_order();  // TEMP until neighbors::spatial_order lands
+  bool identity = true;
+  for (std::size_t s = 0; s < n && identity; ++s) identity = order[s] == s;
+
+  SortedRows rows;
+  const std::size_t reuse_k = reuse.graph != nullptr ? std::min(reuse.graph->k, options.knn) : 0;
+  if (identity) {
+    rows = {.graph = reuse.graph, .k = reuse_k, .index = reuse.index, .rank = nullptr};
+    const double order_seconds = std::chrono::duration<double>(Clock::now() - t0).count();
+    LdtResult r = reconstruct_sorted(cloud, options, rows);
+    if (!r.stage_seconds.empty()) r.stage_seconds.front().second += order_seconds;
+    return r;
+  }
+  // Permute into spatial order, solve there, map every id back.
+  std::vector<std::uint32_t> rank(n);
+  PointCloud sorted;
+  sorted.positions.resize(3, static_cast<Eigen::Index>(n));
+  sorted.normals.resize(3, static_cast<Eigen::Index>(n));
+  KnnGraph sorted_graph;
+  detail::with_threads(options.threads, [&] {
+    parallel_points(n, [&](std::size_t lo, std::size_t hi) {
+      for (std::size_t s = lo; s < hi; ++s) {
+        rank[order[s]] = static_cast<std::uint32_t>(s);
+        sorted.positions.col(static_cast<Eigen::Index>(s)) = cloud.positions.col(order[s]);
+        sorted.normals.col(static_cast<Eigen::Index>(s)) = cloud.normals.col(order[s]);
+      }
+    });
+    if (reuse.graph != nullptr && options.smoothing_iterations == 0) {
+      sorted_graph.k = reuse_k;
+      sorted_graph.indices.resize(n * reuse_k);
+      sorted_graph.dist_sq.resize(n * reuse_k);
+      const std::size_t stride = reuse.graph->k;
+      parallel_points(n, [&](std::size_t lo, std::size_t hi) {
+        for (std::size_t s = lo; s < hi; ++s) {
+          const std::size_t src = order[s] * stride;
+          for (std::size_t j = 0; j < reuse_k; ++j) {
+            sorted_graph.indices[s * reuse_k + j] = rank[reuse.graph->indices[src + j]];
+            sorted_graph.dist_sq[s * reuse_k + j] = reuse.graph->dist_sq[src + j];
+          }
+        }
+      });
+      rows = {.graph = &sorted_graph, .k = reuse_k, .index = reuse.index, .rank = &rank};
+    }
+    rows.caller = &order;
+  });
+  const double permute_seconds = std::chrono::duration<double>(Clock::now() - t0).count();
+  LdtResult r = reconstruct_sorted(sorted, options, rows);
+  std::vector<double>().swap(sorted_graph.dist_sq);
+  std::vector<std::uint32_t>().swap(sorted_graph.indices);
+
+  LdtResult out;
+  out.stats = r.stats;
+  out.multiplier = r.multiplier;
+  out.orientable = r.orientable;
+  out.stage_seconds = std::move(r.stage_seconds);
+  if (!out.stage_seconds.empty()) out.stage_seconds.front().second += permute_seconds;
+  out.status.resize(n);
+  out.representative.resize(n);
+  for (std::size_t s = 0; s < n; ++s) {
+    out.status[order[s]] = r.status[s];
+    out.representative[order[s]] = order[r.representative[s]];
+  }
+  out.mesh.vertices = cloud.positions;
+  out.mesh.normals.resize(3, static_cast<Eigen::Index>(n));
+  for (std::size_t s = 0; s < n; ++s) out.mesh.normals.col(order[s]) = r.mesh.normals.col(static_cast<Eigen::Index>(s));
+  out.mesh.triangles = std::move(r.mesh.triangles);
+  for (Triangle& t : out.mesh.triangles) {
+    for (auto& v : t) v = order[v];
+  }
+  std::vector<double> status_attr(n);
+  for (std::size_t p = 0; p < n; ++p) status_attr[p] = static_cast<double>(out.status[p]);
+  out.mesh.vertex_attributes["ldt_status"] = std::move(status_attr);
+  return out;
 }
 
 }  // namespace tessera

@@ -4,7 +4,11 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
+#include <array>
 #include <cmath>
+#include <numeric>
+#include <random>
 #include <cstdio>
 #include <cstdlib>
 #include <string>
@@ -14,6 +18,7 @@
 #include "tessera/eval/distance.hpp"
 #include "tessera/eval/mesh_stats.hpp"
 #include "tessera/ldt/ldt.hpp"
+#include "tessera/neighbors/knn_index.hpp"
 #include "tessera/synth/shapes.hpp"
 
 namespace tessera {
@@ -144,11 +149,11 @@ TEST(LdtSynthetic, UniformSamplingBounded) {
 
 TEST(LdtSynthetic, NoisySamplingBounded) {
   // Measured: every shape exact except the disc (a small flap at the noisy rim: one more
-  // component with its own loop).
+  // component with its own loop, and one sample left unused).
   expect_bounded(Distribution::kBlueNoise, 0.002,
                  {{Shape::kSphere, 0, 0, 0},        {Shape::kEllipsoid, 0, 0, 0},    {Shape::kTorus, 0, 0, 0},
                   {Shape::kDoubleTorus, 0, 0, 0},   {Shape::kThreeRings, 0, 0, 0},   {Shape::kKnottedTorus, 0, 0, 0},
-                  {Shape::kHemisphere, 0, 0, 0},    {Shape::kOpenCylinder, 0, 0, 0}, {Shape::kDisc, 1, 1, 0},
+                  {Shape::kHemisphere, 0, 0, 0},    {Shape::kOpenCylinder, 0, 0, 0}, {Shape::kDisc, 1, 1, 1},
                   {Shape::kPlaneWithHoles, 0, 0, 0}});
 }
 
@@ -269,6 +274,65 @@ TEST(LdtSynthetic, ScaleSpacePassKeepsPositionsAndTopology) {
   EXPECT_LE(s.boundary_loops, 2u);
   ASSERT_FALSE(r.stage_seconds.empty());
   EXPECT_EQ(r.stage_seconds.front().first, "ldt.smooth");
+}
+
+namespace {
+
+// Oriented triangles as canonical tuples (rotated so the smallest id comes first), sorted.
+std::vector<std::array<std::uint32_t, 3>> canonical(const std::vector<Triangle>& tris) {
+  std::vector<std::array<std::uint32_t, 3>> out;
+  for (const Triangle& t : tris) {
+    std::array<std::uint32_t, 3> a{t[0], t[1], t[2]};
+    std::rotate(a.begin(), std::min_element(a.begin(), a.end()), a.end());
+    out.push_back(a);
+  }
+  std::sort(out.begin(), out.end());
+  return out;
+}
+
+}  // namespace
+
+TEST(LdtSynthetic, SameMeshWhateverTheInputOrder) {
+  const PointCloud cloud = sample_shape(Shape::kKnottedTorus, {.n = 5000, .seed = kSeed});
+  const auto n = static_cast<std::size_t>(cloud.positions.cols());
+  std::vector<std::uint32_t> perm(n);
+  std::iota(perm.begin(), perm.end(), 0u);
+  std::mt19937 rng(11);
+  std::shuffle(perm.begin(), perm.end(), rng);
+  PointCloud shuffled;
+  shuffled.positions.resize(3, cloud.positions.cols());
+  shuffled.normals.resize(3, cloud.positions.cols());
+  for (std::size_t i = 0; i < n; ++i) {
+    shuffled.positions.col(static_cast<Eigen::Index>(i)) = cloud.positions.col(perm[i]);
+    shuffled.normals.col(static_cast<Eigen::Index>(i)) = cloud.normals.col(perm[i]);
+  }
+  const LdtResult a = reconstruct_ldt(cloud);
+  const LdtResult b = reconstruct_ldt(shuffled);
+  std::vector<Triangle> mapped = b.mesh.triangles;
+  for (Triangle& t : mapped) {
+    for (auto& v : t) v = perm[v];
+  }
+  ASSERT_GT(a.mesh.triangles.size(), 9000u);
+  EXPECT_EQ(canonical(a.mesh.triangles), canonical(mapped));
+  for (std::size_t i = 0; i < n; ++i) EXPECT_EQ(b.status[i], a.status[perm[i]]);
+}
+
+TEST(LdtSynthetic, ReusedNeighbourhoodsGiveTheSameMesh) {
+  const PointCloud cloud = sample_shape(Shape::kTorus, {.n = 4000, .seed = kSeed});
+  const LdtResult fresh = reconstruct_ldt(cloud);
+  const KnnIndex index(cloud.positions);
+  // Longer rows than knn (the first knn are used) and shorter ones (radius queries complete them).
+  for (const std::size_t k : {std::size_t{40}, std::size_t{12}}) {
+    SCOPED_TRACE("graph k = " + std::to_string(k));
+    const KnnGraph graph = knn_graph(index, {.k = k});
+    const LdtResult reused = reconstruct_ldt(cloud, {}, {.index = &index, .graph = &graph});
+    EXPECT_EQ(canonical(fresh.mesh.triangles), canonical(reused.mesh.triangles));
+    EXPECT_EQ(fresh.status, reused.status);
+  }
+  const KnnGraph graph = knn_graph(index, {.k = 8});
+  EXPECT_THROW(reconstruct_ldt(cloud, {}, {.index = &index, .graph = nullptr}), Error);
+  const KnnIndex other(cloud.positions.leftCols(100));
+  EXPECT_THROW(reconstruct_ldt(cloud, {}, {.index = &other, .graph = &graph}), Error);
 }
 
 }  // namespace

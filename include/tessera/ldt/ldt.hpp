@@ -26,6 +26,7 @@
 #include "tessera/core/point_cloud.hpp"
 #include "tessera/core/progress.hpp"
 #include "tessera/core/triangle_mesh.hpp"
+#include "tessera/neighbors/knn_index.hpp"
 
 namespace tessera {
 
@@ -119,11 +120,27 @@ struct LdtResult {
   std::vector<std::pair<std::string, double>> stage_seconds;  ///< wall time per stage, in order
 };
 
+/// Neighbourhoods of cloud.positions computed earlier (e.g. returned by
+/// compute_oriented_normals), reused instead of being built again. Give both or neither. Rows
+/// may be longer than options.knn (their first knn entries are used) or shorter (a radius query
+/// then completes P_p where needed); the mesh is the same either way. Ignored by the
+/// scale-space pass, whose smoothed copy has neighbours of its own.
+struct LdtNeighborhoods {
+  const KnnIndex* index = nullptr;  ///< built over exactly cloud.positions
+  const KnnGraph* graph = nullptr;  ///< knn_graph of that index
+};
+
 /// Reconstructs a triangle mesh from `cloud`, which must carry oriented unit normals
 /// (estimate and orient them first, e.g. with estimate_normals + orient_normals).
-/// Throws Error(kInvalidArgument) when normals are missing, an option is out of range or the
-/// cloud fails validate(); Error(kDegenerate) for fewer than 3 points.
+/// Internally the samples are processed in Morton (spatial) order, which is also the fixed
+/// total order behind the "lowest index" tie-breaks of contention and repair: the mesh is the
+/// same whatever order the input lists the samples in (up to equal Morton codes). Duplicates
+/// still keep the lowest input index.
+/// Throws Error(kInvalidArgument) when normals are missing, an option is out of range, the
+/// reused neighbourhoods do not match the cloud, or the cloud fails validate();
+/// Error(kDegenerate) for fewer than 3 points.
 LdtResult reconstruct_ldt(const PointCloud& cloud, const LdtOptions& options = {});
+LdtResult reconstruct_ldt(const PointCloud& cloud, const LdtOptions& options, const LdtNeighborhoods& reuse);
 
 std::string_view to_string(PointStatus status);
 std::string_view to_string(LdtMetric metric);
