@@ -77,4 +77,29 @@ void validate(const TriangleMesh& mesh, const char* what) {
   check_attributes(mesh.vertex_attributes, n, what);
 }
 
+PointCloud select_points(const PointCloud& cloud, std::span<const std::uint32_t> ids) {
+  const std::size_t n = cloud.size();
+  for (const std::uint32_t id : ids) {
+    if (id >= n) {
+      throw Error(ErrorCode::kInvalidArgument,
+                  "select_points: id " + std::to_string(id) + " is out of range for " + std::to_string(n) + " points");
+    }
+  }
+  const auto m = static_cast<Eigen::Index>(ids.size());
+  PointCloud out;
+  out.positions.resize(3, m);
+  for (Eigen::Index s = 0; s < m; ++s) out.positions.col(s) = cloud.positions.col(ids[static_cast<std::size_t>(s)]);
+  if (cloud.has_normals()) {
+    out.normals.resize(3, m);
+    for (Eigen::Index s = 0; s < m; ++s) out.normals.col(s) = cloud.normals.col(ids[static_cast<std::size_t>(s)]);
+  }
+  check_attributes(cloud.attributes, n, "select_points");
+  for (const auto& [name, values] : cloud.attributes) {
+    std::vector<double>& dst = out.attributes[name];
+    dst.resize(ids.size());
+    for (std::size_t s = 0; s < ids.size(); ++s) dst[s] = values[ids[s]];
+  }
+  return out;
+}
+
 }  // namespace tessera

@@ -506,7 +506,7 @@ LdtResult reconstruct_ldt(const PointCloud& cloud, const LdtOptions& options, co
   }
   const auto t0 = Clock::now();
   // The fixed total order of the samples: Morton rank (the same order KnnIndex uses).
-  const std::vector<std::uint32_t> order = reuse.index != nullptr ? reuse.index->spatial_order() : KnnIndex(cloud.positions).spatial_order();  // TEMP until neighbors::spatial_order lands
+  const std::vector<std::uint32_t> order = reuse.index != nullptr ? reuse.index->spatial_order() : spatial_order(cloud.positions, options.threads);
   bool identity = true;
   for (std::size_t s = 0; s < n && identity; ++s) identity = order[s] == s;
 

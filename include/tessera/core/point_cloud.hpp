@@ -4,6 +4,8 @@
 
 #include <Eigen/Core>
 #include <cstddef>
+#include <cstdint>
+#include <span>
 
 #include "tessera/core/attributes.hpp"
 
@@ -22,5 +24,10 @@ struct PointCloud {
 /// Throws Error(kInvalidArgument) when shapes disagree (normals or an attribute of the
 /// wrong length) or a coordinate is NaN/Inf. `what` names the caller in the message.
 void validate(const PointCloud& cloud, const char* what = "point cloud");
+
+/// The points ids[0], ids[1], … of `cloud` — positions, normals and every attribute — in that
+/// order (a permutation reorders the cloud, a subset selects from it). Throws
+/// Error(kInvalidArgument) for an id ≥ cloud.size().
+PointCloud select_points(const PointCloud& cloud, std::span<const std::uint32_t> ids);
 
 }  // namespace tessera
