@@ -5,10 +5,12 @@
 
 #include <algorithm>
 #include <limits>
+#include <mutex>
 #include <nanoflann.hpp>
 #include <numeric>
 
 #include "core/parallel.hpp"
+#include "neighbors/grid_knn_detail.hpp"
 #include "tessera/core/error.hpp"
 
 namespace tessera {
@@ -146,7 +148,17 @@ struct KnnIndex::Impl {
   Eigen::Matrix3Xd sorted;            // Morton order: sorted.col(s) = points.col(order[s])
   std::vector<std::uint32_t> order;   // sorted position → caller index
   MatrixAdaptor adaptor;
+  // Built on the first knn()/radius() call: knn_graph() mostly runs on the grid and never
+  // needs it. call_once keeps concurrent const queries safe.
+  std::once_flag tree_once;
   std::unique_ptr<Tree> tree;
+  const Tree& ensure_tree() {
+    std::call_once(tree_once, [this] {
+      tree = std::make_unique<Tree>(3, adaptor, nanoflann::KDTreeSingleIndexAdaptorParams(16));
+      tree->buildIndex();
+    });
+    return *tree;
+  }
 };
 
 KnnIndex::KnnIndex(const Eigen::Matrix3Xd& points) : impl_(std::make_unique<Impl>()) {
@@ -163,10 +175,6 @@ KnnIndex::KnnIndex(const Eigen::Matrix3Xd& points) : impl_(std::make_unique<Impl
     }
   }
   impl_->adaptor.points = &impl_->sorted;
-  if (n > 0) {
-    impl_->tree = std::make_unique<Tree>(3, impl_->adaptor, nanoflann::KDTreeSingleIndexAdaptorParams(16));
-    impl_->tree->buildIndex();
-  }
 }
 
 KnnIndex::~KnnIndex() = default;
@@ -184,7 +192,7 @@ void KnnIndex::knn(const Eigen::Vector3d& query, std::size_t k, std::vector<std:
   dist_sq.resize(k);
   if (k == 0) return;
   CanonicalKnnResult result(k, impl_->order.data(), indices.data(), dist_sq.data());
-  impl_->tree->findNeighbors(result, query.data(), nanoflann::SearchParams());
+  impl_->ensure_tree().findNeighbors(result, query.data(), nanoflann::SearchParams());
   indices.resize(result.size());
   dist_sq.resize(result.size());
 }
@@ -198,7 +206,7 @@ void KnnIndex::radius(const Eigen::Vector3d& query, double radius, std::vector<s
   std::vector<std::pair<std::uint32_t, double>> matches;
   nanoflann::SearchParams params;
   params.sorted = false;
-  impl_->tree->radiusSearch(query.data(), radius * radius, matches, params);
+  impl_->ensure_tree().radiusSearch(query.data(), radius * radius, matches, params);
   indices.resize(matches.size());
   dist_sq.resize(matches.size());
   for (std::size_t i = 0; i < matches.size(); ++i) {
@@ -220,6 +228,7 @@ KnnGraph knn_graph(const KnnIndex& index, const KnnGraphOptions& options) {
   const Eigen::Matrix3Xd& pts = index.points();
   const std::vector<std::uint32_t>& order = index.spatial_order();
   graph.order = order;
+  if (options.use_grid && detail::grid_knn_graph(pts, order, k, options.threads, graph)) return graph;
   detail::with_threads(options.threads, [&] {
     tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 256), [&](const tbb::blocked_range<std::size_t>& r) {
       std::vector<std::uint32_t> idx;

@@ -143,5 +143,46 @@ TEST(SpatialOrder, FreeFunctionMatchesTheIndexForAnyThreadCount) {
   EXPECT_TRUE(spatial_order(Eigen::Matrix3Xd(3, 0)).empty());
 }
 
+// The grid path of knn_graph must give exactly the kd-tree's graph: on a surface (its
+// intended case), a volume, a tie-heavy lattice with duplicates, and a cloud whose far
+// outliers make a grid unbalanced (there the tree is used; same result anyway).
+TEST(KnnGraph, GridPathEqualsKdTreePath) {
+  std::mt19937_64 rng(51);  // seed 51
+  std::normal_distribution<double> gauss(0.0, 1.0);
+  std::vector<std::pair<const char*, Eigen::Matrix3Xd>> clouds;
+  {
+    Eigen::Matrix3Xd torus(3, 30000);
+    for (Eigen::Index j = 0; j < torus.cols(); ++j) {
+      const double u = 6.283185307179586 * std::generate_canonical<double, 53>(rng);
+      const double v = 6.283185307179586 * std::generate_canonical<double, 53>(rng);
+      torus.col(j) = Eigen::Vector3d((1.0 + 0.3 * std::cos(v)) * std::cos(u), (1.0 + 0.3 * std::cos(v)) * std::sin(u),
+                                     0.3 * std::sin(v));
+    }
+    clouds.emplace_back("torus", torus);
+    Eigen::Matrix3Xd snapped = (torus * 40.0).array().round().matrix() / 40.0;  // many ties and duplicates
+    clouds.emplace_back("snapped torus", snapped);
+  }
+  clouds.emplace_back("cube volume", random_points(20000, 52));
+  {
+    Eigen::Matrix3Xd outliers = random_points(5000, 53);
+    for (Eigen::Index j = 0; j < 5; ++j) outliers.col(j * 1000) *= 1e6;
+    clouds.emplace_back("far outliers", outliers);
+    Eigen::Matrix3Xd plane(3, 4096);  // an axis-aligned lattice plane: every distance ties
+    for (Eigen::Index j = 0; j < plane.cols(); ++j) plane.col(j) = Eigen::Vector3d(j % 64, j / 64, 0.0) * 0.5;
+    clouds.emplace_back("lattice plane", plane);
+  }
+  for (const auto& [name, pts] : clouds) {
+    const KnnIndex index(pts);
+    for (std::size_t k : {std::size_t{1}, std::size_t{15}, std::size_t{40}}) {
+      const auto grid = knn_graph(index, {.k = k, .threads = 2, .use_grid = true});
+      const auto tree = knn_graph(index, {.k = k, .threads = 2, .use_grid = false});
+      ASSERT_EQ(grid.k, tree.k);
+      EXPECT_EQ(grid.indices, tree.indices) << name << " k " << k;
+      EXPECT_EQ(grid.dist_sq, tree.dist_sq) << name << " k " << k;
+      EXPECT_EQ(grid.order, tree.order);
+    }
+  }
+}
+
 }  // namespace
 }  // namespace tessera

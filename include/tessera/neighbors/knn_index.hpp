@@ -69,6 +69,10 @@ struct KnnGraph {
 struct KnnGraphOptions {
   std::size_t k = 15;  ///< neighbours per point, ≥ 1
   int threads = 0;     ///< 0 = all cores; the result does not depend on it
+  /// Search on a uniform grid over the points (fast on surface samples) unless they are too
+  /// unevenly spread, else with the kd-tree. false forces the kd-tree (for comparisons);
+  /// the graph is identical either way.
+  bool use_grid = true;
 };
 
 /// Computes the kNN graph of the index's own points (self excluded by index; an exact

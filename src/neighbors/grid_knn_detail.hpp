@@ -1,0 +1,25 @@
+#pragma once
+// Private: the all-points kNN graph on a uniform grid (knn_graph's fast path). Surface
+// samples fill a thin shell of a 3D grid evenly, so the k nearest of a point lie in a
+// handful of grid rows next to it, each a contiguous run of the cell-sorted points; that
+// beats a kd-tree descent per query. The result is exactly the kd-tree's (same squared
+// distances bit for bit, same canonical tie rule), which tests check.
+
+#include <Eigen/Core>
+#include <cstddef>
+#include <cstdint>
+#include <vector>
+
+#include "tessera/neighbors/knn_index.hpp"
+
+namespace tessera::detail {
+
+/// Fills graph.indices / graph.dist_sq (n × k, k ≤ n − 1 already clamped by the caller)
+/// with the k nearest other points of every point: ascending by squared distance
+/// ((q−p)x² + (q−p)y²) + (q−p)z², ties by the lower index, self excluded by index.
+/// Returns false, leaving the graph untouched, when the points are too unevenly spread
+/// for one grid (far outliers, most points coincident); the caller then uses the kd-tree.
+bool grid_knn_graph(const Eigen::Matrix3Xd& points, const std::vector<std::uint32_t>& morton_order, std::size_t k,
+                    int threads, KnnGraph& graph);
+
+}  // namespace tessera::detail
