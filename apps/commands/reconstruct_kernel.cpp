@@ -111,6 +111,17 @@ MethodOutput run_kernel_method(const KernelCliOptions& opts, const PointCloud& c
       {"band_growth_rounds", r.band_growth_rounds},
       {"cavity_components_removed", r.cavity_components_removed}};
   if (!opts.save_weights.empty()) summary["weights"] = opts.save_weights;
+  // A surface in hundreds of pieces means the kernel is narrower than the gaps of an unevenly
+  // sampled cloud (the median spacing is set by its dense parts): say so and what to try.
+  const std::size_t pieces = r.components_before_fill - r.cavity_components_removed;
+  if (pieces > 20 && pieces * 200 > cloud.size()) {
+    const double factor = (opts.gamma > 0 ? r.sigma / r.spacing : opts.spacing_factor) * 2.0;
+    char hint[256];
+    std::snprintf(hint, sizeof hint, "the surface fell apart into %zu pieces: the kernel is narrow for this cloud's uneven sampling; try --spacing-factor %.3g",
+                  pieces, factor);
+    summary["hint"] = hint;
+    if (!global.quiet) std::fprintf(stderr, "tessera: note: %s\n", hint);
+  }
   if (!global.quiet && !global.json) {
     std::printf("kernel: spacing %.4g, gamma %.4g (sigma %.4g), C %.4g; %zu iterations%s, %zu support vectors (%zu free, %zu outliers), "
                 "R_SV^2 %.6g (free SVs %.6g..%.6g), grid %d cells, %zu blocks, %zu cavit%s removed\n",

@@ -4,6 +4,7 @@
 #include "tessera/kernel/reconstruct_kernel.hpp"
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstdio>
 #include <map>
@@ -113,6 +114,17 @@ class Evaluator {
   double gamma_ = 0, cut_ = 0, cut_sq_ = 0, offset_ = 0;
 };
 
+// Median nearest-neighbour spacing over the distinct positions (duplicates removed).
+double distinct_spacing(const Eigen::Matrix3Xd& p, int threads) {
+  std::vector<std::array<double, 3>> u(static_cast<std::size_t>(p.cols()));
+  for (Eigen::Index c = 0; c < p.cols(); ++c) u[static_cast<std::size_t>(c)] = {p(0, c), p(1, c), p(2, c)};
+  std::sort(u.begin(), u.end());
+  u.erase(std::unique(u.begin(), u.end()), u.end());
+  Eigen::Matrix3Xd q(3, static_cast<Eigen::Index>(u.size()));
+  for (std::size_t k = 0; k < u.size(); ++k) q.col(static_cast<Eigen::Index>(k)) = Eigen::Vector3d(u[k][0], u[k][1], u[k][2]);
+  return median_spacing(KnnIndex(q), threads);
+}
+
 std::uint64_t block_key(const LatticeIndex& b) {
   return (static_cast<std::uint64_t>(b[0]) << 42) | (static_cast<std::uint64_t>(b[1]) << 21) | static_cast<std::uint64_t>(b[2]);
 }
@@ -198,9 +210,12 @@ KernelResult reconstruct_kernel(const PointCloud& cloud, const KernelOptions& op
   if (options.gamma > 0.0) {
     res.gamma = options.gamma;
   } else {
-    if (!(res.spacing > 0.0))
-      throw Error(ErrorCode::kDegenerate, "kernel reconstruction: the median nearest-neighbour spacing is 0 (over half the points are "
-                                          "duplicates); give gamma explicitly");
+    if (!(res.spacing > 0.0)) {
+      // Over half the points are exact duplicates (e.g. organised depth scans): the spacing
+      // of the distinct positions is what the kernel width must bridge.
+      res.spacing = distinct_spacing(cloud.positions, options.threads);
+      res.spacing_over_distinct_points = true;
+    }
     res.gamma = gamma_from_spacing(res.spacing, options.spacing_factor);
   }
   res.sigma = 1.0 / std::sqrt(2.0 * res.gamma);

@@ -4,7 +4,7 @@
 // R²(x) = R_SV² with marching cubes on a sparse narrow band of grid blocks.
 //
 // Pipeline (each step names what was chosen in the result):
-//  1. s = median nearest-neighbour spacing; γ = 1/(2(c·s)²) unless given (c = spacing_factor);
+//  1. s = median nearest-neighbour spacing (over distinct positions if that median is 0); γ = 1/(2(c·s)²) unless given (c = spacing_factor);
 //     C = 1/(outlier_fraction·n) unless given.
 //  2. SMO solve; KernelModel over the support vectors; R_SV² = mean R² over free SVs.
 //  3. Grid: the points' bounding box grown by a margin of 3σ (σ = 1/sqrt(2γ)), `resolution`
@@ -55,6 +55,9 @@ struct KernelResult {
   TriangleMesh mesh;        ///< the surface, oriented outward
   SvddSolution solution;    ///< per-point α and status, iterations, objective, γ and C used
   double spacing = 0.0;     ///< median nearest-neighbour distance s
+  /// true when over half the points had an exact duplicate, so s was taken over the
+  /// distinct positions (a spacing of 0 cannot set γ)
+  bool spacing_over_distinct_points = false;
   double gamma = 0.0;       ///< γ used
   double sigma = 0.0;       ///< 1/sqrt(2γ)
   double C = 0.0;           ///< C used
