@@ -11,16 +11,14 @@ namespace tessera {
 
 namespace {
 
-// True when i is among row j's neighbours. Rows are sorted by distance, so the scan stops
-// as soon as the distance exceeds d(i, j) (squared distances are exactly symmetric).
-bool row_contains(const KnnGraph& graph, std::size_t k, std::size_t j, std::uint32_t i, double d_sq) {
-  const std::uint32_t* idx = graph.indices.data() + j * graph.k;
-  const double* dist = graph.dist_sq.data() + j * graph.k;
-  if (dist[k - 1] < d_sq) return false;
-  for (std::size_t t = 0; t < k && dist[t] <= d_sq; ++t) {
-    if (idx[t] == i) return true;
-  }
-  return false;
+// True when i is among the first k entries of row j. Rows are the k smallest of all other
+// points by (squared distance, index) (knn_graph's canonical rule, and squared distances
+// are exactly symmetric), so that is one comparison with row j's k-th entry instead of a
+// scan of the row.
+inline bool row_contains(const KnnGraph& graph, std::size_t k, std::size_t j, std::uint32_t i, double d_sq) {
+  const std::size_t last = j * graph.k + k - 1;
+  const double dk = graph.dist_sq[last];
+  return d_sq < dk || (d_sq == dk && i <= graph.indices[last]);
 }
 
 }  // namespace
@@ -43,13 +41,19 @@ UndirectedEdges symmetric_edges(const KnnGraph& graph, const SymmetricEdgesOptio
   constexpr std::size_t kBlock = 4096;
   const std::size_t blocks = (n + kBlock - 1) / kBlock;
   std::vector<std::size_t> offset(blocks + 1, 0);
+  // Pass 1 decides every (row, rank) once and keeps the verdict; pass 2 only compacts.
+  std::vector<std::uint8_t> emit(n * k);
   detail::with_threads(options.threads, [&] {
     tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t b) {
       std::size_t count = 0;
       const std::size_t end = std::min(n, (b + 1) * kBlock);
       for (std::size_t s = b * kBlock; s < end; ++s) {
         const std::size_t i = row(s);
-        for (std::size_t t = 0; t < k; ++t) count += emits(i, t) ? 1 : 0;
+        for (std::size_t t = 0; t < k; ++t) {
+          const bool e = emits(i, t);
+          emit[s * k + t] = e ? 1 : 0;
+          count += e ? 1 : 0;
+        }
       }
       offset[b + 1] = count;
     });
@@ -62,7 +66,7 @@ UndirectedEdges symmetric_edges(const KnnGraph& graph, const SymmetricEdgesOptio
       for (std::size_t s = b * kBlock; s < end; ++s) {
         const std::size_t i = row(s);
         for (std::size_t t = 0; t < k; ++t) {
-          if (!emits(i, t)) continue;
+          if (!emit[s * k + t]) continue;
           const std::uint32_t j = graph.indices[i * stride + t];
           const auto ii = static_cast<std::uint32_t>(i);
           edges.u[out] = std::min(ii, j);

@@ -4,6 +4,7 @@
 #include <Eigen/Core>
 #include <cstddef>
 #include <cstdint>
+#include <vector>
 
 #include "tessera/normals/normals.hpp"
 
@@ -41,6 +42,11 @@ Eigen::Vector3d any_perpendicular(const Eigen::Vector3d& dir);
 }  // namespace tessera::detail
 
 namespace tessera::detail {
+
+/// Sorts orientation edge keys ascending, dropping the all-ones keys (left-out edges):
+/// the same order as std::sort of the kept keys when every key's low 32 bits are distinct
+/// and ascending in input order (the edge index), as orient_normals builds them.
+void sort_edge_keys(std::vector<std::uint64_t>& keys, int threads);
 
 /// The cloud's normals scaled to unit length; throws Error(kInvalidArgument) naming the
 /// point when one is missing, zero or non-finite.

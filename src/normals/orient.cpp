@@ -5,7 +5,6 @@
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
 #include <tbb/parallel_reduce.h>
-#include <tbb/parallel_sort.h>
 
 #include <algorithm>
 #include <bit>
@@ -276,6 +275,56 @@ std::size_t bridge_components(const PointCloud& cloud, const Eigen::Matrix3Xd& n
 
 namespace detail {
 
+// Sorts Kruskal keys (float weight bits << 32 | edge index; dropped edges all ones) and
+// drops the dropped ones: the kept keys are packed in edge order, then sorted by a stable
+// LSD radix sort on the 32 weight bits only (11-bit digits; a digit all keys share is
+// skipped). Stable on edge order = the same order as a full sort of the 64-bit keys, so the
+// spanning tree is the one std::sort would give, for any thread count.
+void sort_edge_keys(std::vector<std::uint64_t>& keys, int threads) {
+  constexpr std::uint64_t kDropped = std::numeric_limits<std::uint64_t>::max();
+  keys.erase(std::remove(keys.begin(), keys.end(), kDropped), keys.end());
+  const std::size_t m = keys.size();
+  if (m < 2) return;
+  constexpr int kBits = 11;
+  constexpr std::size_t kBuckets = std::size_t{1} << kBits;
+  constexpr std::size_t kChunks = 64;  // fixed: the layout does not depend on the thread count
+  const std::size_t chunk = (m + kChunks - 1) / kChunks;
+  std::vector<std::uint64_t> tmp(m);
+  std::vector<std::size_t> hist(kChunks * kBuckets);
+  for (int shift = 32; shift < 64; shift += kBits) {
+    auto digit = [shift](std::uint64_t key) { return static_cast<std::size_t>((key >> shift) & (kBuckets - 1)); };
+    std::fill(hist.begin(), hist.end(), 0);
+    detail::with_threads(threads, [&] {
+      tbb::parallel_for(std::size_t{0}, kChunks, [&](std::size_t c) {
+        std::size_t* h = hist.data() + c * kBuckets;
+        for (std::size_t t = c * chunk; t < std::min(m, (c + 1) * chunk); ++t) ++h[digit(keys[t])];
+      });
+    });
+    // Exclusive prefix over (bucket, chunk): chunk c's keys of bucket b follow those of
+    // chunks < c, which keeps the sort stable.
+    std::size_t total = 0;
+    bool one_bucket = false;
+    for (std::size_t b = 0; b < kBuckets; ++b) {
+      std::size_t in_bucket = 0;
+      for (std::size_t c = 0; c < kChunks; ++c) in_bucket += hist[c * kBuckets + b];
+      if (in_bucket == m) one_bucket = true;
+      for (std::size_t c = 0; c < kChunks; ++c) {
+        const std::size_t count = hist[c * kBuckets + b];
+        hist[c * kBuckets + b] = total;
+        total += count;
+      }
+    }
+    if (one_bucket) continue;
+    detail::with_threads(threads, [&] {
+      tbb::parallel_for(std::size_t{0}, kChunks, [&](std::size_t c) {
+        std::size_t* h = hist.data() + c * kBuckets;
+        for (std::size_t t = c * chunk; t < std::min(m, (c + 1) * chunk); ++t) tmp[h[digit(keys[t])]++] = keys[t];
+      });
+    });
+    keys.swap(tmp);
+  }
+}
+
 Eigen::Matrix3Xd normalized_normals(const PointCloud& cloud, const char* what) {
   if (!cloud.has_normals()) {
     throw Error(ErrorCode::kInvalidArgument, std::string(what) + ": the cloud has no normals");
@@ -350,8 +399,8 @@ OrientResult orient_normals_with_graph(const PointCloud& cloud, const KnnGraph& 
                           : kDropped;
       }
     });
-    tbb::parallel_sort(keys.begin(), keys.end());
   });
+  detail::sort_edge_keys(keys, options.threads);
   report(options.progress, "orient", 0.3);
 
   // 2. Kruskal's minimum spanning forest over the kept edges.
@@ -359,7 +408,7 @@ OrientResult orient_normals_with_graph(const PointCloud& cloud, const KnnGraph& 
   std::vector<std::uint32_t> tree_u, tree_v;
   tree_u.reserve(n);
   tree_v.reserve(n);
-  for (std::size_t t = 0; t < m && keys[t] != kDropped && tree_u.size() + 1 < n; ++t) {
+  for (std::size_t t = 0; t < keys.size() && tree_u.size() + 1 < n; ++t) {
     const auto e = static_cast<std::size_t>(keys[t] & 0xffffffffu);
     if (sets.unite(edges.u[e], edges.v[e])) {
       tree_u.push_back(edges.u[e]);

@@ -1,9 +1,12 @@
 // Orientation: components, outward vote, sign repair, errors, determinism, policy.
 #include <gtest/gtest.h>
 
+#include <algorithm>
+#include <bit>
 #include <random>
 
 #include "normals/analytic.hpp"
+#include "normals/normals_detail.hpp"
 #include "tessera/core/error.hpp"
 #include "tessera/normals/normals.hpp"
 
@@ -96,6 +99,29 @@ TEST(Orient, MobiusIsReportedNonOrientable) {
   const auto torus = orient_normals(scrambled(test::analytic_cloud(Analytic::kTorus, 8000, 9), 10), {});
   EXPECT_TRUE(torus.orientable);
   EXPECT_EQ(torus.largest_seam, 0u);
+}
+
+// The radix sort of the Kruskal keys against std::sort: weights with many ties (a few
+// distinct floats), edge indices ascending in the low bits, some edges left out.
+TEST(Orient, EdgeKeySortMatchesStdSort) {
+  std::mt19937_64 rng(61);  // seed 61
+  for (std::size_t m : {std::size_t{0}, std::size_t{1}, std::size_t{1000}, std::size_t{300000}}) {
+    std::vector<std::uint64_t> keys(m);
+    for (std::size_t e = 0; e < m; ++e) {
+      const float w = (rng() % 4 == 0) ? static_cast<float>(rng() % 7) * 0.25f
+                                        : std::generate_canonical<float, 24>(rng) * 1.5f;
+      keys[e] = rng() % 10 == 0 ? ~std::uint64_t{0} : (std::uint64_t{std::bit_cast<std::uint32_t>(w)} << 32) | e;
+    }
+    std::vector<std::uint64_t> expected;
+    for (auto k : keys)
+      if (k != ~std::uint64_t{0}) expected.push_back(k);
+    std::sort(expected.begin(), expected.end());
+    for (int threads : {1, 2}) {
+      std::vector<std::uint64_t> got = keys;
+      detail::sort_edge_keys(got, threads);
+      EXPECT_EQ(got, expected) << m << " " << threads;
+    }
+  }
 }
 
 TEST(Orient, BadInputThrows) {

@@ -29,8 +29,9 @@ struct SymmetricEdgesOptions {
   std::size_t k = 0;
 };
 
-/// The symmetrised edge set of `graph`. Self loops (possible only with ≥ k+1 exact
-/// duplicates) are dropped.
+/// The symmetrised edge set of `graph`, which must come from knn_graph(): membership of i
+/// in row j is decided from row j's k-th entry by the canonical (distance, index) rule.
+/// Self loops are dropped.
 UndirectedEdges symmetric_edges(const KnnGraph& graph, const SymmetricEdgesOptions& options = {});
 
 }  // namespace tessera
