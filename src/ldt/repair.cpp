@@ -448,8 +448,7 @@ class Repair {
         // The ear must fill the gap around b and not overlap b's faces: b's faces plus the
         // ear make (about) a full turn.
         if (std::abs(mesh_angle + ear - 2.0 * kPi) > kFanTurnToleranceRad) continue;
-        const Eigen::Vector3d t = (pb - pa).cross(pc - pa);
-        if (!(t.dot(nrm_.col(a)) > 0.0 && t.dot(nrm_.col(b)) > 0.0 && t.dot(nrm_.col(c)) > 0.0)) continue;
+        if (!agrees_with_normals(a, b, c)) continue;  // also refuses slivers
         if (slot(c, a) == kNoSlot) {
           // No candidate edge: allowed when no longer than the ear's longest side (the angle
           // bound already keeps it under 2·sin(50°) ≈ 1.53 times that).
@@ -496,30 +495,14 @@ class Repair {
   /// triangles (a, b, x), (a, x, y) across hole half-edges a→b and x→y that face each other.
   /// One triangle alone would pinch x (or b); the pair attaches to both sides. Returns the
   /// quads added.
-  std::size_t bridge_strips(std::size_t max_hole_edges) {
+  std::size_t bridge_strips() {
     const std::size_t n = g_.size();
-    // Loop labels: a quad across one loop splits it (genus unchanged); across two loops of
-    // different components it joins them; across two loops of one component it would add a
-    // handle, so that is refused. Labels go stale after a bridge: the loops it touched are
+    // Loop labels and components: a quad joins the loops of two different components (the
+    // pieces a crack cut apart). Labels go stale after a bridge: the loops it touched are
     // skipped for the rest of this pass (the next round relabels).
     std::vector<std::uint32_t> loop_id(n, kNone);
     std::vector<std::uint32_t> loop_component;
     std::vector<std::uint8_t> loop_stale;
-    std::vector<std::uint8_t> loop_small;  // small holes are step D's (one polygon, better shaped)
-    std::vector<std::uint32_t> parent(n);
-    for (std::uint32_t v = 0; v < n; ++v) parent[v] = v;
-    auto find = [&](std::uint32_t v) {
-      while (parent[v] != v) v = parent[v] = parent[parent[v]];
-      return v;
-    };
-    for (std::size_t f = 0; f < faces_.size(); ++f) {
-      if (!alive_[f]) continue;
-      const Triangle& t = faces_[f];
-      for (int i = 1; i < 3; ++i) {
-        const std::uint32_t r0 = find(t[0]), r1 = find(t[static_cast<std::size_t>(i)]);
-        if (r0 != r1) parent[std::max(r0, r1)] = std::min(r0, r1);
-      }
-    }
     std::vector<std::uint32_t> walk;
     for (std::uint32_t v = 0; v < n; ++v) {
       if (vface_[v] == 0 || vopen_[v] != 2 || loop_id[v] != kNone) continue;
@@ -537,12 +520,28 @@ class Repair {
         }
         if (loop_id[cur] != kNone) break;  // ran into another walk: not a simple loop
       }
-      const std::uint32_t id = static_cast<std::uint32_t>(loop_component.size());
-      loop_component.push_back(find(v));
+      const std::uint32_t id = static_cast<std::uint32_t>(loop_stale.size());
       loop_stale.push_back(closed ? 0 : 1);
-      loop_small.push_back(walk.size() <= max_hole_edges ? 1 : 0);
+      loop_component.push_back(v);
       for (std::uint32_t w : walk) loop_id[w] = id;
     }
+    // Components only matter with two loops or more (the common clean case has none).
+    if (loop_stale.size() < 2) return 0;
+    std::vector<std::uint32_t> parent(n);
+    for (std::uint32_t v = 0; v < n; ++v) parent[v] = v;
+    auto find = [&](std::uint32_t v) {
+      while (parent[v] != v) v = parent[v] = parent[parent[v]];
+      return v;
+    };
+    for (std::size_t f = 0; f < faces_.size(); ++f) {
+      if (!alive_[f]) continue;
+      const Triangle& t = faces_[f];
+      for (int i = 1; i < 3; ++i) {
+        const std::uint32_t r0 = find(t[0]), r1 = find(t[static_cast<std::size_t>(i)]);
+        if (r0 != r1) parent[std::max(r0, r1)] = std::min(r0, r1);
+      }
+    }
+    for (std::uint32_t& c : loop_component) c = find(c);
     std::size_t added = 0;
     for (std::uint32_t a = 0; a < n; ++a) {
       if (vface_[a] == 0 || vopen_[a] != 2 || loop_id[a] >= loop_stale.size() || loop_stale[loop_id[a]]) continue;
@@ -558,8 +557,10 @@ class Repair {
         if (x == a || vface_[x] == 0 || vopen_[x] != 2) continue;
         const std::uint32_t lx = loop_id[x];
         if (lx >= loop_stale.size() || loop_stale[lx]) continue;
-        if (lx != la && loop_component[lx] == loop_component[la]) continue;  // would add a handle
-        if (lx == la && loop_small[la]) continue;
+        // Across loops of one component a quad would add a handle; across one loop it only
+        // splits the hole (measured: no gain, and more loops left open on a 1M-point torus).
+        if (loop_component[lx] == loop_component[la]) continue;
+
         if (edge_has_face(b, x) || edge_has_face(a, x)) continue;
         const std::uint32_t y = hole_next(x);
         if (y == kNone || y == a || y == b || vopen_[y] != 2 || loop_id[y] != lx) continue;
@@ -754,14 +755,20 @@ RepairOutcome repair_mesh(const CandidateGraph& graph, std::span<const FanTriang
           if (t.seen == want && r.try_add(t.a, t.b, t.c, true)) ++out.added_back;
         }
       }
-      out.bridges += r.bridge_strips(settings.max_hole_edges);
-      const std::size_t notches = r.fill_notches();
-      out.notch_triangles += notches;
-      out.hole_triangles += notches;
+      out.bridges += r.bridge_strips();
       r.fill_holes(std::max<std::size_t>(settings.max_hole_edges, 3), out);
       const std::size_t removed = r.fix_dirty_vertices();
       out.removed_nonmanifold += removed;
       if (removed == 0 && round > 0) break;
+    }
+    // Step F last: before step D it would nibble at small holes that D fills as one polygon
+    // and leave some of them unfillable (measured: 15 loops instead of 1 on a 1M torus).
+    const std::size_t notches = r.fill_notches();
+    out.notch_triangles += notches;
+    out.hole_triangles += notches;
+    if (notches > 0) {
+      r.fill_holes(std::max<std::size_t>(settings.max_hole_edges, 3), out);
+      out.removed_nonmanifold += r.fix_dirty_vertices();
     }
   }
   if (settings.add_back && settings.remove_debris) out.removed_debris = r.remove_debris();

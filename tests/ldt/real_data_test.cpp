@@ -1,0 +1,127 @@
+// LDT on the real clouds of ../shared/data (issue 6, "Real data"). Each test reconstructs one
+// cloud the way `tessera reconstruct` does (normals from the input or estimated with k = 15,
+// then reconstruct_ldt) and checks what a regression would break: manifold, consistently
+// oriented, the measured counts of components and boundary loops as upper bounds, the
+// reference genus where there is a watertight reference, the measured Hausdorff distance to
+// the reference mesh (as a share of its diagonal) as an upper bound, and the measured share
+// of points used as a lower bound. The numbers were measured on 2026-12-14 (docs/ldt.md);
+// every run prints them. Tests skip when the data folder is absent.
+
+#include <gtest/gtest.h>
+
+#include <cstdio>
+#include <string>
+
+#include "support/support.hpp"
+#include "tessera/eval/distance.hpp"
+#include "tessera/eval/mesh_stats.hpp"
+#include "tessera/io/io.hpp"
+#include "tessera/ldt/ldt.hpp"
+#include "tessera/normals/normals.hpp"
+
+namespace tessera {
+namespace {
+
+constexpr std::uint64_t kDistanceSeed = 1;
+constexpr std::size_t kDistanceSamples = 30000;
+
+struct Bounds {
+  const char* cloud;      ///< <cloud>.points.ply
+  const char* reference;  ///< <reference>.ply, or nullptr
+  int smooth;             ///< LdtOptions::smoothing_iterations (the CLI's --smooth)
+  std::size_t max_components;
+  std::size_t max_loops;
+  long genus;             ///< exact when ≥ 0 (watertight reference of known genus); -1: not checked
+  double max_hausdorff;   ///< of the reference diagonal; ignored without a reference
+  double min_used;        ///< share of the input points that are mesh vertices
+};
+
+struct Outcome {
+  LdtResult result;
+  MeshStats stats;
+};
+
+Outcome reconstruct(const std::filesystem::path& file, int smooth, int threads) {
+  const PointCloud input = read_point_cloud(file);
+  const OrientedNormals with_normals =
+      compute_oriented_normals(input, {.policy = NormalsPolicy::kAuto, .k = 15, .threads = threads, .progress = {}});
+  LdtOptions options;
+  options.smoothing_iterations = smooth;
+  options.threads = threads;
+  Outcome out{reconstruct_ldt(with_normals.cloud, options), {}};
+  out.stats = mesh_stats(out.result.mesh, {.threads = threads});
+  return out;
+}
+
+void check(const Bounds& b) {
+  SCOPED_TRACE(std::string(b.cloud) + " smooth=" + std::to_string(b.smooth));
+  TESSERA_REQUIRE_DATA(file, std::string(b.cloud) + ".points.ply");
+  const Outcome o = reconstruct(file, b.smooth, 2);
+  const MeshStats& s = o.stats;
+  const double used = static_cast<double>(s.vertices - s.isolated_vertices) / static_cast<double>(s.vertices);
+  double hausdorff = -1.0, chamfer = -1.0;
+  if (b.reference != nullptr) {
+    TESSERA_REQUIRE_DATA(ref_file, std::string(b.reference) + ".ply");
+    const TriangleMesh reference = read_mesh(ref_file);
+    const DistanceStats d =
+        surface_distance(o.result.mesh, reference, {.samples = kDistanceSamples, .seed = kDistanceSeed, .threads = 2});
+    hausdorff = d.hausdorff_relative;
+    chamfer = d.chamfer_relative;
+  }
+  std::printf("%-22s smooth=%d points=%zu faces=%zu components=%zu loops=%zu genus=%ld nonmanifold=%zu/%zu "
+              "oriented=%d used=%.4f%% hausdorff=%.5f chamfer=%.6f (of the reference diagonal, %zu samples, seed %llu)\n",
+              b.cloud, b.smooth, s.vertices, s.faces, s.components, s.boundary_loops, s.genus, s.nonmanifold_edges,
+              s.nonmanifold_vertices, s.consistently_oriented ? 1 : 0, 100.0 * used, hausdorff, chamfer,
+              kDistanceSamples, static_cast<unsigned long long>(kDistanceSeed));
+  EXPECT_TRUE(s.manifold);
+  EXPECT_EQ(s.nonmanifold_edges, 0u);
+  EXPECT_EQ(s.nonmanifold_vertices, 0u);
+  EXPECT_TRUE(s.consistently_oriented);
+  // srb_anchor's grids have exactly collinear triples, and 6 zero-area faces (measured; 0 on
+  // every other cloud) come out of its fans and hole polygons. Notches and bridges refuse slivers.
+  EXPECT_LE(s.degenerate_faces, std::string(b.cloud) == "srb_anchor" ? 8u : 0u);
+  EXPECT_EQ(s.duplicate_faces, 0u);
+  EXPECT_EQ(o.result.stats.faces, s.faces);
+  EXPECT_LE(s.components, b.max_components);
+  EXPECT_LE(s.boundary_loops, b.max_loops);
+  if (b.genus >= 0) {
+    EXPECT_EQ(s.genus, b.genus);
+  }
+  EXPECT_GE(used, b.min_used);
+  if (b.reference != nullptr) {
+    EXPECT_LE(hausdorff, b.max_hausdorff);
+  }
+}
+
+// The pure pipeline (default options) on clean samples: meshes' vertices and single scans.
+TEST(LdtRealData, Bunny) { check({"bunny", "bunny", 0, 1, 3, 0, 0.0160, 1.0}); }
+TEST(LdtRealData, BunnyScan000) { check({"bunny_scan000", "bunny_scan000", 0, 9, 10, -1, 0.0500, 0.9999}); }
+TEST(LdtRealData, Face) { check({"face", "face", 0, 1, 1, 0, 0.0052, 1.0}); }
+TEST(LdtRealData, LionStatue) { check({"lionstatue", "lionstatue", 0, 1, 1, 3, 0.0025, 1.0}); }
+TEST(LdtRealData, SrbDaratech) { check({"srb_daratech", "srb_daratech", 0, 2, 4, -1, 0.0250, 0.9998}); }
+TEST(LdtRealData, SrbDc) { check({"srb_dc", "srb_dc", 0, 5, 6, 8, 0.0040, 0.9990}); }
+TEST(LdtRealData, SrbLordQuas) { check({"srb_lord_quas", "srb_lord_quas", 0, 1, 3, 0, 0.0042, 0.9990}); }
+// srb_anchor's vertices form exact square grids on its flat faces: every cell is cocircular,
+// the local fans pick diagonals inconsistently, and cracks remain (a known weak spot).
+TEST(LdtRealData, SrbAnchorGridDegenerate) { check({"srb_anchor", "srb_anchor", 0, 275, 280, -1, 0.0042, 0.9995}); }
+
+// Overlapping noisy scans: the scale-space pass (--smooth 2).
+TEST(LdtRealData, BunnyScansAlignedSmoothed) {
+  check({"bunny_scans_aligned", "bunny", 2, 2, 35, 0, 0.0140, 0.9990});
+}
+TEST(LdtRealData, SrbAnchorScanSmoothed) { check({"srb_anchor_scan", "srb_anchor", 2, 1, 18, 4, 0.0800, 0.9990}); }
+TEST(LdtRealData, SrbDcScanSmoothed) { check({"srb_dc_scan", "srb_dc", 2, 2, 13, -1, 0.0400, 0.9970}); }
+
+// The repair (notches, bridges, hole filling) is serial and in a fixed order: the mesh of a
+// real scan with ragged boundaries does not depend on the thread count.
+TEST(LdtRealData, SameMeshForAnyThreadCount) {
+  TESSERA_REQUIRE_DATA(file, "bunny_scan000.points.ply");
+  const Outcome one = reconstruct(file, 0, 1);
+  const Outcome three = reconstruct(file, 0, 3);
+  ASSERT_GT(one.result.mesh.triangles.size(), 0u);
+  EXPECT_EQ(one.result.mesh.triangles, three.result.mesh.triangles);
+  EXPECT_EQ(one.result.stats.hole_triangles, three.result.stats.hole_triangles);
+}
+
+}  // namespace
+}  // namespace tessera
