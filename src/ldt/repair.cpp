@@ -23,8 +23,24 @@
 //      max_hole_edges edges whose samples mostly had closed local cells (so it is a hole left
 //      by inconsistent neighbourhoods, not a sampled boundary) is ear-clipped in the plane of
 //      its mean normal, using only diagonals that are candidate edges (mutual candidates);
-//   then B, C, D, E twice more, since removals open room for new triangles.
-// Anything still open is reported as boundary.
+//   G. (in each round, before D) bridge strip-shaped gaps between two components: for a hole
+//      half-edge a→b and a hole half-edge x→y of another component's loop facing it (x a
+//      candidate of b, y of a), add the quad (a, b, x), (a, x, y). One triangle alone would
+//      pinch x; the pair attaches to both sides. Both triangles must face the way of their
+//      vertices' normals (within 60°) and be no slivers. Two loops of one component are never
+//      bridged (that would add a handle), nor is one loop split (measured: no gain);
+//   then B, C, G, D, E twice more, since removals open room for new triangles;
+//   F. close notches: a boundary vertex b between hole half-edges a→b, b→c gets the ear
+//      (a, b, c) when the ear is sharp (∠abc ≤ 100°), b's faces plus the ear turn 2π about b
+//      (±30°: no overlap), and the ear faces the normals. Rims of scans and the cracks left
+//      where neighbouring fans picked different diagonals of cocircular quads (exact grids)
+//      close this way, from their ends inwards (each ear makes its neighbours the next
+//      candidates). It runs after D, which fills small holes better as one polygon, and is
+//      followed by one more D and E;
+//   H. (scale-space mode only) drop debris: components of ≤ 16 faces next to one at least 64×
+//      larger — flaps and tiny closed bubbles between the layers of overlapping scans.
+// Every step is serial and visits vertices in index order, so the result does not depend on
+// the thread count. Anything still open is reported as boundary.
 
 #include "ldt/repair.hpp"
 
