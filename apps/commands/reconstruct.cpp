@@ -82,24 +82,6 @@ int run_reconstruct(const ReconstructOptions& opts, const GlobalOptions& global)
     mesh = std::move(out.mesh);
     summary["kernel"] = std::move(out.summary);
   } else {
-    // Everything runs on a copy in spatial (Morton) order, where the neighbours of consecutive
-    // points are close in memory (2× faster at 1M shuffled points); the mesh is mapped back to
-    // the input's order before it is written. The kNN graph of the normals stage is built
-    // long enough for LDT and reused there.
-    progress.stage("sort", 0.0);
-    const std::vector<std::uint32_t> order = spatial_order(input.positions, global.threads);
-    bool in_order = true;
-    for (std::size_t s = 0; s < order.size() && in_order; ++s) in_order = order[s] == s;
-    const PointCloud sorted = in_order ? PointCloud{} : select_points(input, order);
-    progress.stage("sort", 1.0);
-    OrientedNormals with_normals = compute_oriented_normals(
-        in_order ? input : sorted, {.policy = *policy,
-                                    .k = opts.normals_k,
-                                    .graph_k = opts.smooth == 0 ? LdtOptions{}.knn : 0,
-                                    .threads = global.threads,
-                                    .progress = progress.callback()});
-    summary["normals"] = {{"source", with_normals.estimated ? "estimated" : "input"},
-                          {"orientable", with_normals.estimated ? with_normals.orientation.orientable : true}};
     LdtOptions o;
     o.metric = opts.metric == "euclidean" ? LdtMetric::kEuclidean : LdtMetric::kAnisotropic;
     o.spacing = opts.spacing == "nearest" ? SpacingRule::kNearest : SpacingRule::kMedian;
@@ -112,26 +94,11 @@ int run_reconstruct(const ReconstructOptions& opts, const GlobalOptions& global)
     o.smoothing_iterations = opts.smooth;
     o.threads = global.threads;
     o.progress = progress.callback();
-    LdtNeighborhoods reuse;
-    if (with_normals.index && with_normals.graph.size() == input.size()) reuse = {.index = &*with_normals.index, .graph = &with_normals.graph};
-    LdtResult r = reconstruct_ldt(with_normals.cloud, o, reuse);
-    with_normals = OrientedNormals{};  // the graph is the largest block of memory: free it now
-    if (!in_order) {
-      TriangleMesh back;
-      back.vertices = input.positions;
-      back.normals.resize(3, r.mesh.normals.cols());
-      for (std::size_t s = 0; s < order.size(); ++s) back.normals.col(order[s]) = r.mesh.normals.col(static_cast<Eigen::Index>(s));
-      for (const auto& [name, values] : r.mesh.vertex_attributes) {
-        std::vector<double>& dst = back.vertex_attributes[name];
-        dst.resize(values.size());
-        for (std::size_t s = 0; s < order.size(); ++s) dst[order[s]] = values[s];
-      }
-      back.triangles = std::move(r.mesh.triangles);
-      for (Triangle& t : back.triangles) {
-        for (auto& v : t) v = order[v];
-      }
-      r.mesh = std::move(back);
-    }
+    LdtPipelineResult run = reconstruct_ldt_from_points(
+        input, {.normals = *policy, .normals_k = opts.normals_k, .ldt = o});
+    summary["normals"] = {{"source", run.normals_estimated ? "estimated" : "input"},
+                          {"orientable", run.normals_orientable}};
+    LdtResult& r = run.ldt;
     if (r.mesh.triangles.empty()) {
       // Nothing to write: a user must hear why rather than get an empty file.
       const auto& s = r.stats;

@@ -94,11 +94,10 @@ Outcome run_tessera(const PointCloud& cloud, int runs, int threads) {
   TriangleMesh mesh;
   for (int r = 0; r < runs; ++r) {
     const auto t0 = Clock::now();
-    const tessera::OrientedNormals nn =
-        tessera::compute_oriented_normals(cloud, {.policy = tessera::NormalsPolicy::kEstimate, .k = 15, .threads = threads, .progress = {}});
-    tessera::LdtResult res = tessera::reconstruct_ldt(nn.cloud, {.threads = threads, .progress = {}});
+    tessera::LdtPipelineResult res = tessera::reconstruct_ldt_from_points(
+        cloud, {.normals = tessera::NormalsPolicy::kEstimate, .normals_k = 15, .ldt = {.threads = threads, .progress = {}}});
     times.push_back(seconds_since(t0));
-    mesh = std::move(res.mesh);
+    mesh = std::move(res.ldt.mesh);
   }
   o.seconds = median(times);
   o.stats = tessera::mesh_stats(mesh);

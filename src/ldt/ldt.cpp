@@ -22,6 +22,7 @@
 
 #include "core/parallel.hpp"
 #include "ldt/local_delaunay.hpp"
+#include "ldt/order.hpp"
 #include "ldt/repair.hpp"
 #include "ldt/scale_space.hpp"
 #include "tessera/core/error.hpp"
@@ -556,29 +557,41 @@ LdtResult reconstruct_ldt(const PointCloud& cloud, const LdtOptions& options, co
   std::vector<double>().swap(sorted_graph.dist_sq);
   std::vector<std::uint32_t>().swap(sorted_graph.indices);
 
+  LdtResult out = detail::to_input_order(std::move(r), order, cloud.positions);
+  if (!out.stage_seconds.empty()) out.stage_seconds.front().second += permute_seconds;
+  return out;
+}
+
+namespace detail {
+
+LdtResult to_input_order(LdtResult&& r, std::span<const std::uint32_t> order, const Eigen::Matrix3Xd& input_positions) {
+  const std::size_t n = order.size();
   LdtResult out;
   out.stats = r.stats;
   out.multiplier = r.multiplier;
   out.orientable = r.orientable;
   out.stage_seconds = std::move(r.stage_seconds);
-  if (!out.stage_seconds.empty()) out.stage_seconds.front().second += permute_seconds;
   out.status.resize(n);
   out.representative.resize(n);
   for (std::size_t s = 0; s < n; ++s) {
     out.status[order[s]] = r.status[s];
     out.representative[order[s]] = order[r.representative[s]];
   }
-  out.mesh.vertices = cloud.positions;
+  out.mesh.vertices = input_positions;
   out.mesh.normals.resize(3, static_cast<Eigen::Index>(n));
   for (std::size_t s = 0; s < n; ++s) out.mesh.normals.col(order[s]) = r.mesh.normals.col(static_cast<Eigen::Index>(s));
   out.mesh.triangles = std::move(r.mesh.triangles);
   for (Triangle& t : out.mesh.triangles) {
     for (auto& v : t) v = order[v];
   }
-  std::vector<double> status_attr(n);
-  for (std::size_t p = 0; p < n; ++p) status_attr[p] = static_cast<double>(out.status[p]);
-  out.mesh.vertex_attributes["ldt_status"] = std::move(status_attr);
+  for (const auto& [name, values] : r.mesh.vertex_attributes) {
+    std::vector<double>& dst = out.mesh.vertex_attributes[name];
+    dst.resize(values.size());
+    for (std::size_t s = 0; s < n; ++s) dst[order[s]] = values[s];
+  }
   return out;
 }
+
+}  // namespace detail
 
 }  // namespace tessera

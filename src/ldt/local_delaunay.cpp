@@ -27,24 +27,27 @@ void local_delaunay(std::span<const Eigen::Vector2d> points, LocalFanScratch& sc
   if (n == 0) return;
 
   // Step 4: angular order; ties (same direction) keep the nearest, ties of that by index.
+  // Sorted by value (key, squared length, index) rather than through an index array: these
+  // ~20-element sorts run once per sample and the indirection was most of their cost.
+  auto& ring = scratch.ring;
+  ring.resize(n);
+  for (std::size_t i = 0; i < n; ++i) {
+    ring[i] = {pseudo_angle(points[i].x(), points[i].y()), points[i].squaredNorm(), static_cast<std::uint32_t>(i)};
+  }
+  std::sort(ring.begin(), ring.end(), [](const LocalFanScratch::Entry& a, const LocalFanScratch::Entry& b) {
+    if (a.key != b.key) return a.key < b.key;
+    if (a.length_sq != b.length_sq) return a.length_sq < b.length_sq;
+    return a.index < b.index;
+  });
   auto& key = scratch.key;
   auto& order = scratch.order;
   key.resize(n);
   order.resize(n);
-  for (std::size_t i = 0; i < n; ++i) {
-    key[i] = pseudo_angle(points[i].x(), points[i].y());
-    order[i] = static_cast<std::uint32_t>(i);
-  }
-  std::sort(order.begin(), order.end(), [&](std::uint32_t a, std::uint32_t b) {
-    if (key[a] != key[b]) return key[a] < key[b];
-    const double da = points[a].squaredNorm(), db = points[b].squaredNorm();
-    if (da != db) return da < db;
-    return a < b;
-  });
   std::size_t m = 0;
   for (std::size_t i = 0; i < n; ++i) {
-    if (m > 0 && key[order[i]] == key[order[m - 1]]) continue;
-    order[m++] = order[i];
+    if (m > 0 && ring[i].key == key[order[m - 1]]) continue;
+    key[ring[i].index] = ring[i].key;
+    order[m++] = ring[i].index;
   }
   order.resize(m);
 
@@ -74,9 +77,12 @@ void local_delaunay(std::span<const Eigen::Vector2d> points, LocalFanScratch& sc
   // Dual points a = q/‖q‖²: q's bisector is {x : x·a = 1/2}, so q is a Delaunay neighbour
   // iff a is a strict vertex of conv({a_i} ∪ {0}).
   constexpr std::uint32_t kOrigin = std::numeric_limits<std::uint32_t>::max();
+  auto& duals = scratch.dual;
+  duals.resize(n);
+  for (std::size_t t = 0; t < m; ++t) duals[order[t]] = points[order[t]] / points[order[t]].squaredNorm();
   auto dual = [&](std::uint32_t i) -> Eigen::Vector2d {
     if (i == kOrigin) return Eigen::Vector2d::Zero();
-    return points[i] / points[i].squaredNorm();
+    return duals[i];
   };
   auto& stack = scratch.stack;
   stack.clear();

@@ -23,6 +23,13 @@ struct LocalFan {
 
 /// Scratch buffers reused across calls by one thread.
 struct LocalFanScratch {
+  struct Entry {
+    double key;        ///< pseudo-angle
+    double length_sq;  ///< ‖q‖²
+    std::uint32_t index;
+  };
+  std::vector<Entry> ring;
+  std::vector<Eigen::Vector2d> dual;
   std::vector<double> key;
   std::vector<std::uint32_t> order;
   std::vector<std::uint32_t> stack;

@@ -27,6 +27,7 @@
 #include "tessera/core/progress.hpp"
 #include "tessera/core/triangle_mesh.hpp"
 #include "tessera/neighbors/knn_index.hpp"
+#include "tessera/normals/normals.hpp"
 
 namespace tessera {
 
@@ -141,6 +142,28 @@ struct LdtNeighborhoods {
 /// Error(kDegenerate) for fewer than 3 points.
 LdtResult reconstruct_ldt(const PointCloud& cloud, const LdtOptions& options = {});
 LdtResult reconstruct_ldt(const PointCloud& cloud, const LdtOptions& options, const LdtNeighborhoods& reuse);
+
+struct LdtPipelineOptions {
+  NormalsPolicy normals = NormalsPolicy::kAuto;  ///< input normals or estimate + orient (DESIGN.md §1)
+  std::size_t normals_k = 15;                    ///< PCA / orientation neighbourhood, ≥ 2
+  /// threads and progress here serve every stage: "sort", the normals' "index", "knn", "pca",
+  /// "orient" (when estimated), then the ldt.* stages.
+  LdtOptions ldt;
+};
+
+struct LdtPipelineResult {
+  LdtResult ldt;                   ///< in the input's ids, as reconstruct_ldt returns it
+  bool normals_estimated = false;  ///< false: the input normals were used
+  bool normals_orientable = true;  ///< false: the normal field admits no consistent orientation
+  double sort_seconds = 0.0;       ///< the spatial sort (not in ldt.stage_seconds)
+};
+
+/// Raw points in, mesh out: sorts the samples spatially once, gets oriented normals per
+/// options.normals (compute_oriented_normals) on a kNN graph built long enough for LDT, and
+/// runs reconstruct_ldt on that graph; the result is mapped back to the input's ids. Normals
+/// are those compute_oriented_normals gives on the sorted copy (orientation tie-breaks follow
+/// the spatial order, as LDT's do). Throws what those two throw.
+LdtPipelineResult reconstruct_ldt_from_points(const PointCloud& cloud, const LdtPipelineOptions& options = {});
 
 std::string_view to_string(PointStatus status);
 std::string_view to_string(LdtMetric metric);

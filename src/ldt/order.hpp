@@ -1,0 +1,17 @@
+#pragma once
+// Private: LDT solves on samples in spatial (Morton) order; this maps a result back.
+
+#include <Eigen/Core>
+#include <cstdint>
+#include <span>
+
+#include "tessera/ldt/ldt.hpp"
+
+namespace tessera::detail {
+
+/// `r` computed on the samples order[0], order[1], … of the input, re-expressed in input ids:
+/// status, representatives, triangles and vertex attributes; the mesh vertices become
+/// `input_positions`.
+LdtResult to_input_order(LdtResult&& r, std::span<const std::uint32_t> order, const Eigen::Matrix3Xd& input_positions);
+
+}  // namespace tessera::detail

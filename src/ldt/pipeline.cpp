@@ -1,0 +1,49 @@
+// The whole LDT pipeline from raw points (DESIGN.md §1–2): one spatial sort, normals and LDT
+// on one shared kNN graph, the result mapped back to the input's order.
+
+#include <chrono>
+#include <vector>
+
+#include "ldt/order.hpp"
+#include "tessera/core/error.hpp"
+#include "tessera/ldt/ldt.hpp"
+#include "tessera/neighbors/knn_index.hpp"
+
+namespace tessera {
+
+LdtPipelineResult reconstruct_ldt_from_points(const PointCloud& cloud, const LdtPipelineOptions& options) {
+  validate(cloud, "reconstruct_ldt_from_points input");
+  const LdtOptions& lo = options.ldt;
+  // Sorting once here lets the normals stage run cache-friendly too and hands LDT a graph
+  // whose ids are already in its order (so it copies nothing).
+  const auto t0 = std::chrono::steady_clock::now();
+  report(lo.progress, "sort", 0.0);
+  const std::vector<std::uint32_t> order = spatial_order(cloud.positions, lo.threads);
+  bool in_order = true;
+  for (std::size_t s = 0; s < order.size() && in_order; ++s) in_order = order[s] == s;
+  PointCloud sorted = in_order ? PointCloud{} : select_points(cloud, order);
+  report(lo.progress, "sort", 1.0);
+  const double sort_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+
+  OrientedNormals with_normals = compute_oriented_normals(
+      in_order ? cloud : sorted, {.policy = options.normals,
+                                  .k = options.normals_k,
+                                  .graph_k = lo.smoothing_iterations == 0 ? lo.knn : 0,
+                                  .threads = lo.threads,
+                                  .progress = lo.progress});
+  sorted = PointCloud{};
+  LdtPipelineResult out;
+  out.normals_estimated = with_normals.estimated;
+  out.normals_orientable = !with_normals.estimated || with_normals.orientation.orientable;
+  LdtNeighborhoods reuse;
+  if (with_normals.index && with_normals.graph.size() == cloud.size()) {
+    reuse = {.index = &*with_normals.index, .graph = &with_normals.graph};
+  }
+  LdtResult r = reconstruct_ldt(with_normals.cloud, lo, reuse);
+  with_normals = OrientedNormals{};  // the kNN graph is the largest block of memory
+  out.ldt = in_order ? std::move(r) : detail::to_input_order(std::move(r), order, cloud.positions);
+  out.sort_seconds = sort_seconds;
+  return out;
+}
+
+}  // namespace tessera
