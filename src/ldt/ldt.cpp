@@ -112,6 +112,9 @@ struct SortedRows {
   /// sorted id → caller id (null: identity). Duplicates keep the caller's lowest index, as a
   /// user expects (the first occurrence in the file is the one kept).
   const std::vector<std::uint32_t>* caller = nullptr;
+  /// When set, the graph behind `graph` is freed as soon as the candidates are built (it is
+  /// the largest block of memory, and nothing after step 2 reads it).
+  KnnGraph* release = nullptr;
 };
 
 /// The whole reconstruction on a cloud whose ids are already in spatial order (so that the
@@ -328,6 +331,8 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
       }
     });
     std::vector<std::uint32_t>().swap(cand);
+    own_graph = KnnGraph{};
+    if (reuse.release != nullptr) *reuse.release = KnnGraph{};
     clock.end();
 
     // ---- steps 3–5: rotation projection, angular order, Delaunay neighbours ---------------
@@ -496,6 +501,11 @@ LdtResult reconstruct_ldt(const PointCloud& cloud, const LdtOptions& options) {
 }
 
 LdtResult reconstruct_ldt(const PointCloud& cloud, const LdtOptions& options, const LdtNeighborhoods& reuse) {
+  return detail::reconstruct_ldt_consuming(cloud, options, reuse, nullptr);
+}
+
+LdtResult detail::reconstruct_ldt_consuming(const PointCloud& cloud, const LdtOptions& options,
+                                            const LdtNeighborhoods& reuse, KnnGraph* consumable) {
   check_input(cloud, options);
   const std::size_t n = cloud.size();
   if (reuse.graph != nullptr || reuse.index != nullptr) {
@@ -515,6 +525,7 @@ LdtResult reconstruct_ldt(const PointCloud& cloud, const LdtOptions& options, co
   const std::size_t reuse_k = reuse.graph != nullptr ? std::min(reuse.graph->k, options.knn) : 0;
   if (identity) {
     rows = {.graph = reuse.graph, .k = reuse_k, .index = reuse.index, .rank = nullptr};
+    rows.release = consumable;
     const double order_seconds = std::chrono::duration<double>(Clock::now() - t0).count();
     LdtResult r = reconstruct_sorted(cloud, options, rows);
     if (!r.stage_seconds.empty()) r.stage_seconds.front().second += order_seconds;
@@ -549,6 +560,8 @@ LdtResult reconstruct_ldt(const PointCloud& cloud, const LdtOptions& options, co
         }
       });
       rows = {.graph = &sorted_graph, .k = reuse_k, .index = reuse.index, .rank = &rank};
+      rows.release = &sorted_graph;
+      if (consumable != nullptr) *consumable = KnnGraph{};
     }
     rows.caller = &order;
   });

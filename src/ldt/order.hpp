@@ -14,4 +14,10 @@ namespace tessera::detail {
 /// `input_positions`.
 LdtResult to_input_order(LdtResult&& r, std::span<const std::uint32_t> order, const Eigen::Matrix3Xd& input_positions);
 
+/// reconstruct_ldt(cloud, options, reuse), and when `consumable` (the graph reuse.graph points
+/// to) is given, that graph is freed as soon as LDT no longer needs it: the pipeline's peak
+/// memory would otherwise hold the kNN graph and every later stage at once.
+LdtResult reconstruct_ldt_consuming(const PointCloud& cloud, const LdtOptions& options, const LdtNeighborhoods& reuse,
+                                    KnnGraph* consumable);
+
 }  // namespace tessera::detail

@@ -39,8 +39,8 @@ LdtPipelineResult reconstruct_ldt_from_points(const PointCloud& cloud, const Ldt
   if (with_normals.index && with_normals.graph.size() == cloud.size()) {
     reuse = {.index = &*with_normals.index, .graph = &with_normals.graph};
   }
-  LdtResult r = reconstruct_ldt(with_normals.cloud, lo, reuse);
-  with_normals = OrientedNormals{};  // the kNN graph is the largest block of memory
+  LdtResult r = detail::reconstruct_ldt_consuming(with_normals.cloud, lo, reuse, reuse.graph ? &with_normals.graph : nullptr);
+  with_normals = OrientedNormals{};
   out.ldt = in_order ? std::move(r) : detail::to_input_order(std::move(r), order, cloud.positions);
   out.sort_seconds = sort_seconds;
   return out;
