@@ -80,7 +80,6 @@ MeshStats mesh_stats(const TriangleMesh& mesh, const MeshStatsOptions& options) 
     throw Error(ErrorCode::kInvalidArgument,
                 "mesh_stats: " + std::to_string(nf) + " faces exceed the 32-bit half-edge index range");
   }
-  const auto& tris = mesh.triangles;
   const auto& pos = mesh.vertices;
 
   MeshStats stats;
@@ -93,7 +92,7 @@ MeshStats mesh_stats(const TriangleMesh& mesh, const MeshStatsOptions& options) 
   detail::with_threads(options.threads, [&] {
     tbb::parallel_for(tbb::blocked_range<std::size_t>(0, nf, 4096), [&](const auto& range) {
       for (std::size_t f = range.begin(); f != range.end(); ++f) {
-        const Triangle& t = tris[f];
+        const Triangle& t = mesh.triangles[f];
         if (t[0] == t[1] || t[1] == t[2] || t[2] == t[0]) {
           status[f] = kRepeatedIndex;
           continue;
@@ -122,6 +121,30 @@ MeshStats mesh_stats(const TriangleMesh& mesh, const MeshStatsOptions& options) 
       }
     });
   });
+
+  // Topology runs on vertex ids renumbered by first use in the face list: reconstructions
+  // list faces in spatial order but keep the input's vertex order, often shuffled, and the
+  // edge scan below then jumped across the corner arrays at every vertex. Every count is
+  // independent of the numbering; the component tie-break keeps the original ids.
+  std::vector<std::uint32_t> old_id(nv);
+  std::vector<Triangle> tris(nf);
+  {
+    std::vector<std::uint32_t> new_id(nv, kNone);
+    std::uint32_t next = 0;
+    for (std::size_t f = 0; f < nf; ++f) {
+      for (int k = 0; k < 3; ++k) {
+        const VertexIndex v = mesh.triangles[f][k];
+        if (new_id[v] == kNone) {
+          new_id[v] = next;
+          old_id[next++] = v;
+        }
+        tris[f][k] = new_id[v];
+      }
+    }
+    for (std::size_t v = 0; v < nv; ++v) {
+      if (new_id[v] == kNone) old_id[next++] = static_cast<std::uint32_t>(v);
+    }
+  }
 
   std::vector<std::uint8_t> referenced(nv, 0);
   for (std::size_t f = 0; f < nf; ++f) {
@@ -289,6 +312,7 @@ MeshStats mesh_stats(const TriangleMesh& mesh, const MeshStatsOptions& options) 
   std::vector<std::uint32_t> comp_of_root(nv, kNone);
   struct Acc {
     std::uint32_t root = 0;
+    std::uint32_t lowest_input_vertex = kNone;  // for the report order
     std::size_t vertices = 0, edges = 0, faces = 0, loops = 0;
     bool orientable = true;
   };
@@ -306,7 +330,10 @@ MeshStats mesh_stats(const TriangleMesh& mesh, const MeshStatsOptions& options) 
   }
   for (std::uint32_t f : edge_first_face) ++acc[comp_of_face(f)].edges;
   for (std::size_t v = 0; v < nv; ++v) {
-    if (in_topology[v]) ++acc[comp_of_root[vertex_sets.find(static_cast<std::uint32_t>(v))]].vertices;
+    if (!in_topology[v]) continue;
+    Acc& a = acc[comp_of_root[vertex_sets.find(static_cast<std::uint32_t>(v))]];
+    ++a.vertices;
+    a.lowest_input_vertex = std::min(a.lowest_input_vertex, old_id[v]);
   }
   for (std::size_t b = 0; b < boundary_he.size(); ++b) {
     if (loop_sets.find(static_cast<std::uint32_t>(b)) == b) ++acc[comp_of_face(boundary_he[b] / 3)].loops;
@@ -344,7 +371,7 @@ MeshStats mesh_stats(const TriangleMesh& mesh, const MeshStatsOptions& options) 
 
   // ---- components in report order: descending faces, ties by lowest vertex ----
   std::sort(acc.begin(), acc.end(), [](const Acc& a, const Acc& b) {
-    return a.faces != b.faces ? a.faces > b.faces : a.root < b.root;
+    return a.faces != b.faces ? a.faces > b.faces : a.lowest_input_vertex < b.lowest_input_vertex;
   });
   stats.components = acc.size();
   stats.orientable = true;
