@@ -30,6 +30,8 @@ constexpr double kBandSigmas = 1.0;
 // Default cell size in σ. Measured (docs/kernel.md): the 20k torus keeps its topology and
 // Hausdorff distance up to 0.67σ cells with ε = 0.05; 0.5σ leaves a margin.
 constexpr double kCellSigmas = 0.5;
+// Automatic KKT tolerance × n (see KernelOptions::kkt_tolerance): 1e-6 at the bunny's 35,947 points.
+constexpr double kKktPerPoint = 0.036;
 
 std::string fmt_g(double v) {
   char buf[64];
@@ -196,6 +198,8 @@ KernelResult reconstruct_kernel(const PointCloud& cloud, const KernelOptions& op
     throw Error(ErrorCode::kInvalidArgument, "resolution must be in 8..4096 cells (0 = automatic), got " + std::to_string(options.resolution));
   if (!(options.level_offset >= 0.0 && options.level_offset < 1.0))
     throw Error(ErrorCode::kInvalidArgument, "level offset must be in [0, 1), got " + fmt_g(options.level_offset));
+  if (!(options.kkt_tolerance >= 0.0) || !std::isfinite(options.kkt_tolerance))
+    throw Error(ErrorCode::kInvalidArgument, "KKT tolerance must be >= 0 (0 = automatic), got " + fmt_g(options.kkt_tolerance));
   if (!(options.outlier_fraction >= 0.0 && options.outlier_fraction <= 1.0))
     throw Error(ErrorCode::kInvalidArgument, "outlier fraction must be in [0, 1], got " + fmt_g(options.outlier_fraction));
 
@@ -247,7 +251,8 @@ KernelResult reconstruct_kernel(const PointCloud& cloud, const KernelOptions& op
   SvddOptions so;
   so.gamma = res.gamma;
   so.C = res.C;
-  so.kkt_tolerance = options.kkt_tolerance;
+  res.kkt_tolerance = options.kkt_tolerance > 0.0 ? options.kkt_tolerance : std::min(1e-6, kKktPerPoint / static_cast<double>(n));
+  so.kkt_tolerance = res.kkt_tolerance;
   so.kernel_tolerance = options.kernel_tolerance;
   so.threads = options.threads;
   so.progress = options.progress;
