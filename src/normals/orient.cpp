@@ -89,14 +89,24 @@ void repair_signs(const Eigen::Matrix3Xd& positions, const Eigen::Matrix3Xd& nor
   std::vector<std::uint32_t> adj(offset[n]);
   std::vector<float> dot(offset[n]);
   {
+    // Every graph edge votes, discounted by how far it leaves the tangent planes, so a
+    // point whose own edges were all dropped is still repaired by its neighbours. The
+    // votes are computed in parallel; only the scatter into the adjacency is sequential.
+    std::vector<float> edge_dot(edges.size());
+    detail::with_threads(threads, [&] {
+      tbb::parallel_for(tbb::blocked_range<std::size_t>(0, edges.size(), 4096), [&](const tbb::blocked_range<std::size_t>& r) {
+        for (std::size_t e = r.begin(); e != r.end(); ++e) {
+          const std::uint32_t u = edges.u[e], v = edges.v[e];
+          const Eigen::Vector3d nu = normals.col(u), nv = normals.col(v);
+          const double align = normal_alignment(positions.col(u), positions.col(v), nu, nv);
+          edge_dot[e] = static_cast<float>(nu.dot(nv) * (1.0 - align));
+        }
+      });
+    });
     std::vector<std::uint32_t> fill(offset.begin(), offset.end() - 1);
     for (std::size_t e = 0; e < edges.size(); ++e) {
       const std::uint32_t u = edges.u[e], v = edges.v[e];
-      const Eigen::Vector3d nu = normals.col(u), nv = normals.col(v);
-      // Every graph edge votes, discounted by how far it leaves the tangent planes, so a
-      // point whose own edges were all dropped is still repaired by its neighbours.
-      const double align = normal_alignment(positions.col(u), positions.col(v), nu, nv);
-      const auto d = static_cast<float>(nu.dot(nv) * (1.0 - align));
+      const float d = edge_dot[e];
       dot[fill[u]] = d;
       adj[fill[u]++] = v;
       dot[fill[v]] = d;
@@ -132,17 +142,23 @@ void repair_signs(const Eigen::Matrix3Xd& positions, const Eigen::Matrix3Xd& nor
 // current signs is negative; sequential, so deterministic. A Möbius seam does not separate
 // the strip, so it survives this and is reported in step 7.
 std::size_t repair_patches(const Eigen::Matrix3Xd& normals, const UndirectedEdges& edges,
-                           const std::vector<std::uint8_t>& kept, std::vector<std::int8_t>& sign) {
+                           const std::vector<std::uint8_t>& kept, int threads, std::vector<std::int8_t>& sign) {
   const std::size_t n = sign.size();
   const std::size_t m = edges.size();
   std::size_t flipped_patches = 0;
+  std::vector<float> dot(m, 0.0f);  // n_u·n_v of kept edges (parallel; the unions are sequential)
+  detail::with_threads(threads, [&] {
+    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, m, 4096), [&](const tbb::blocked_range<std::size_t>& r) {
+      for (std::size_t e = r.begin(); e != r.end(); ++e) {
+        if (kept[e]) dot[e] = static_cast<float>(normals.col(edges.u[e]).dot(normals.col(edges.v[e])));
+      }
+    });
+  });
   for (int pass = 0; pass < 2; ++pass) {
     DisjointSets pieces(n);
-    std::vector<float> dot(m, 0.0f);
     for (std::size_t e = 0; e < m; ++e) {
       if (!kept[e]) continue;
       const std::uint32_t u = edges.u[e], v = edges.v[e];
-      dot[e] = static_cast<float>(normals.col(u).dot(normals.col(v)));
       if (sign[u] * sign[v] * dot[e] > 0.0f) pieces.unite(u, v);
     }
     std::vector<std::uint32_t> root(n);
@@ -473,7 +489,7 @@ OrientResult orient_normals_with_graph(const PointCloud& cloud, const KnnGraph& 
   repair_signs(pos, normals, edges, options.threads, sign);
   // 4c. Patch repair: a patch reached through one bad tree edge is cut off from the rest by
   //     disagreeing edges only; flip it when they outweigh the agreeing ones.
-  result.repaired_patches = repair_patches(normals, edges, kept, sign);
+  result.repaired_patches = repair_patches(normals, edges, kept, options.threads, sign);
   report(options.progress, "orient", 0.8);
 
   // 5. Outward vote per component. By the divergence theorem the flux ∮ n·(p − c) dA of a
