@@ -517,6 +517,7 @@ class Repair {
     // pieces a crack cut apart). Labels go stale after a bridge: the loops it touched are
     // skipped for the rest of this pass (the next round relabels).
     std::vector<std::uint32_t> loop_id(n, kNone);
+    std::vector<std::uint32_t> succ(n, kNone);  // hole_next, valid while the loop is not stale
     std::vector<std::uint32_t> loop_component;
     std::vector<std::uint8_t> loop_stale;
     std::vector<std::uint32_t> walk;
@@ -528,7 +529,9 @@ class Repair {
       while (walk.size() <= n) {
         walk.push_back(cur);
         loop_id[cur] = kNone - 1;  // visiting
-        cur = hole_next(cur);
+        const std::uint32_t nxt = hole_next(cur);
+        succ[cur] = nxt;
+        cur = nxt;
         if (cur == kNone || vopen_[cur] != 2) break;
         if (cur == v) {
           closed = true;
@@ -541,47 +544,52 @@ class Repair {
       loop_component.push_back(v);
       for (std::uint32_t w : walk) loop_id[w] = id;
     }
-    // Components only matter with two loops or more (the common clean case has none).
+    // Components only matter with two loops or more (the common clean case has none), and
+    // are computed on the first pair of loops that could be bridged (a union-find over all
+    // faces is the costly part of this pass at 1M points).
     if (loop_stale.size() < 2) return 0;
-    std::vector<std::uint32_t> parent(n);
-    for (std::uint32_t v = 0; v < n; ++v) parent[v] = v;
+    std::vector<std::uint32_t> parent;
     auto find = [&](std::uint32_t v) {
       while (parent[v] != v) v = parent[v] = parent[parent[v]];
       return v;
     };
-    for (std::size_t f = 0; f < faces_.size(); ++f) {
-      if (!alive_[f]) continue;
-      const Triangle& t = faces_[f];
-      for (int i = 1; i < 3; ++i) {
-        const std::uint32_t r0 = find(t[0]), r1 = find(t[static_cast<std::size_t>(i)]);
-        if (r0 != r1) parent[std::max(r0, r1)] = std::min(r0, r1);
+    auto components = [&] {
+      if (!parent.empty()) return;
+      parent.resize(n);
+      for (std::uint32_t v = 0; v < n; ++v) parent[v] = v;
+      for (std::size_t f = 0; f < faces_.size(); ++f) {
+        if (!alive_[f]) continue;
+        const Triangle& t = faces_[f];
+        for (int i = 1; i < 3; ++i) {
+          const std::uint32_t r0 = find(t[0]), r1 = find(t[static_cast<std::size_t>(i)]);
+          if (r0 != r1) parent[std::max(r0, r1)] = std::min(r0, r1);
+        }
       }
-    }
-    for (std::uint32_t& c : loop_component) c = find(c);
+      for (std::uint32_t& c : loop_component) c = find(c);
+    };
     std::size_t added = 0;
     for (std::uint32_t a = 0; a < n; ++a) {
       if (vface_[a] == 0 || vopen_[a] != 2 || loop_id[a] >= loop_stale.size() || loop_stale[loop_id[a]]) continue;
       const std::uint32_t la = loop_id[a];
-      const std::uint32_t b = hole_next(a);
-      if (b == kNone || vopen_[b] != 2 || loop_id[b] != la) continue;
+      const std::uint32_t b = succ[a];
+      if (b == kNone || loop_id[b] != la) continue;
       const Eigen::Vector3d pa = pos_.col(a), pb = pos_.col(b);
       // Candidates x of b on a boundary, with their hole half-edge x→y, y a candidate of a.
       std::uint32_t best_x = kNone, best_y = kNone;
       double best_len = std::numeric_limits<double>::infinity();
       for (std::uint64_t s = g_.offsets[b]; s < g_.offsets[b + 1]; ++s) {
         const std::uint32_t x = g_.indices[s];
-        if (x == a || vface_[x] == 0 || vopen_[x] != 2) continue;
-        const std::uint32_t lx = loop_id[x];
-        if (lx >= loop_stale.size() || loop_stale[lx]) continue;
-        // Across loops of one component a quad would add a handle; across one loop it only
-        // splits the hole (measured: no gain, and more loops left open on a 1M-point torus).
-        if (loop_component[lx] == loop_component[la]) continue;
-
+        const std::uint32_t lx = loop_id[x];  // kNone unless x is on a labelled loop
+        if (x == a || lx >= loop_stale.size() || loop_stale[lx] || lx == la) continue;
+        const std::uint32_t y = succ[x];
+        if (y == kNone || y == a || y == b || loop_id[y] != lx) continue;
         if (edge_has_face(b, x) || edge_has_face(a, x)) continue;
-        const std::uint32_t y = hole_next(x);
-        if (y == kNone || y == a || y == b || vopen_[y] != 2 || loop_id[y] != lx) continue;
         if (slot(a, y) == kNoSlot || slot(a, x) == kNoSlot || edge_has_face(a, y)) continue;
         if (!agrees_with_normals(a, b, x) || !agrees_with_normals(a, x, y)) continue;
+        // Across loops of one component a quad would add a handle; across one loop it only
+        // splits the hole (measured: no gain, and more loops left open on a 1M-point torus).
+        components();
+        if (loop_component[lx] == loop_component[la]) continue;
         // Shortest diagonals: the pair closest to a Delaunay split of the quad.
         const double len = (pos_.col(x) - pa).squaredNorm() + (pos_.col(y) - pb).squaredNorm();
         if (len < best_len) best_len = len, best_x = x, best_y = y;
