@@ -5,10 +5,12 @@
 #include <cstdio>
 #include <memory>
 #include <string>
+#include <vector>
 
 #include "cli.hpp"
 #include "tessera/core/error.hpp"
 #include "tessera/io/io.hpp"
+#include "tessera/neighbors/knn_index.hpp"
 #include "tessera/normals/normals.hpp"
 
 namespace tessera::cli {
@@ -30,8 +32,16 @@ int run_normals(const NormalsCommandOptions& opts, const GlobalOptions& global) 
 
   Progress progress(global);
   const PointCloud cloud = read_point_cloud(opts.input, ReadOptions{.progress = progress.callback()});
-  const OrientedNormals result = compute_oriented_normals(
-      cloud, {.policy = *policy, .k = opts.k, .threads = global.threads, .progress = progress.callback()});
+  // Estimated on a spatially sorted copy, as `tessera reconstruct` does (cache-friendly, and
+  // the same normals reconstruct would compute), then written in the input's order.
+  progress.stage("sort", 0.0);
+  const std::vector<std::uint32_t> order = spatial_order(cloud.positions, global.threads);
+  std::vector<std::uint32_t> rank(order.size());
+  for (std::size_t s = 0; s < order.size(); ++s) rank[order[s]] = static_cast<std::uint32_t>(s);
+  progress.stage("sort", 1.0);
+  OrientedNormals result = compute_oriented_normals(
+      select_points(cloud, order), {.policy = *policy, .k = opts.k, .threads = global.threads, .progress = progress.callback()});
+  result.cloud = select_points(result.cloud, rank);
   write_point_cloud(result.cloud, opts.output, WriteOptions{.format = out_format, .progress = progress.callback()});
 
   nlohmann::json summary = {
