@@ -39,7 +39,7 @@ std::shared_ptr<KernelCliOptions> add_kernel_options(CLI::App& sub) {
   c->excludes(of);
   sub.add_option("--resolution", o->resolution, "Kernel: marching-cubes cells along the longest side (default: sigma/2 per cell)")
       ->check(CLI::Range(8, 4096));
-  sub.add_option("--kkt-tolerance", o->kkt_tolerance, "Kernel: solver stopping rule on the KKT violation (default min(1e-6, 0.036/n))")->check(CLI::PositiveNumber);
+  sub.add_option("--kkt-tolerance", o->kkt_tolerance, "Kernel: solver stopping rule on the KKT violation (default min(1e-6, 0.1/n))")->check(CLI::PositiveNumber);
   sub.add_option("--kernel-tolerance", o->kernel_tolerance, "Kernel: kernel values below this are dropped (default 1e-12)")
       ->check(CLI::Range(1e-300, 0.5));
   sub.add_option("--level-offset", o->level_offset, "Kernel: mesh the kernel sum at (1 - E) of its value on the sphere; 0 = the paper's level set (default 0.05)")

@@ -30,8 +30,9 @@ constexpr double kBandSigmas = 1.0;
 // Default cell size in σ. Measured (docs/kernel.md): the 20k torus keeps its topology and
 // Hausdorff distance up to 0.67σ cells with ε = 0.05; 0.5σ leaves a margin.
 constexpr double kCellSigmas = 0.5;
-// Automatic KKT tolerance × n (see KernelOptions::kkt_tolerance): 1e-6 at the bunny's 35,947 points.
-constexpr double kKktPerPoint = 0.036;
+// Automatic KKT tolerance × n (see KernelOptions::kkt_tolerance): 1e-6 up to 100k points;
+// 1e-7 at 1M kept the torus in one genus-1 piece (fixed 1e-6 did not), at half the time of 3.6e-8.
+constexpr double kKktPerPoint = 0.1;
 
 std::string fmt_g(double v) {
   char buf[64];

@@ -41,10 +41,10 @@ struct KernelOptions {
   double C = 0.0;                                    ///< > 0: use it (n·C ≥ 1); 0: from outlier_fraction
   double outlier_fraction = kDefaultOutlierFraction; ///< in [0, 1]; 0 → C = 1
   int resolution = 0;           ///< cells along the longest side, 8..4096; 0: σ/2 per cell (clamped to 32..1024)
-  /// Solver stopping rule (SvddOptions). > 0: use it; 0: min(1e-6, 0.036/n). The gradient
+  /// Solver stopping rule (SvddOptions). > 0: use it; 0: min(1e-6, 0.1/n). The gradient
   /// (the kernel sum ρ̄ ≈ Σα·k) scales as 1/n, so a fixed 1e-6 that is 0.2% of ρ̄ on the
   /// 36k-point bunny is ~5% of it at 1M points, comparable to the level offset 2ε·ρ̄, and the
-  /// surface falls apart there (measured: 1M torus, 169 components); 0.036/n keeps the bunny's ratio.
+  /// surface falls apart there (measured: 1M torus, 169 components; 1e-7: one genus-1 piece).
   double kkt_tolerance = 0.0;
   double kernel_tolerance = 1e-12;  ///< see SvddOptions
   /// ε ≥ 0: mesh R² = R_SV² + 2ε·ρ̄ instead of R_SV² (ρ̄ = Σαk at the free SVs), i.e. the
