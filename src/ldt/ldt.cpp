@@ -367,7 +367,7 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
           flags[p] |= kFlagDegenerate;
           continue;
         }
-        detail::local_delaunay(pts, scratch, fan);
+        detail::local_delaunay(pts, scratch, fan, ids, static_cast<std::uint32_t>(p));
         if (fan.open) flags[p] |= kFlagOpen;
         std::uint32_t c = 0;
         const std::size_t kk = fan.neighbors.size();

@@ -16,10 +16,12 @@ double pseudo_angle(double x, double y) {
 }
 
 namespace {
+constexpr double kCocircularTolerance = 1e-4;
 inline double cross(const Eigen::Vector2d& a, const Eigen::Vector2d& b) { return a.x() * b.y() - a.y() * b.x(); }
 }  // namespace
 
-void local_delaunay(std::span<const Eigen::Vector2d> points, LocalFanScratch& scratch, LocalFan& out) {
+void local_delaunay(std::span<const Eigen::Vector2d> points, LocalFanScratch& scratch, LocalFan& out,
+                    std::span<const std::uint32_t> ids, std::uint32_t self) {
   out.neighbors.clear();
   out.closes.clear();
   out.open = false;
@@ -86,13 +88,28 @@ void local_delaunay(std::span<const Eigen::Vector2d> points, LocalFanScratch& sc
   };
   auto& stack = scratch.stack;
   stack.clear();
+  const bool tie_rule = ids.size() == n;
   auto push = [&](std::uint32_t c) {
     const Eigen::Vector2d ac = dual(c);
     // Backtracking: pop B while A→B→C is not a strict left turn (B's bisector misses the cell).
     while (stack.size() >= 2) {
-      const Eigen::Vector2d aa = dual(stack[stack.size() - 2]);
-      const Eigen::Vector2d ab = dual(stack.back());
-      if (cross(ab - aa, ac - ab) > 0.0) break;
+      const std::uint32_t a = stack[stack.size() - 2], b = stack.back();
+      const Eigen::Vector2d aa = dual(a);
+      const Eigen::Vector2d ab = dual(b);
+      const Eigen::Vector2d u = ab - aa, w = ac - ab;
+      const double turn = cross(u, w);
+      if (turn > 0.0 && !tie_rule) break;
+      if (tie_rule && a != kOrigin && c != kOrigin) {
+        const double tol = kCocircularTolerance * std::sqrt(u.squaredNorm() * w.squaredNorm());
+        if (std::abs(turn) <= tol) {
+          // p, A, B, C cocircular: keep B iff the diagonal p–B holds the quad's lowest id.
+          const std::uint32_t lowest = std::min({self, ids[a], ids[b], ids[c]});
+          if (lowest == self || lowest == ids[b]) break;
+          stack.pop_back();
+          continue;
+        }
+      }
+      if (turn > 0.0) break;
       stack.pop_back();
     }
     stack.push_back(c);

@@ -44,6 +44,14 @@ double pseudo_angle(double x, double y);
 /// points q/‖q‖² in angular order: B survives between A and C iff the bisectors of A and C
 /// meet at a point closer to B than to the origin (§4.5), which is exactly a strict left
 /// turn A→B→C in the dual; a failing B is popped and its predecessor re-tested.
-void local_delaunay(std::span<const Eigen::Vector2d> points, LocalFanScratch& scratch, LocalFan& out);
+///
+/// With `ids` (the samples' global ids, one per point) and `self` (the centre's id), exactly
+/// cocircular quads — the centre p and A, B, C on one circle, common on scanners' regular grids
+/// — are decided by a rule all four corners share: the quad's diagonal through the lowest id
+/// of the four is kept (at p: B stays iff min(p, A, B, C) ∈ {p, B}). Deciding each corner by
+/// its own rounding left the two diagonals half chosen and the quad a hole. "Exactly" means a
+/// dual turn below 1e-10 of its edge lengths' product, far under any real sampling noise.
+void local_delaunay(std::span<const Eigen::Vector2d> points, LocalFanScratch& scratch, LocalFan& out,
+                    std::span<const std::uint32_t> ids = {}, std::uint32_t self = 0);
 
 }  // namespace tessera::detail

@@ -137,6 +137,7 @@ class Repair {
   /// strict: also require that the triangle attaches to the existing fan at each vertex.
   bool try_add(std::uint32_t a, std::uint32_t b, std::uint32_t c, bool strict) {
     if (a == b || b == c || c == a) return false;
+    if (zero_area(a, b, c)) return false;  // three samples on one scan line: no face
     const std::uint32_t v[3] = {a, b, c};
     std::uint64_t s[3], r[3];
     for (int i = 0; i < 3; ++i) {
@@ -494,6 +495,14 @@ class Repair {
   }
 
   /// true when triangle (a, b, c) faces the way of all three vertex normals within 60°.
+  /// Twice the area at most 1e-12 of the longest squared edge: collinear in floating point
+  /// (mesh_stats counts such faces as degenerate; range scans have exactly collinear rows).
+  bool zero_area(std::uint32_t a, std::uint32_t b, std::uint32_t c) const {
+    const Eigen::Vector3d ab = pos_.col(b) - pos_.col(a), ac = pos_.col(c) - pos_.col(a);
+    const double longest_sq = std::max({ab.squaredNorm(), ac.squaredNorm(), (ac - ab).squaredNorm()});
+    return !(ab.cross(ac).norm() > 1e-12 * longest_sq);
+  }
+
   bool agrees_with_normals(std::uint32_t a, std::uint32_t b, std::uint32_t c) const {
     const Eigen::Vector3d t = (pos_.col(b) - pos_.col(a)).cross(pos_.col(c) - pos_.col(a));
     const double len = t.norm();

@@ -141,3 +141,31 @@ TEST(LocalDelaunay, EmptyAndSingle) {
 }
 
 }  // namespace
+
+namespace {
+
+// The eight grid neighbours of the origin (id 50); each diagonal corner is cocircular with
+// the origin and its two axis neighbours, and stays iff the quad's lowest id is on the
+// diagonal through it (the origin or the corner).
+TEST(LocalDelaunay, CocircularQuadsFollowTheLowestId) {
+  const std::vector<Eigen::Vector2d> q = {{1, 0}, {1, 1}, {0, 1}, {-1, 1}, {-1, 0}, {-1, -1}, {0, -1}, {1, -1}};
+  // (1,0)=20 (1,1)=1 (0,1)=3: lowest 1 is the corner → kept.
+  // (0,1)=3 (-1,1)=90 (-1,0)=55: lowest 3 is an axis neighbour → dropped.
+  // (-1,0)=55 (-1,-1)=70 (0,-1)=80: lowest is the origin (50) → kept.
+  // (0,-1)=80 (1,-1)=95 (1,0)=20: lowest 20 is an axis neighbour → dropped.
+  const std::vector<std::uint32_t> ids = {20, 1, 3, 90, 55, 70, 80, 95};
+  LocalFanScratch scratch;
+  LocalFan fan;
+  local_delaunay(q, scratch, fan, ids, 50);
+  std::vector<std::uint32_t> got = fan.neighbors;
+  std::sort(got.begin(), got.end());
+  EXPECT_EQ(got, (std::vector<std::uint32_t>{0, 1, 2, 4, 5, 6}));
+  EXPECT_FALSE(fan.open);
+  // Without ids the pass keeps the plain rule (cocircular corners dropped).
+  local_delaunay(q, scratch, fan);
+  got = fan.neighbors;
+  std::sort(got.begin(), got.end());
+  EXPECT_EQ(got, (std::vector<std::uint32_t>{0, 2, 4, 6}));
+}
+
+}  // namespace

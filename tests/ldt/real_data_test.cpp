@@ -77,9 +77,8 @@ void check(const Bounds& b) {
   EXPECT_EQ(s.nonmanifold_edges, 0u);
   EXPECT_EQ(s.nonmanifold_vertices, 0u);
   EXPECT_TRUE(s.consistently_oriented);
-  // srb_anchor's grids have exactly collinear triples, and 6 zero-area faces (measured; 0 on
-  // every other cloud) come out of its fans and hole polygons. Notches and bridges refuse slivers.
-  EXPECT_LE(s.degenerate_faces, std::string(b.cloud) == "srb_anchor" ? 8u : 0u);
+  // Scans' grids have exactly collinear triples; the repair refuses zero-area faces.
+  EXPECT_EQ(s.degenerate_faces, 0u);
   EXPECT_EQ(s.duplicate_faces, 0u);
   EXPECT_EQ(o.result.stats.faces, s.faces);
   EXPECT_LE(s.components, b.max_components);
@@ -100,9 +99,10 @@ TEST(LdtRealData, Face) { check({"face", "face", 0, 1, 1, 0, 0.0052, 1.0}); }
 TEST(LdtRealData, LionStatue) { check({"lionstatue", "lionstatue", 0, 1, 1, 3, 0.0025, 1.0}); }
 TEST(LdtRealData, SrbDc) { check({"srb_dc", "srb_dc", 0, 5, 6, 8, 0.0040, 0.9990}); }
 TEST(LdtRealData, SrbLordQuas) { check({"srb_lord_quas", "srb_lord_quas", 0, 1, 3, 0, 0.0042, 0.9990}); }
-// srb_anchor's vertices form exact square grids on its flat faces: every cell is cocircular,
-// the local fans pick diagonals inconsistently, and cracks remain (a known weak spot).
-TEST(LdtRealData, SrbAnchorGridDegenerate) { check({"srb_anchor", "srb_anchor", 0, 275, 280, -1, 0.0042, 0.9995}); }
+// srb_anchor's vertices form square grids on its flat faces: every cell is (nearly)
+// cocircular. The shared tie rule of local_delaunay.hpp took it from 250 components to 75 and
+// to the reference genus; the rest are cracks along feature edges.
+TEST(LdtRealData, SrbAnchorGridDegenerate) { check({"srb_anchor", "srb_anchor", 0, 85, 105, 4, 0.0042, 0.9995}); }
 
 // Overlapping noisy scans: the scale-space pass (--smooth 2).
 TEST(LdtRealData, BunnyScansAlignedSmoothed) {

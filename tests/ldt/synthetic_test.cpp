@@ -335,5 +335,30 @@ TEST(LdtSynthetic, ReusedNeighbourhoodsGiveTheSameMesh) {
   EXPECT_THROW(reconstruct_ldt(cloud, {}, {.index = &other, .graph = &graph}), Error);
 }
 
+TEST(LdtSynthetic, ExactGridIsTriangulatedWithoutCracks) {
+  // A scanner-like square grid: every cell is cocircular, and each corner must pick the same
+  // diagonal (local_delaunay's shared tie rule) or the cell stays a hole.
+  constexpr int kSide = 30;
+  PointCloud cloud;
+  cloud.positions.resize(3, kSide * kSide);
+  cloud.normals.resize(3, kSide * kSide);
+  for (int i = 0; i < kSide; ++i) {
+    for (int j = 0; j < kSide; ++j) {
+      cloud.positions.col(i * kSide + j) = Eigen::Vector3d(0.1 * i, 0.1 * j, 0.0);
+      cloud.normals.col(i * kSide + j) = Eigen::Vector3d::UnitZ();
+    }
+  }
+  const LdtResult r = reconstruct_ldt(cloud);
+  const MeshStats s = mesh_stats(r.mesh);
+  EXPECT_EQ(s.faces, 2u * (kSide - 1) * (kSide - 1));
+  EXPECT_EQ(s.components, 1u);
+  EXPECT_EQ(s.boundary_loops, 1u);
+  EXPECT_EQ(s.genus, 0);
+  EXPECT_EQ(s.degenerate_faces, 0u);
+  EXPECT_TRUE(s.manifold);
+  EXPECT_TRUE(s.consistently_oriented);
+  EXPECT_EQ(r.stats.triangles_seen_by_3, s.faces) << "every cell agreed on by its three corners";
+}
+
 }  // namespace
 }  // namespace tessera
