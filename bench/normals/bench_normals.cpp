@@ -249,6 +249,17 @@ int main(int argc, char** argv) {
                    tessera::sample_shape(tessera::Shape::kTorus,
                                          {.n = big, .seed = 2, .noise = 0.0, .distribution = tessera::Distribution::kUniform})};
     run_one(in, std::max(1, reps / 2 + 1), threads, peers_big);
+    // `tessera reconstruct` and `tessera normals` hand the stage a Morton-sorted cloud (the
+    // io reader's spatial order); the same points in that order, tessera only.
+    Input sorted{"same torus, Morton-sorted (the CLI's order)", {}};
+    const auto order = tessera::spatial_order(in.cloud.positions, threads);
+    sorted.cloud.positions.resize(3, static_cast<Eigen::Index>(big));
+    sorted.cloud.normals.resize(3, static_cast<Eigen::Index>(big));
+    for (std::size_t s = 0; s < order.size(); ++s) {
+      sorted.cloud.positions.col(static_cast<Eigen::Index>(s)) = in.cloud.positions.col(order[s]);
+      sorted.cloud.normals.col(static_cast<Eigen::Index>(s)) = in.cloud.normals.col(order[s]);
+    }
+    run_one(sorted, std::max(1, reps / 2 + 1), threads, false);
   }
   return 0;
 }

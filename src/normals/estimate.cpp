@@ -5,9 +5,9 @@
 #include <tbb/parallel_for.h>
 
 #include <Eigen/Eigenvalues>
-#include <Eigen/Cholesky>
 #include <Eigen/Geometry>
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <string>
 
@@ -52,47 +52,147 @@ void smallest_eigenvector(const Eigen::Matrix3d& cov, Eigen::Vector3d& vector, E
   if (major != nullptr) *major = solver.eigenvectors().col(2);
 }
 
-Eigen::Vector3d quadric_normal(const Eigen::Matrix3Xd& points, std::uint32_t self, const std::uint32_t* neighbours,
-                               std::size_t count, const Eigen::Vector3d& normal, const Eigen::Vector3d& major,
-                               double plane_residual) {
+namespace {
+
+// Gathered offsets q − p of a neighbourhood: the point set is read once from memory (a
+// random gather on unsorted input), every later pass runs on this small contiguous copy.
+class Offsets {
+ public:
+  Offsets(const Eigen::Matrix3Xd& points, std::uint32_t self, const std::uint32_t* neighbours, std::size_t count)
+      : count_(count) {
+    if (count > kLocal) heap_.resize(3 * count);
+    data_ = count > kLocal ? heap_.data() : local_.data();
+    const Eigen::Vector3d p = points.col(self);
+    for (std::size_t t = 0; t < count; ++t) {
+      const Eigen::Vector3d d = points.col(neighbours[t]) - p;
+      data_[3 * t] = d.x();
+      data_[3 * t + 1] = d.y();
+      data_[3 * t + 2] = d.z();
+    }
+  }
+  Offsets(const Offsets&) = delete;
+  Offsets& operator=(const Offsets&) = delete;
+  const double* data() const { return data_; }
+  std::size_t size() const { return count_; }
+
+ private:
+  static constexpr std::size_t kLocal = 64;
+  std::size_t count_;
+  std::array<double, 3 * kLocal> local_;
+  std::vector<double> heap_;
+  double* data_;
+};
+
+}  // namespace
+
+bool solve_spd6(const std::array<double, 36>& a, const std::array<double, 6>& b, std::array<double, 6>& x) {
+  // LDLᵀ without pivoting (the normal matrix is symmetric positive semidefinite). The
+  // pivots D_j are the variances of each monomial left unexplained by the earlier ones, so
+  // a tiny one means the samples cannot tell that monomial apart: ill-conditioned.
+  std::array<double, 36> l{};
+  std::array<double, 6> d{};
+  double d_max = 0.0;
+  for (std::size_t j = 0; j < 6; ++j) {
+    double djj = a[j * 6 + j];
+    for (std::size_t k = 0; k < j; ++k) djj -= l[j * 6 + k] * l[j * 6 + k] * d[k];
+    if (!(djj > 0.0) || !std::isfinite(djj)) return false;
+    d[j] = djj;
+    d_max = std::max(d_max, djj);
+    for (std::size_t i = j + 1; i < 6; ++i) {
+      double lij = a[i * 6 + j];
+      for (std::size_t k = 0; k < j; ++k) lij -= l[i * 6 + k] * l[j * 6 + k] * d[k];
+      l[i * 6 + j] = lij / djj;
+    }
+  }
+  for (std::size_t j = 0; j < 6; ++j) {
+    if (!(d[j] > 1e-8 * d_max)) return false;
+  }
+  std::array<double, 6> y{};
+  for (std::size_t i = 0; i < 6; ++i) {
+    double s = b[i];
+    for (std::size_t k = 0; k < i; ++k) s -= l[i * 6 + k] * y[k];
+    y[i] = s;
+  }
+  for (std::size_t i = 6; i-- > 0;) {
+    double s = y[i] / d[i];
+    for (std::size_t k = i + 1; k < 6; ++k) s -= l[k * 6 + i] * x[k];
+    x[i] = s;
+  }
+  return true;
+}
+
+Eigen::Vector3d quadric_normal(const double* offsets, std::size_t count, const Eigen::Vector3d& normal,
+                               const Eigen::Vector3d& major, double plane_residual) {
   // Order-2 jet (Cazals & Pouget 2003) in the PCA frame centred at the point:
-  // h(x, y) = a x² + b xy + c y² + d x + e y + f by least squares; the normal at the point
+  // h(x, y) = f + d x + e y + a x² + b xy + c y² by least squares; the normal at the point
   // is ∝ (−d, −e, 1). A plane fit tilts towards the side where the patch has more samples on
   // a curved surface; the quadratic terms absorb that bias.
   if (count < 9) return normal;
   const Eigen::Vector3d t1 = (major - major.dot(normal) * normal).normalized();
   const Eigen::Vector3d t2 = normal.cross(t1);
-  const Eigen::Vector3d p = points.col(self);
   double scale_sq = 0.0;
-  for (std::size_t t = 0; t < count; ++t) scale_sq = std::max(scale_sq, (points.col(neighbours[t]) - p).squaredNorm());
+  for (std::size_t t = 0; t < count; ++t) {
+    const double* o = offsets + 3 * t;
+    scale_sq = std::max(scale_sq, o[0] * o[0] + o[1] * o[1] + o[2] * o[2]);
+  }
   if (!(scale_sq > 0.0)) return normal;
   const double inv = 1.0 / std::sqrt(scale_sq);  // unit-size coordinates keep the system well scaled
-  Eigen::Matrix<double, 6, 6> ata = Eigen::Matrix<double, 6, 6>::Zero();
-  Eigen::Matrix<double, 6, 1> atb = Eigen::Matrix<double, 6, 1>::Zero();
-  double ztz = 0.0;
-  auto add = [&](const Eigen::Vector3d& d) {
-    const double x = t1.dot(d) * inv, y = t2.dot(d) * inv, z = normal.dot(d) * inv;
-    Eigen::Matrix<double, 6, 1> row;
-    row << x * x, x * y, y * y, x, y, 1.0;
-    ata.selfadjointView<Eigen::Upper>().rankUpdate(row);
-    atb += z * row;
-    ztz += z * z;
-  };
-  add(Eigen::Vector3d::Zero());
-  for (std::size_t t = 0; t < count; ++t) add(points.col(neighbours[t]) - p);
-  const Eigen::Matrix<double, 6, 6> full = ata.selfadjointView<Eigen::Upper>();
-  const Eigen::LDLT<Eigen::Matrix<double, 6, 6>> ldlt(full);
-  if (ldlt.info() != Eigen::Success) return normal;
+  // The normal equations need only the moments Σ xⁱyʲ (i + j ≤ 4) and Σ z xⁱyʲ (i + j ≤ 2),
+  // accumulated in one pass, instead of a 6 × 6 outer product per sample.
+  const Eigen::Vector3d u = t1 * inv, v = t2 * inv, w = normal * inv;
+  double s_x = 0, s_y = 0, s_xx = 0, s_xy = 0, s_yy = 0, s_xxx = 0, s_xxy = 0, s_xyy = 0, s_yyy = 0;
+  double s_xxxx = 0, s_xxxy = 0, s_xxyy = 0, s_xyyy = 0, s_yyyy = 0;
+  double z_1 = 0, z_x = 0, z_y = 0, z_xx = 0, z_xy = 0, z_yy = 0, z_z = 0;
+  for (std::size_t t = 0; t < count; ++t) {
+    const double* o = offsets + 3 * t;
+    const double x = u.x() * o[0] + u.y() * o[1] + u.z() * o[2];
+    const double y = v.x() * o[0] + v.y() * o[1] + v.z() * o[2];
+    const double z = w.x() * o[0] + w.y() * o[1] + w.z() * o[2];
+    const double xx = x * x, xy = x * y, yy = y * y;
+    s_x += x;
+    s_y += y;
+    s_xx += xx;
+    s_xy += xy;
+    s_yy += yy;
+    s_xxx += xx * x;
+    s_xxy += xx * y;
+    s_xyy += xy * y;
+    s_yyy += yy * y;
+    s_xxxx += xx * xx;
+    s_xxxy += xx * xy;
+    s_xxyy += xx * yy;
+    s_xyyy += xy * yy;
+    s_yyyy += yy * yy;
+    z_1 += z;
+    z_x += z * x;
+    z_y += z * y;
+    z_xx += z * xx;
+    z_xy += z * xy;
+    z_yy += z * yy;
+    z_z += z * z;
+  }
+  // The point itself is the sample (0, 0, 0): it adds only to the count.
+  const double s_1 = static_cast<double>(count + 1);
+  // Unknowns in order of degree: f, d, e, a, b, c (monomials 1, x, y, x², xy, y²).
+  const std::array<double, 36> ata = {
+      s_1,  s_x,   s_y,   s_xx,   s_xy,   s_yy,    //
+      s_x,  s_xx,  s_xy,  s_xxx,  s_xxy,  s_xyy,   //
+      s_y,  s_xy,  s_yy,  s_xxy,  s_xyy,  s_yyy,   //
+      s_xx, s_xxx, s_xxy, s_xxxx, s_xxxy, s_xxyy,  //
+      s_xy, s_xxy, s_xyy, s_xxxy, s_xxyy, s_xyyy,  //
+      s_yy, s_xyy, s_yyy, s_xxyy, s_xyyy, s_yyyy};
+  const std::array<double, 6> atb = {z_1, z_x, z_y, z_xx, z_xy, z_yy};
+  std::array<double, 6> coef{};
   // Ill-conditioned (samples nearly on a curve in the tangent plane): keep the plane fit.
-  const auto diag = ldlt.vectorD();
-  if (!(diag.minCoeff() > 1e-8 * diag.maxCoeff())) return normal;
-  const Eigen::Matrix<double, 6, 1> coef = ldlt.solve(atb);
+  if (!solve_spd6(ata, atb, coef)) return normal;
   // Use the jet only where curvature, not noise, dominates the plane fit's residual: the
   // quadric must remove most of it. With noise the jet's 6 unknowns fit the noise and its
   // normal is worse than the plane's.
-  const double quad_residual = std::max(0.0, ztz - coef.dot(atb));
+  double explained = 0.0;
+  for (std::size_t i = 0; i < 6; ++i) explained += coef[i] * atb[i];
+  const double quad_residual = std::max(0.0, z_z - explained);
   if (!(quad_residual < kJetResidualShare * plane_residual * inv * inv)) return normal;
-  const Eigen::Vector3d refined = (normal - coef(3) * t1 - coef(4) * t2).normalized();
+  const Eigen::Vector3d refined = (normal - coef[1] * t1 - coef[2] * t2).normalized();
   if (!refined.allFinite() || refined.dot(normal) < kMaxRefineCos) return normal;
   return refined;
 }
@@ -100,16 +200,18 @@ Eigen::Vector3d quadric_normal(const Eigen::Matrix3Xd& points, std::uint32_t sel
 PcaNormal pca_normal(const Eigen::Matrix3Xd& points, std::uint32_t self, const std::uint32_t* neighbours,
                      std::size_t count, bool refine) {
   const Eigen::Vector3d p = points.col(self);
+  const Offsets offsets(points, self, neighbours, count);
+  const double* o = offsets.data();
   // Pass 1: centroid of the offsets q − p (the point itself contributes 0).
   Eigen::Vector3d mean = Eigen::Vector3d::Zero();
-  for (std::size_t t = 0; t < count; ++t) mean += points.col(neighbours[t]) - p;
+  for (std::size_t t = 0; t < count; ++t) mean += Eigen::Vector3d(o[3 * t], o[3 * t + 1], o[3 * t + 2]);
   const double m = static_cast<double>(count + 1);
   mean /= m;
   // Pass 2: covariance about the centroid (upper triangle).
   double xx = mean.x() * mean.x(), xy = mean.x() * mean.y(), xz = mean.x() * mean.z();
   double yy = mean.y() * mean.y(), yz = mean.y() * mean.z(), zz = mean.z() * mean.z();
   for (std::size_t t = 0; t < count; ++t) {
-    const Eigen::Vector3d d = points.col(neighbours[t]) - p - mean;
+    const Eigen::Vector3d d = Eigen::Vector3d(o[3 * t], o[3 * t + 1], o[3 * t + 2]) - mean;
     xx += d.x() * d.x();
     xy += d.x() * d.y();
     xz += d.x() * d.z();
@@ -144,7 +246,7 @@ PcaNormal pca_normal(const Eigen::Matrix3Xd& points, std::uint32_t self, const s
   }
   out.normal = vec.normalized();
   out.ambiguity = lmid > 0.0 ? lmin / lmid : 1.0;
-  if (refine) out.normal = quadric_normal(points, self, neighbours, count, out.normal, major, lmin * m);
+  if (refine) out.normal = quadric_normal(o, count, out.normal, major, lmin * m);
   const double sum = lmin + lmid + lmax;
   out.confidence = std::clamp(1.0 - 3.0 * lmin / sum, 0.0, 1.0);
   return out;

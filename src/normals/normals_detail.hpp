@@ -2,6 +2,7 @@
 // Private pieces of the normals stage, exposed to tests.
 
 #include <Eigen/Core>
+#include <array>
 #include <cstddef>
 #include <cstdint>
 #include <vector>
@@ -24,12 +25,18 @@ struct PcaNormal {
 PcaNormal pca_normal(const Eigen::Matrix3Xd& points, std::uint32_t self, const std::uint32_t* neighbours,
                      std::size_t count, bool refine = false);
 
-/// Normal at `self` of the least-squares quadric height field over the frame (normal,
-/// major axis); returns `normal` when the fit is ill-conditioned, too far from it, or does
-/// not remove most of `plane_residual` (Σ of squared plane-fit heights).
-Eigen::Vector3d quadric_normal(const Eigen::Matrix3Xd& points, std::uint32_t self, const std::uint32_t* neighbours,
-                               std::size_t count, const Eigen::Vector3d& normal, const Eigen::Vector3d& major,
-                               double plane_residual);
+/// Normal of the least-squares quadric height field over the frame (normal, major axis),
+/// centred at the point; `offsets` holds the `count` neighbours' q − p as x, y, z triples
+/// (the point itself is the implicit sample 0). Returns `normal` when the fit is
+/// ill-conditioned, too far from it, or does not remove most of `plane_residual` (Σ of
+/// squared plane-fit heights).
+Eigen::Vector3d quadric_normal(const double* offsets, std::size_t count, const Eigen::Vector3d& normal,
+                               const Eigen::Vector3d& major, double plane_residual);
+
+/// Solves the symmetric positive definite 6 × 6 system a·x = b (row-major a) by LDLᵀ
+/// without pivoting; false when a pivot is ≤ 1e-8 × the largest (ill-conditioned) or not
+/// finite, x then unspecified.
+bool solve_spd6(const std::array<double, 36>& a, const std::array<double, 6>& b, std::array<double, 6>& x);
 
 /// Smallest-eigenvalue eigenvector and the eigenvalues (ascending) of a symmetric 3×3
 /// matrix; `used_fallback` says whether the iterative solver was needed.

@@ -3,6 +3,7 @@
 
 #include <Eigen/Eigenvalues>
 #include <Eigen/Geometry>
+#include <array>
 #include <cmath>
 #include <random>
 
@@ -104,6 +105,65 @@ TEST(PcaNormal, ClosedFormEigenvectorMatchesIterativeSolver) {
     }
   }
   std::printf("[normals] closed-form fallbacks: %d of 1200\n", fallbacks);
+}
+
+TEST(PcaNormal, Spd6SolverMatchesEigenLdltAndRejectsSingular) {
+  // Random well-conditioned SPD systems (seed 7): same solution as Eigen's pivoted LDLT.
+  std::mt19937_64 rng(7);
+  std::uniform_real_distribution<double> u(-1, 1);
+  for (int trial = 0; trial < 200; ++trial) {
+    Eigen::Matrix<double, 6, 6> g;
+    for (int i = 0; i < 36; ++i) g(i / 6, i % 6) = u(rng);
+    const Eigen::Matrix<double, 6, 6> a = g * g.transpose() + 0.1 * Eigen::Matrix<double, 6, 6>::Identity();
+    Eigen::Matrix<double, 6, 1> b;
+    for (int i = 0; i < 6; ++i) b(i) = u(rng);
+    std::array<double, 36> am{};
+    std::array<double, 6> bm{}, x{};
+    for (int i = 0; i < 36; ++i) am[static_cast<std::size_t>(i)] = a(i / 6, i % 6);
+    for (int i = 0; i < 6; ++i) bm[static_cast<std::size_t>(i)] = b(i);
+    ASSERT_TRUE(detail::solve_spd6(am, bm, x));
+    const Eigen::Matrix<double, 6, 1> ref = a.ldlt().solve(b);
+    for (int i = 0; i < 6; ++i) EXPECT_NEAR(x[static_cast<std::size_t>(i)], ref(i), 1e-9 * (1.0 + ref.norm()));
+  }
+  // Rank 5 (two equal columns/rows): rejected, not a huge garbage solution.
+  Eigen::Matrix<double, 6, 6> g;
+  for (int i = 0; i < 36; ++i) g(i / 6, i % 6) = u(rng);
+  g.row(5) = g.row(2);
+  const Eigen::Matrix<double, 6, 6> a = g * g.transpose();
+  std::array<double, 36> am{};
+  std::array<double, 6> bm{1, 2, 3, 4, 5, 6}, x{};
+  for (int i = 0; i < 36; ++i) am[static_cast<std::size_t>(i)] = a(i / 6, i % 6);
+  EXPECT_FALSE(detail::solve_spd6(am, bm, x));
+}
+
+TEST(PcaNormal, QuadricNormalIsExactOnAQuadricHeightField) {
+  // Samples of h(x, y) = 0.05 + 0.2x − 0.1y + 0.8x² − 0.5xy + 0.3y² in a rotated frame (seed
+  // 11). The jet reproduces h exactly, so its normal at the origin is ∝ (−0.2, 0.1, 1) in
+  // that frame whatever (slightly wrong) plane-fit normal it starts from.
+  std::mt19937_64 rng(11);
+  std::uniform_real_distribution<double> u(-1, 1);
+  const Eigen::Matrix3d q = Eigen::Quaterniond(0.3, -0.5, 0.7, 0.2).normalized().toRotationMatrix();
+  auto h = [](double x, double y) { return 0.05 + 0.2 * x - 0.1 * y + 0.8 * x * x - 0.5 * x * y + 0.3 * y * y; };
+  // The self point is the frame origin; it must lie on the surface: shift so h(0,0) = 0.
+  std::vector<double> offsets;
+  for (int t = 0; t < 20; ++t) {
+    const double x = 0.1 * u(rng), y = 0.1 * u(rng);
+    const Eigen::Vector3d local(x, y, h(x, y) - h(0, 0));
+    const Eigen::Vector3d world = q * local;
+    offsets.insert(offsets.end(), {world.x(), world.y(), world.z()});
+  }
+  const Eigen::Vector3d truth = (q * Eigen::Vector3d(-0.2, 0.1, 1.0)).normalized();
+  // Start from the plane-fit-like normal (13° from the truth), a major axis not in its plane.
+  const Eigen::Vector3d start = (q * Eigen::Vector3d(0.0, 0.0, 1.0)).normalized();
+  const Eigen::Vector3d major = q * Eigen::Vector3d(1.0, 0.05, 0.02);
+  const Eigen::Vector3d got = detail::quadric_normal(offsets.data(), 20, start, major, 1.0);
+  // The start normal's tangent plane is the height field's base plane (the major axis only
+  // turns x, y within it), so the fit is exact up to rounding.
+  EXPECT_LT((got - truth).norm(), 1e-9) << got.transpose() << " vs " << truth.transpose();
+  // With a plane residual that the jet cannot beat by 4×, the plane normal is kept.
+  EXPECT_EQ(detail::quadric_normal(offsets.data(), 20, start, major, 0.0), start);
+  // Too few samples: kept.
+  EXPECT_EQ(detail::quadric_normal(offsets.data(), 8, start, major, 1.0), start);
 }
 
 TEST(PcaNormal, BadInputThrows) {
