@@ -32,6 +32,30 @@ TEST(ReconstructCli, TorusRoundTrip) {
   EXPECT_EQ(s.genus, 1);
 }
 
+TEST(ReconstructCli, NoisyCloudGetsTheSmoothingHintAndSmoothingFixesIt) {
+  test::ScratchDir dir("tessera-ldt-cli-noisy");
+  const std::string in = (dir / "noisy.ply").string(), out = (dir / "noisy_mesh.ply").string();
+  auto r = test::run_cli("sample sphere -n 5000 --noise 0.01 --distribution uniform -o '" + in + "' --quiet");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  r = test::run_cli("reconstruct '" + in + "' -o '" + out + "'");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_NE(r.err.find("note:"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("try --smooth 2"), std::string::npos) << r.err;
+  r = test::run_cli("--json reconstruct '" + in + "' -o '" + out + "' --smooth 2");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const auto j = nlohmann::json::parse(r.out);
+  EXPECT_FALSE(j.contains("hint"));
+  EXPECT_EQ(j["components"], 1);  // measured: 170 pieces without the pass, 1 with it
+  EXPECT_EQ(j["genus"], 0);
+  EXPECT_LE(j["boundary_loops"].get<int>(), 2);
+  // A clean cloud gets no hint.
+  r = test::run_cli("sample sphere -n 3000 -o '" + in + "' --quiet");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  r = test::run_cli("reconstruct '" + in + "' -o '" + out + "'");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_EQ(r.err.find("note:"), std::string::npos) << r.err;
+}
+
 TEST(ReconstructCli, ErrorsAndExitCodes) {
   test::ScratchDir dir("tessera-ldt-cli");
   auto r = test::run_cli("reconstruct '" + (dir / "missing.ply").string() + "' -o '" + (dir / "x.ply").string() + "'");
