@@ -14,6 +14,10 @@
 
 #include <Eigen/Geometry>
 
+#if defined(__SSE2__)
+#include <xmmintrin.h>
+#endif
+
 #include <tbb/parallel_for.h>
 
 #include "core/parallel.hpp"
@@ -40,11 +44,38 @@ std::string fmt_g(double v) {
   return buf;
 }
 
-// f(x) = R²(x) − R_SV² on lattice boxes. Separable: exp(−γ‖x−y‖²) = e_x · e_y · e_z, so a box
-// costs 3·(side) exponentials per support vector instead of side³. Every lattice point gets
-// the contributions of exactly the support vectors within the cut-off (tested on the same
-// per-axis squared distances), summed in support-vector index order, so a point shared by
-// two boxes gets the same value bit for bit.
+// Sets flush-to-zero / denormals-are-zero for the evaluator's float sums and restores the
+// caller's mode: products of three tails of the Gaussian and a small α can fall below
+// FLT_MIN, and subnormal arithmetic is ~100× slower. Flushing is itself deterministic, so
+// a lattice point shared by two blocks still gets the same value bit for bit.
+class FlushDenormals {
+ public:
+#if defined(__SSE2__)
+  FlushDenormals() : saved_(_mm_getcsr()) { _mm_setcsr(saved_ | 0x8040u); }
+  ~FlushDenormals() { _mm_setcsr(saved_); }
+
+ private:
+  unsigned saved_;
+#endif
+};
+
+// f(x) = R²(x) − R_SV² on lattice boxes (the narrow band of CCCG 2004 §3's meshing, with the
+// "fast summation of Gaussians" the paper names as the cost to attack).
+//
+// Separable: exp(−γ‖x−y‖²) = e_x · e_y · e_z, so a box costs 3·(side) exponentials per
+// support vector instead of side³, and the rest is an outer-product accumulation
+// acc[a, b, c] += (α e_x[a]) · (e_y[b] e_z[c]) that vectorises without branches.
+// Truncation is per axis (box): a factor is 0 where that axis's distance exceeds the cut-off
+// r_c, so every dropped term has some |x_d − y_d| > r_c, hence k < kernel_tolerance, and the
+// sum changes by less than kernel_tolerance · Σα = kernel_tolerance (R² by twice that),
+// the solver's own bound. (Terms the solver's spherical cut drops but the box keeps are
+// computed exactly: the box is closer to the untruncated sum.)
+// Accumulation in float: relative error ≤ m·2⁻²⁴ for m support vectors near a block
+// (~1e-4 for m ≈ 1,500), against a level offset 2ε·ρ̄ of 10% of the sum and a KKT tolerance
+// that is 0.5% of it at the default settings. Every lattice point gets the terms of the
+// support vectors whose box contains it, added in support-vector index order (terms outside
+// the box are exact zeros and are skipped, which leaves a float sum unchanged), so a point
+// shared by two blocks gets the same value bit for bit.
 class Evaluator {
  public:
   Evaluator(const KernelModel& model, const GridSpec& grid, double iso_r_sq) : model_(model), grid_(grid) {
@@ -52,69 +83,81 @@ class Evaluator {
     cut_ = model.cutoff_radius();
     cut_sq_ = cut_ * cut_;
     offset_ = 1.0 + model.objective() - iso_r_sq;
+    // Sums are kept scaled by 1/max α so the float terms are ≤ 1.
+    double amax = 0.0;
+    for (double a : model.support_alpha()) amax = std::max(amax, a);
+    scale_ = amax > 0.0 ? 1.0 / amax : 1.0;
   }
 
   void operator()(const LatticeIndex& first, const LatticeIndex& count, std::span<double> values) const {
+    const FlushDenormals ftz;
+    const auto nx = static_cast<std::size_t>(count[0]), ny = static_cast<std::size_t>(count[1]),
+               nz = static_cast<std::size_t>(count[2]);
+    // Rows of the accumulator padded to a multiple of 4 floats (one SSE register each).
+    const std::size_t stride = (nx + 3) & ~std::size_t{3};
     std::array<std::vector<double>, 3> pos;
-    Eigen::Vector3d center;
-    double half_diag_sq = 0.0;
+    Eigen::Vector3d lo, hi;
     for (int d = 0; d < 3; ++d) {
       pos[d].resize(static_cast<std::size_t>(count[d]));
       for (int a = 0; a < count[d]; ++a) pos[d][a] = grid_.origin[d] + grid_.cell_size * static_cast<double>(first[d] + a);
-      center[d] = 0.5 * (pos[d].front() + pos[d].back());
-      const double h = 0.5 * (pos[d].back() - pos[d].front());
-      half_diag_sq += h * h;
+      lo[d] = pos[d].front() - cut_;
+      hi[d] = pos[d].back() + cut_;
     }
     std::vector<std::uint32_t> near;
-    model_.support_vectors_near(center, (std::sqrt(half_diag_sq) + cut_) * (1.0 + 1e-9), near);
-    const std::size_t nx = pos[0].size(), ny = pos[1].size(), nz = pos[2].size();
-    std::vector<double> acc(nx * ny * nz, 0.0);
-    std::array<std::vector<double>, 3> d2, e;
-    for (int d = 0; d < 3; ++d) {
-      d2[d].resize(pos[d].size());
-      e[d].resize(pos[d].size());
-    }
-    std::vector<double> dyz(ny * nz), eyz(ny * nz);
+    model_.support_vectors_in_box(lo, hi, near);
+    std::vector<float> acc(stride * ny * nz, 0.0f);
+    std::vector<float> ex(stride, 0.0f), ey(ny), ez(nz);
     const Eigen::Matrix3Xd& sv = model_.support_vectors();
     const std::vector<double>& alpha = model_.support_alpha();
+    std::array<std::size_t, 3> lo_i{}, hi_i{};  // nonzero index range [lo_i, hi_i) per axis
     for (std::uint32_t k : near) {
-      bool any = true;
-      for (int d = 0; d < 3 && any; ++d) {
-        any = false;
+      bool empty = false;
+      for (int d = 0; d < 3 && !empty; ++d) {
         const double c = sv(d, k);
+        std::size_t a0 = pos[d].size(), a1 = 0;
         for (std::size_t a = 0; a < pos[d].size(); ++a) {
           const double t = pos[d][a] - c;
-          d2[d][a] = t * t;
-          any |= d2[d][a] <= cut_sq_;
+          if (t * t <= cut_sq_) a0 = std::min(a0, a), a1 = a + 1;
         }
+        empty = a0 >= a1;
+        lo_i[d] = a0;
+        hi_i[d] = a1;
       }
-      if (!any) continue;
-      for (int d = 0; d < 3; ++d)
-        for (std::size_t a = 0; a < pos[d].size(); ++a) e[d][a] = d2[d][a] <= cut_sq_ ? std::exp(-gamma_ * d2[d][a]) : 0.0;
-      for (std::size_t c = 0; c < nz; ++c)
-        for (std::size_t b = 0; b < ny; ++b) {
-          dyz[b + ny * c] = d2[1][b] + d2[2][c];
-          eyz[b + ny * c] = e[1][b] * e[2][c];
+      if (empty) continue;
+      const double ak = alpha[k] * scale_;
+      std::fill(ex.begin(), ex.end(), 0.0f);
+      for (std::size_t a = lo_i[0]; a < hi_i[0]; ++a) {
+        const double t = pos[0][a] - sv(0, k);
+        ex[a] = static_cast<float>(ak * std::exp(-gamma_ * t * t));
+      }
+      for (std::size_t b = lo_i[1]; b < hi_i[1]; ++b) {
+        const double t = pos[1][b] - sv(1, k);
+        ey[b] = static_cast<float>(std::exp(-gamma_ * t * t));
+      }
+      for (std::size_t c = lo_i[2]; c < hi_i[2]; ++c) {
+        const double t = pos[2][c] - sv(2, k);
+        ez[c] = static_cast<float>(std::exp(-gamma_ * t * t));
+      }
+      for (std::size_t c = lo_i[2]; c < hi_i[2]; ++c)
+        for (std::size_t b = lo_i[1]; b < hi_i[1]; ++b) {
+          const float w = ey[b] * ez[c];
+          float* out = &acc[stride * (b + ny * c)];
+          if (stride == 12) {
+            for (std::size_t a = 0; a < 12; ++a) out[a] += ex[a] * w;
+          } else {
+            for (std::size_t a = 0; a < stride; ++a) out[a] += ex[a] * w;
+          }
         }
-      const double ak = alpha[k];
-      for (std::size_t a = 0; a < nx; ++a) e[0][a] *= ak;
-      for (std::size_t bc = 0; bc < ny * nz; ++bc) {
-        if (dyz[bc] > cut_sq_) continue;
-        double* out = &acc[nx * bc];
-        const double w = eyz[bc];
-        const double base = dyz[bc];
-        const double* ex = e[0].data();
-        const double* dx = d2[0].data();
-        for (std::size_t a = 0; a < nx; ++a) out[a] += (dx[a] + base <= cut_sq_) ? ex[a] * w : 0.0;
-      }
     }
-    for (std::size_t q = 0; q < acc.size(); ++q) values[q] = offset_ - 2.0 * acc[q];
+    const double unscale = 2.0 / scale_;
+    for (std::size_t bc = 0; bc < ny * nz; ++bc)
+      for (std::size_t a = 0; a < nx; ++a) values[a + nx * bc] = offset_ - unscale * static_cast<double>(acc[a + stride * bc]);
   }
 
  private:
   const KernelModel& model_;
   GridSpec grid_;
-  double gamma_ = 0, cut_ = 0, cut_sq_ = 0, offset_ = 0;
+  double gamma_ = 0, cut_ = 0, cut_sq_ = 0, offset_ = 0, scale_ = 1;
 };
 
 // Median nearest-neighbour spacing over the distinct positions (duplicates removed).
