@@ -16,6 +16,7 @@
 #include <memory>
 #include <string>
 
+#include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
 
 #include "core/parallel.hpp"
@@ -411,7 +412,26 @@ SmoRun run_smo(const ColumnGrid& grid, std::size_t n, const SvddOptions& options
   std::vector<double> grad(n, 0.0);
   RowCache cache(grid, n, options.gamma, options.cache_mb << 20);
   auto progress = [&](double f) { report(options.progress, "solve", f); };
-  {
+  if (options.uniform_start && static_cast<double>(n) * C >= 1.0) {
+    // α = 1/n for every point (feasible since n·C ≥ 1). On a surface sampled evenly the
+    // optimum is close to that (most points are free support vectors of similar weight), so
+    // SMO starts near a flat gradient instead of spreading the mass of ⌈1/C⌉ points over
+    // the whole cloud. G = K̃α needs every row once; rows are independent, so they are
+    // summed in parallel, each in its own slot (the same result for any thread count).
+    const double a0 = 1.0 / static_cast<double>(n);
+    std::fill(alpha.begin(), alpha.end(), a0);
+    detail::with_threads(options.threads, [&] {
+      tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 256), [&](const tbb::blocked_range<std::size_t>& r) {
+        detail::KernelRow row;
+        for (std::size_t t = r.begin(); t != r.end(); ++t) {
+          grid.row(static_cast<std::uint32_t>(t), options.gamma, row);
+          double sum = 0.0;
+          for (double v : row.value) sum += v;
+          grad[t] = sum * a0;
+        }
+      });
+    });
+  } else {
     // Start like LIBSVM's one-class solver (mass C on ⌈1/C⌉ points) but spread the points
     // evenly over the column order, i.e. over space, instead of taking the first ones.
     const std::size_t m = std::min<std::size_t>(n, static_cast<std::size_t>(std::ceil(1.0 / C - 1e-9)));

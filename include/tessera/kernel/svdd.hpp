@@ -49,6 +49,9 @@ struct SvddOptions {
   double kernel_tolerance = 1e-12; ///< kernel entries below this are dropped, in (0, 1)
   std::size_t max_iterations = 0;  ///< 0 = 100·n + 1,000,000
   bool shrinking = true;           ///< drop bound variables from the working-set scan
+  /// Start from α = 1/n everywhere (needs every kernel row once, computed in parallel);
+  /// false: LIBSVM's start, mass C on ⌈1/C⌉ points (spread evenly over space here).
+  bool uniform_start = true;
   std::size_t cache_mb = 1024;     ///< memory for cached kernel rows
   int threads = 0;                 ///< 0 = all cores; the result does not depend on it
   ProgressCallback progress;       ///< stage "solve"
