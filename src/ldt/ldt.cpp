@@ -288,44 +288,44 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
         std::sort(out, out + count);
       }
     });
-    // Symmetrise: q ∈ P_p ⇒ p ∈ P_q. Counting with atomics, filling, then sorting each row
-    // makes the result independent of the schedule.
-    std::vector<std::atomic<std::uint32_t>> extra(n);
-    for (auto& e : extra) e.store(0, std::memory_order_relaxed);
+    // Symmetrise: q ∈ P_p ⇒ p ∈ P_q. Most pairs are mutual already; the few one-sided ones
+    // are collected per block of points, then appended in block order and only the rows that
+    // received some are re-sorted — independent of the schedule, one search per pair.
     auto has = [&](std::size_t q, std::uint32_t p) {
       const std::uint32_t* row = &cand[q * maxc];
       return std::binary_search(row, row + cand_count[q], p);
     };
-    parallel_points(n, [&](std::size_t lo, std::size_t hi) {
-      for (std::size_t p = lo; p < hi; ++p) {
+    constexpr std::size_t kBlock = 4096;
+    const std::size_t blocks = (n + kBlock - 1) / kBlock;
+    std::vector<std::vector<std::pair<std::uint32_t, std::uint32_t>>> one_sided(blocks);  // (q, p): q needs p
+    tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t blk) {
+      auto& list = one_sided[blk];
+      for (std::size_t p = blk * kBlock; p < std::min(n, (blk + 1) * kBlock); ++p) {
         for (std::uint32_t j = 0; j < cand_count[p]; ++j) {
           const std::uint32_t q = cand[p * maxc + j];
-          if (!has(q, static_cast<std::uint32_t>(p))) extra[q].fetch_add(1, std::memory_order_relaxed);
+          if (!has(q, static_cast<std::uint32_t>(p))) list.emplace_back(q, static_cast<std::uint32_t>(p));
         }
       }
     });
+    std::vector<std::uint32_t> extra(n, 0);
+    for (const auto& list : one_sided) {
+      for (const auto& [q, p] : list) ++extra[q];
+    }
     graph.offsets.assign(n + 1, 0);
-    for (std::size_t p = 0; p < n; ++p) graph.offsets[p + 1] = graph.offsets[p] + cand_count[p] + extra[p].load();
+    for (std::size_t p = 0; p < n; ++p) graph.offsets[p + 1] = graph.offsets[p] + cand_count[p] + extra[p];
     graph.indices.resize(graph.offsets[n]);
-    std::vector<std::atomic<std::uint64_t>> cursor(n);
     parallel_points(n, [&](std::size_t lo, std::size_t hi) {
       for (std::size_t p = lo; p < hi; ++p) {
         std::copy_n(&cand[p * maxc], cand_count[p], graph.indices.data() + graph.offsets[p]);
-        cursor[p].store(graph.offsets[p] + cand_count[p], std::memory_order_relaxed);
+        extra[p] = cand_count[p];  // becomes the fill cursor within the row
       }
     });
+    for (const auto& list : one_sided) {
+      for (const auto& [q, p] : list) graph.indices[graph.offsets[q] + extra[q]++] = p;
+    }
     parallel_points(n, [&](std::size_t lo, std::size_t hi) {
       for (std::size_t p = lo; p < hi; ++p) {
-        for (std::uint32_t j = 0; j < cand_count[p]; ++j) {
-          const std::uint32_t q = cand[p * maxc + j];
-          if (!has(q, static_cast<std::uint32_t>(p))) {
-            graph.indices[cursor[q].fetch_add(1, std::memory_order_relaxed)] = static_cast<std::uint32_t>(p);
-          }
-        }
-      }
-    });
-    parallel_points(n, [&](std::size_t lo, std::size_t hi) {
-      for (std::size_t p = lo; p < hi; ++p) {
+        if (graph.offsets[p + 1] - graph.offsets[p] == cand_count[p]) continue;  // already sorted
         std::sort(graph.indices.begin() + static_cast<std::ptrdiff_t>(graph.offsets[p]),
                   graph.indices.begin() + static_cast<std::ptrdiff_t>(graph.offsets[p + 1]));
       }
