@@ -181,17 +181,31 @@ bool grid_knn_graph(const Eigen::Matrix3Xd& points, const std::vector<std::uint3
           c0[static_cast<std::size_t>(a)] = std::max<std::int64_t>(0, c - 1);
           c1[static_cast<std::size_t>(a)] = std::min<std::int64_t>(g.dims[static_cast<std::size_t>(a)] - 1, c + 1);
         }
+        // The block scanned so far (empty before the first pass): a grown block only
+        // offers the points of its new cells. TopK keeps the k smallest (distance, index)
+        // pairs, a strict total order, so the result does not depend on the offer order.
+        std::array<std::int64_t, 3> s0{0, 0, 0}, s1{-1, -1, -1};
+        top.reset();
         for (;;) {
-          top.reset();
-          // One grid row of the block is one contiguous run of sorted points; the query's
-          // own row first, so the nearest candidates usually arrive first.
-          auto scan_row = [&](std::int64_t y, std::int64_t z) {
-            const std::uint32_t b = g.start[g.cell(c0[0], y, z)], e = g.start[g.cell(c1[0], y, z) + 1];
+          auto scan_run = [&](std::int64_t x0, std::int64_t x1, std::int64_t y, std::int64_t z) {
+            if (x0 > x1) return;
+            const std::uint32_t b = g.start[g.cell(x0, y, z)], e = g.start[g.cell(x1, y, z) + 1];
             for (std::uint32_t t = b; t < e; ++t) {
               if (g.id[t] == self) continue;
               top.offer(dist_sq(q, g.xyz.data() + 3 * t), g.id[t]);
             }
           };
+          // One grid row of the block is one contiguous run of sorted points; a row already
+          // partly scanned only gets its new ends.
+          auto scan_row = [&](std::int64_t y, std::int64_t z) {
+            if (y >= s0[1] && y <= s1[1] && z >= s0[2] && z <= s1[2]) {
+              scan_run(c0[0], s0[0] - 1, y, z);
+              scan_run(s1[0] + 1, c1[0], y, z);
+            } else {
+              scan_run(c0[0], c1[0], y, z);
+            }
+          };
+          // The query's own row first, so the nearest candidates usually arrive first.
           const std::int64_t qy = std::clamp(g.axis_cell(q[1], 1), c0[1], c1[1]);
           const std::int64_t qz = std::clamp(g.axis_cell(q[2], 2), c0[2], c1[2]);
           scan_row(qy, qz);
@@ -200,6 +214,8 @@ bool grid_knn_graph(const Eigen::Matrix3Xd& points, const std::vector<std::uint3
               if (y != qy || z != qz) scan_row(y, z);
             }
           }
+          s0 = c0;
+          s1 = c1;
           // Every unseen point lies outside the block: at least `bound` away.
           double bound = std::numeric_limits<double>::infinity();
           bool whole = true;

@@ -270,7 +270,8 @@ void replace_outliers(const KnnGraph& graph, std::size_t k, NormalResult& result
   const Eigen::Matrix3Xd pca = result.normals;
   const std::vector<NormalStatus> pca_status = result.status;
   tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 1024), [&](const tbb::blocked_range<std::size_t>& r) {
-    for (std::size_t i = r.begin(); i != r.end(); ++i) {
+    for (std::size_t s = r.begin(); s != r.end(); ++s) {
+      const std::size_t i = graph.order.size() == n ? graph.order[s] : s;  // spatial order: cache-friendly
       if (pca_status[i] != NormalStatus::kOk) continue;
       const Eigen::Vector3d ni = pca.col(static_cast<Eigen::Index>(i));
       const std::uint32_t* nb = graph.indices.data() + i * stride;
