@@ -26,11 +26,6 @@ namespace {
 
 constexpr std::uint64_t kSeed = 7;
 
-bool long_tests() {
-  const char* v = std::getenv("TESSERA_LONG_TESTS");
-  return v != nullptr && std::string(v) == "1";
-}
-
 struct LdtRun {
   LdtResult result;
   MeshStats stats;
@@ -79,8 +74,8 @@ TEST(LdtSynthetic, BlueNoise20k) {
   for (Shape s : kExactShapes) expect_exact(s, 20000);
 }
 
-TEST(LdtSynthetic, BlueNoise100kLong) {
-  if (!long_tests()) GTEST_SKIP() << "set TESSERA_LONG_TESTS=1 for the 100k-point shapes";
+// ~8 s on a quiet machine (19 s under load): part of `make test`, as issue 6 asks.
+TEST(LdtSynthetic, BlueNoise100k) {
   for (Shape s : kExactShapes) expect_exact(s, 100000);
 }
 
