@@ -64,19 +64,6 @@ void KernelModel::support_vectors_near(const Eigen::Vector3d& center, double rad
   std::sort(out.begin(), out.end());
 }
 
-void KernelModel::support_vectors_in_box(const Eigen::Vector3d& lo, const Eigen::Vector3d& hi, std::vector<std::uint32_t>& out) const {
-  std::vector<std::uint32_t> ball;
-  std::vector<double> d;
-  index_->radius(0.5 * (lo + hi), 0.5 * (hi - lo).norm() * (1.0 + 1e-9), ball, d);
-  const Eigen::Matrix3Xd& sv = index_->points();
-  out.clear();
-  for (std::uint32_t k : ball) {
-    const auto c = sv.col(k);
-    if ((c.array() >= lo.array()).all() && (c.array() <= hi.array()).all()) out.push_back(k);
-  }
-  std::sort(out.begin(), out.end());
-}
-
 double KernelModel::r_sq(const Eigen::Vector3d& x) const {
   std::vector<std::uint32_t> near;
   support_vectors_near(x, cutoff_, near);

@@ -73,12 +73,12 @@ class FlushDenormals {
 // Accumulation in float: relative error ≤ m·2⁻²⁴ for m support vectors near a block
 // (~1e-4 for m ≈ 1,500), against a level offset 2ε·ρ̄ of 10% of the sum and a KKT tolerance
 // that is 0.5% of it at the default settings. Every lattice point gets the terms of the
-// support vectors whose box contains it, added in support-vector index order (terms outside
+// support vectors whose box contains it, added in one global order (the binned numbering below; terms outside
 // the box are exact zeros and are skipped, which leaves a float sum unchanged), so a point
 // shared by two blocks gets the same value bit for bit.
 class Evaluator {
  public:
-  Evaluator(const KernelModel& model, const GridSpec& grid, double iso_r_sq) : model_(model), grid_(grid) {
+  Evaluator(const KernelModel& model, const GridSpec& grid, double iso_r_sq) : grid_(grid) {
     gamma_ = model.gamma();
     cut_ = model.cutoff_radius();
     cut_sq_ = cut_ * cut_;
@@ -87,6 +87,7 @@ class Evaluator {
     double amax = 0.0;
     for (double a : model.support_alpha()) amax = std::max(amax, a);
     scale_ = amax > 0.0 ? 1.0 / amax : 1.0;
+    build_bins(model);
   }
 
   void operator()(const LatticeIndex& first, const LatticeIndex& count, std::span<double> values) const {
@@ -104,16 +105,14 @@ class Evaluator {
       hi[d] = pos[d].back() + cut_;
     }
     std::vector<std::uint32_t> near;
-    model_.support_vectors_in_box(lo, hi, near);
+    gather(lo, hi, near);
     std::vector<float> acc(stride * ny * nz, 0.0f);
     std::vector<float> ex(stride, 0.0f), ey(ny), ez(nz);
-    const Eigen::Matrix3Xd& sv = model_.support_vectors();
-    const std::vector<double>& alpha = model_.support_alpha();
     std::array<std::size_t, 3> lo_i{}, hi_i{};  // nonzero index range [lo_i, hi_i) per axis
     for (std::uint32_t k : near) {
       bool empty = false;
       for (int d = 0; d < 3 && !empty; ++d) {
-        const double c = sv(d, k);
+        const double c = xyz_[3 * k + static_cast<std::size_t>(d)];
         std::size_t a0 = pos[d].size(), a1 = 0;
         for (std::size_t a = 0; a < pos[d].size(); ++a) {
           const double t = pos[d][a] - c;
@@ -124,18 +123,18 @@ class Evaluator {
         hi_i[d] = a1;
       }
       if (empty) continue;
-      const double ak = alpha[k] * scale_;
+      const double ak = alpha_[k] * scale_;
       std::fill(ex.begin(), ex.end(), 0.0f);
       for (std::size_t a = lo_i[0]; a < hi_i[0]; ++a) {
-        const double t = pos[0][a] - sv(0, k);
+        const double t = pos[0][a] - xyz_[3 * k + 0];
         ex[a] = static_cast<float>(ak * std::exp(-gamma_ * t * t));
       }
       for (std::size_t b = lo_i[1]; b < hi_i[1]; ++b) {
-        const double t = pos[1][b] - sv(1, k);
+        const double t = pos[1][b] - xyz_[3 * k + 1];
         ey[b] = static_cast<float>(std::exp(-gamma_ * t * t));
       }
       for (std::size_t c = lo_i[2]; c < hi_i[2]; ++c) {
-        const double t = pos[2][c] - sv(2, k);
+        const double t = pos[2][c] - xyz_[3 * k + 2];
         ez[c] = static_cast<float>(std::exp(-gamma_ * t * t));
       }
       for (std::size_t c = lo_i[2]; c < hi_i[2]; ++c)
@@ -155,9 +154,69 @@ class Evaluator {
   }
 
  private:
-  const KernelModel& model_;
+  // Support vectors binned on a grid of cubes of side r_c/2 (aligned with the lattice) and
+  // renumbered bin by bin (bins in (z, y, x) key order, support-vector index inside a bin):
+  // that numbering is the one global summation order. A block's gather visits its bins in
+  // ascending key order, so its list comes out ascending without a sort or a tree query.
+  void build_bins(const KernelModel& model) {
+    const Eigen::Matrix3Xd& sv = model.support_vectors();
+    const std::vector<double>& alpha = model.support_alpha();
+    bin_len_ = std::max(0.5 * cut_, grid_.cell_size);
+    const auto m = static_cast<std::size_t>(sv.cols());
+    std::vector<std::pair<std::uint64_t, std::uint32_t>> keyed(m);
+    for (std::size_t k = 0; k < m; ++k) {
+      std::array<std::int64_t, 3> b{};
+      for (int d = 0; d < 3; ++d) b[d] = bin_of(sv(d, static_cast<Eigen::Index>(k)), d);
+      keyed[k] = {pack(b), static_cast<std::uint32_t>(k)};
+    }
+    std::sort(keyed.begin(), keyed.end());
+    xyz_.resize(3 * m);
+    alpha_.resize(m);
+    for (std::size_t s = 0; s < m; ++s) {
+      const std::uint32_t k = keyed[s].second;
+      for (int d = 0; d < 3; ++d) xyz_[3 * s + static_cast<std::size_t>(d)] = sv(d, k);
+      alpha_[s] = alpha[k];
+      if (s == 0 || keyed[s].first != keyed[s - 1].first) {
+        bin_keys_.push_back(keyed[s].first);
+        bin_start_.push_back(static_cast<std::uint32_t>(s));
+      }
+    }
+    bin_start_.push_back(static_cast<std::uint32_t>(m));
+  }
+  static constexpr std::int64_t kBinMax = (std::int64_t{1} << 21) - 1;
+  std::int64_t bin_of(double v, int d) const {
+    return std::clamp<std::int64_t>(static_cast<std::int64_t>(std::floor((v - grid_.origin[d]) / bin_len_)), 0, kBinMax);
+  }
+  static std::uint64_t pack(const std::array<std::int64_t, 3>& b) {
+    return (static_cast<std::uint64_t>(b[2]) << 42) | (static_cast<std::uint64_t>(b[1]) << 21) | static_cast<std::uint64_t>(b[0]);
+  }
+  // Support vectors (in the binned numbering, ascending) of the bins meeting [lo, hi]: a
+  // superset of those inside the box.
+  void gather(const Eigen::Vector3d& lo, const Eigen::Vector3d& hi, std::vector<std::uint32_t>& out) const {
+    out.clear();
+    std::array<std::int64_t, 3> b0{}, b1{};
+    for (int d = 0; d < 3; ++d) {
+      b0[d] = bin_of(lo[d], d);
+      b1[d] = bin_of(hi[d], d);
+    }
+    for (std::int64_t z = b0[2]; z <= b1[2]; ++z)
+      for (std::int64_t y = b0[1]; y <= b1[1]; ++y) {
+        // Bins (b0[0]..b1[0], y, z) have consecutive keys: one search finds the first.
+        auto it = std::lower_bound(bin_keys_.begin(), bin_keys_.end(), pack({b0[0], y, z}));
+        const std::uint64_t last = pack({b1[0], y, z});
+        for (; it != bin_keys_.end() && *it <= last; ++it) {
+          const std::size_t q = static_cast<std::size_t>(it - bin_keys_.begin());
+          for (std::uint32_t s = bin_start_[q]; s < bin_start_[q + 1]; ++s) out.push_back(s);
+        }
+      }
+  }
+
   GridSpec grid_;
   double gamma_ = 0, cut_ = 0, cut_sq_ = 0, offset_ = 0, scale_ = 1;
+  double bin_len_ = 1;
+  std::vector<double> xyz_, alpha_;  // binned numbering
+  std::vector<std::uint64_t> bin_keys_;
+  std::vector<std::uint32_t> bin_start_;
 };
 
 // Median nearest-neighbour spacing over the distinct positions (duplicates removed).

@@ -129,10 +129,6 @@ class KernelModel {
   /// (sums in that order are reproducible bit for bit).
   void support_vectors_near(const Eigen::Vector3d& center, double radius,
                             std::vector<std::uint32_t>& out) const;
-  /// Support vectors inside the axis-aligned box [lo, hi] (inclusive), ascending by
-  /// support-vector index.
-  void support_vectors_in_box(const Eigen::Vector3d& lo, const Eigen::Vector3d& hi,
-                              std::vector<std::uint32_t>& out) const;
 
  private:
   std::unique_ptr<KnnIndex> index_;
