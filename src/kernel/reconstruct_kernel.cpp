@@ -357,6 +357,7 @@ KernelResult reconstruct_kernel(const PointCloud& cloud, const KernelOptions& op
   res.kkt_tolerance = options.kkt_tolerance > 0.0 ? options.kkt_tolerance : std::min(1e-6, kKktPerPoint / static_cast<double>(n));
   so.kkt_tolerance = res.kkt_tolerance;
   so.kernel_tolerance = options.kernel_tolerance;
+  so.uniform_start = options.uniform_start;
   so.threads = options.threads;
   so.progress = options.progress;
   res.solution = solve_svdd(index, so);

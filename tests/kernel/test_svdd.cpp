@@ -99,44 +99,50 @@ TEST_P(SvddOracle, MatchesDenseReferenceAndKkt) {
   o.gamma = tessera::gamma_from_spacing(s, cs.spacing_factor);
   o.C = tessera::c_from_outlier_fraction(cs.outlier_fraction, cs.n);
   o.kkt_tolerance = 1e-10;
-  const SvddSolution sol = tessera::solve_svdd(index, o);
-  ASSERT_TRUE(sol.converged);
-
-  // Feasibility.
-  double sum = 0;
-  for (double a : sol.alpha) {
-    EXPECT_GE(a, 0.0);
-    EXPECT_LE(a, std::min(o.C, 1.0));
-    sum += a;
-  }
-  EXPECT_NEAR(sum, 1.0, 1e-12);
-
   const Eigen::MatrixXd k = dense_kernel(p, o.gamma);
-  const double w = objective(k, sol.alpha);
-  EXPECT_NEAR(w, sol.objective, 1e-11) << "truncation error above the stated bound";
   const std::vector<double> ref = dense_reference(k, std::min(o.C, 1.0), 1e-13);
   const double w_ref = objective(k, ref);
-  EXPECT_NEAR(w, w_ref, 1e-6 * w_ref) << "objective differs from the dense reference";
-  EXPECT_GE(w, w_ref - 1e-12 - 1e-9 * w_ref) << "better than the optimum: the reference is wrong";
+  // Both starting points (LIBSVM's and α = 1/n) must reach the same optimum.
+  for (const bool uniform : {false, true}) {
+    SCOPED_TRACE(uniform ? "uniform start" : "LIBSVM start");
+    o.uniform_start = uniform;
+    const SvddSolution sol = tessera::solve_svdd(index, o);
+    ASSERT_TRUE(sol.converged);
 
-  // KKT on the dense gradient: max over α>0 of G − min over α<C of G within tolerance
-  // (+ the truncation bound on each gradient entry).
-  const Eigen::VectorXd g = k * Eigen::Map<const Eigen::VectorXd>(sol.alpha.data(), k.rows());
-  double hi = -1e300, lo = 1e300;
-  std::size_t free = 0;
-  for (Eigen::Index t = 0; t < k.rows(); ++t) {
-    const double a = sol.alpha[static_cast<std::size_t>(t)];
-    if (a > 0) hi = std::max(hi, g[t]);
-    if (a < std::min(o.C, 1.0)) lo = std::min(lo, g[t]);
-    if (sol.status[static_cast<std::size_t>(t)] == SvddStatus::kFree) ++free;
-  }
-  EXPECT_LE(hi - lo, 1e-10 + 3e-12);
-  EXPECT_EQ(free, sol.free_support_vectors);
-  EXPECT_GT(sol.support_vectors, 0u);
-  if (cs.outlier_fraction > 0) {
-    EXPECT_LE(sol.outliers, static_cast<std::size_t>(std::floor(cs.outlier_fraction * cs.n + 1e-9)));
+    // Feasibility.
+    double sum = 0;
+    for (double a : sol.alpha) {
+      EXPECT_GE(a, 0.0);
+      EXPECT_LE(a, std::min(o.C, 1.0));
+      sum += a;
+    }
+    EXPECT_NEAR(sum, 1.0, 1e-12);
+
+    const double w = objective(k, sol.alpha);
+    EXPECT_NEAR(w, sol.objective, 1e-11) << "truncation error above the stated bound";
+    EXPECT_NEAR(w, w_ref, 1e-6 * w_ref) << "objective differs from the dense reference";
+    EXPECT_GE(w, w_ref - 1e-12 - 1e-9 * w_ref) << "better than the optimum: the reference is wrong";
+
+    // KKT on the dense gradient: max over α>0 of G − min over α<C of G within tolerance
+    // (+ the truncation bound on each gradient entry).
+    const Eigen::VectorXd g = k * Eigen::Map<const Eigen::VectorXd>(sol.alpha.data(), k.rows());
+    double hi = -1e300, lo = 1e300;
+    std::size_t free = 0;
+    for (Eigen::Index t = 0; t < k.rows(); ++t) {
+      const double a = sol.alpha[static_cast<std::size_t>(t)];
+      if (a > 0) hi = std::max(hi, g[t]);
+      if (a < std::min(o.C, 1.0)) lo = std::min(lo, g[t]);
+      if (sol.status[static_cast<std::size_t>(t)] == SvddStatus::kFree) ++free;
+    }
+    EXPECT_LE(hi - lo, 1e-10 + 3e-12);
+    EXPECT_EQ(free, sol.free_support_vectors);
+    EXPECT_GT(sol.support_vectors, 0u);
+    if (cs.outlier_fraction > 0) {
+      EXPECT_LE(sol.outliers, static_cast<std::size_t>(std::floor(cs.outlier_fraction * cs.n + 1e-9)));
+    }
   }
 }
+
 
 INSTANTIATE_TEST_SUITE_P(Random, SvddOracle,
                          ::testing::Values(Case{60, 2.0, 0.0, 11}, Case{300, 3.0, 0.0, 12}, Case{300, 2.0, 0.05, 13},
@@ -205,6 +211,13 @@ TEST(Svdd, DeterministicAcrossThreadsAndRepeatable) {
   const SvddSolution b = tessera::solve_svdd(p, o);
   ASSERT_EQ(a.alpha, b.alpha);
   EXPECT_EQ(a.iterations, b.iterations);
+  // The uniform start sums its rows in parallel: still the same α for any thread count.
+  o.uniform_start = true;
+  const SvddSolution u2 = tessera::solve_svdd(p, o);
+  o.threads = 1;
+  const SvddSolution u1 = tessera::solve_svdd(p, o);
+  ASSERT_EQ(u1.alpha, u2.alpha);
+  EXPECT_EQ(u1.iterations, u2.iterations);
   const tessera::KernelModel m(p, a);
   const Eigen::Matrix3Xd q = random_problem(500, 32);
   EXPECT_EQ(m.r_sq(q, 1), m.r_sq(q, 2));

@@ -47,6 +47,9 @@ struct KernelOptions {
   /// surface falls apart there (measured: 1M torus, 169 components; 1e-7: one genus-1 piece).
   double kkt_tolerance = 0.0;
   double kernel_tolerance = 1e-12;  ///< see SvddOptions
+  /// SvddOptions::uniform_start: at the default spacing factor nearly every point is a
+  /// support vector, so starting from α = 1/n saves most pair steps (docs/kernel.md).
+  bool uniform_start = true;
   /// ε ≥ 0: mesh R² = R_SV² + 2ε·ρ̄ instead of R_SV² (ρ̄ = Σαk at the free SVs), i.e. the
   /// kernel sum at (1 − ε) of its value on the sphere. 0 is the paper's surface; see step 4b.
   double level_offset = kDefaultLevelOffset;

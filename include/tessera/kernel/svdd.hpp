@@ -49,9 +49,12 @@ struct SvddOptions {
   double kernel_tolerance = 1e-12; ///< kernel entries below this are dropped, in (0, 1)
   std::size_t max_iterations = 0;  ///< 0 = 100·n + 1,000,000
   bool shrinking = true;           ///< drop bound variables from the working-set scan
-  /// Start from α = 1/n everywhere (needs every kernel row once, computed in parallel);
-  /// false: LIBSVM's start, mass C on ⌈1/C⌉ points (spread evenly over space here).
-  bool uniform_start = true;
+  /// true: start from α = 1/n everywhere (needs every kernel row once, computed in parallel);
+  /// pays off when most points end up support vectors (narrow kernels, σ ≲ 2 spacings: 1M
+  /// torus 5× fewer pair steps), costs n extra rows when few do (σ = 4 spacings on the bunny:
+  /// the same pair steps, 2× the time). false: LIBSVM's start, mass C on ⌈1/C⌉ points
+  /// (spread evenly over space here).
+  bool uniform_start = false;
   std::size_t cache_mb = 1024;     ///< memory for cached kernel rows
   int threads = 0;                 ///< 0 = all cores; the result does not depend on it
   ProgressCallback progress;       ///< stage "solve"
