@@ -22,6 +22,7 @@ struct KernelCliOptions {
   double kernel_tolerance = 1e-12;
   double level_offset = kDefaultLevelOffset;
   bool keep_cavities = false;
+  std::string start = "uniform";
   std::string save_weights;
 };
 
@@ -45,6 +46,8 @@ std::shared_ptr<KernelCliOptions> add_kernel_options(CLI::App& sub) {
   sub.add_option("--level-offset", o->level_offset, "Kernel: mesh the kernel sum at (1 - E) of its value on the sphere; 0 = the paper's level set (default 0.05)")
       ->check(CLI::Range(0.0, 0.99));
   sub.add_flag("--keep-cavities", o->keep_cavities, "Kernel: keep inner sheets around enclosed pockets");
+  sub.add_option("--start", o->start, "Kernel: solver start, uniform (alpha = 1/n, default; libsvm when over half the points are duplicates) or libsvm (mass C on 1/C points)")
+      ->check(CLI::IsMember({"uniform", "libsvm"}));
   sub.add_option("--save-weights", o->save_weights, "Kernel: write the points with 'alpha' and 'status' (0 inside, 1 free SV, 2 outlier) to this PLY");
   return o;
 }
@@ -61,6 +64,7 @@ MethodOutput run_kernel_method(const KernelCliOptions& opts, const PointCloud& c
   ko.kernel_tolerance = opts.kernel_tolerance;
   ko.level_offset = opts.level_offset;
   ko.fill_cavities = !opts.keep_cavities;
+  ko.uniform_start = opts.start == "uniform";
   ko.threads = global.threads;
   ko.progress = progress.callback();
   KernelResult r = reconstruct_kernel(cloud, ko);
@@ -92,7 +96,8 @@ MethodOutput run_kernel_method(const KernelCliOptions& opts, const PointCloud& c
         {"level_offset", opts.level_offset},
         {"resolution", r.resolution},
         {"cell_size", r.grid.cell_size},
-        {"fill_cavities", !opts.keep_cavities}}},
+        {"fill_cavities", !opts.keep_cavities},
+        {"start", r.uniform_start ? "uniform" : "libsvm"}}},
       {"solver",
        {{"iterations", s.iterations},
         {"converged", s.converged},

@@ -357,7 +357,11 @@ KernelResult reconstruct_kernel(const PointCloud& cloud, const KernelOptions& op
   res.kkt_tolerance = options.kkt_tolerance > 0.0 ? options.kkt_tolerance : std::min(1e-6, kKktPerPoint / static_cast<double>(n));
   so.kkt_tolerance = res.kkt_tolerance;
   so.kernel_tolerance = options.kernel_tolerance;
-  so.uniform_start = options.uniform_start;
+  // Over half the points duplicated (organised depth scans): rows are long and the optimum is
+  // far from uniform (measured on pcl_room_scan1: solve 10.2 s from α = 1/n, 1.4 s from
+  // LIBSVM's start), so the uniform start is not used there.
+  so.uniform_start = options.uniform_start && !res.spacing_over_distinct_points;
+  res.uniform_start = so.uniform_start;
   so.threads = options.threads;
   so.progress = options.progress;
   res.solution = solve_svdd(index, so);

@@ -37,6 +37,25 @@ TEST(KernelCli, ReconstructWritesMeshWeightsAndSummary) {
   EXPECT_EQ(free, j["kernel"]["free_support_vectors"].get<std::size_t>());
 }
 
+// Both solver starts reach the same surface topology; the JSON names the start used.
+TEST(KernelCli, BothStartsGiveTheSameTopology) {
+  if (std::string(TESSERA_CLI_PATH).empty()) GTEST_SKIP() << "tessera CLI not built";
+  tessera::test::ScratchDir dir("tessera-kernel-cli");
+  tessera::write_point_cloud(tessera::sample_shape(tessera::Shape::kTorus, {.n = 1500, .seed = 6}), dir / "in.ply");
+  for (const std::string start : {"uniform", "libsvm"}) {
+    const tessera::test::CommandResult r = tessera::test::run_cli("--json reconstruct " + (dir / "in.ply").string() + " -o " +
+                                                                  (dir / "out.ply").string() + " --method kernel --start " + start);
+    ASSERT_EQ(r.exit_code, 0) << r.err;
+    const nlohmann::json j = nlohmann::json::parse(r.out);
+    EXPECT_EQ(j["kernel"]["parameters"]["start"].get<std::string>(), start);
+    EXPECT_EQ(j["components"].get<int>(), 1) << start;
+    EXPECT_EQ(j["genus"].get<int>(), 1) << start;
+  }
+  const tessera::test::CommandResult bad = tessera::test::run_cli("--quiet reconstruct " + (dir / "in.ply").string() + " -o " +
+                                                                  (dir / "out.ply").string() + " --method kernel --start warm");
+  EXPECT_EQ(bad.exit_code, 2);
+}
+
 TEST(KernelCli, HugeGammaIsAClearError) {
   if (std::string(TESSERA_CLI_PATH).empty()) GTEST_SKIP() << "tessera CLI not built";
   tessera::test::ScratchDir dir("tessera-kernel-cli");

@@ -49,6 +49,7 @@ struct KernelOptions {
   double kernel_tolerance = 1e-12;  ///< see SvddOptions
   /// SvddOptions::uniform_start: at the default spacing factor nearly every point is a
   /// support vector, so starting from α = 1/n saves most pair steps (docs/kernel.md).
+  /// Not used when over half the points are duplicates (see KernelResult::uniform_start).
   bool uniform_start = true;
   /// ε ≥ 0: mesh R² = R_SV² + 2ε·ρ̄ instead of R_SV² (ρ̄ = Σαk at the free SVs), i.e. the
   /// kernel sum at (1 − ε) of its value on the sphere. 0 is the paper's surface; see step 4b.
@@ -69,6 +70,7 @@ struct KernelResult {
   double sigma = 0.0;       ///< 1/sqrt(2γ)
   double C = 0.0;           ///< C used
   double kkt_tolerance = 0.0;  ///< solver stopping rule used
+  bool uniform_start = false;  ///< the solver started from α = 1/n (else LIBSVM's start)
   double radius_sq = 0.0;   ///< R_SV²
   double radius_sq_min = 0.0;  ///< spread of R² over the free support vectors
   double radius_sq_max = 0.0;
