@@ -135,45 +135,24 @@ struct OneSide {
 };
 
 // Distances from `samples` points on `from` to the surface indexed by `to_bvh`.
-// Spreads the low 21 bits of x so that two zero bits follow each (for a 63-bit Morton code).
-std::uint64_t spread_bits(std::uint64_t x) {
-  x &= 0x1fffff;
-  x = (x | x << 32) & 0x1f00000000ffffull;
-  x = (x | x << 16) & 0x1f0000ff0000ffull;
-  x = (x | x << 8) & 0x100f00f00f00f00full;
-  x = (x | x << 4) & 0x10c30c30c30c30c3ull;
-  x = (x | x << 2) & 0x1249249249249249ull;
-  return x;
-}
-
-// Distances from `samples` points on `from` to the surface indexed by `to_bvh`.
 // Queries run in Morton order of the sample points so that consecutive queries walk the
 // same part of the tree (random order was memory bound); each sample still writes its own
 // slot and the sums run in sample order, so the order of work changes no result bit.
 OneSide one_side(const TriangleMesh& from, const Surface& from_surface, const Surface& to_surface,
                  const detail::TriangleBvh& to_bvh, std::uint64_t stream, std::size_t samples, int threads,
                  const ProgressCallback& progress, int chunk_offset) {
-  std::vector<Eigen::Vector3d> points(samples);
+  Eigen::Matrix3Xd points(3, static_cast<Eigen::Index>(samples));
   std::vector<std::uint32_t> sample_face(samples);
-  std::vector<std::pair<std::uint64_t, std::uint32_t>> order(samples);  // (Morton code, sample)
-  const Eigen::Vector3d lo = from_surface.lo;
-  const double extent = std::max((from_surface.hi - from_surface.lo).maxCoeff(), 1e-300);
-  const double scale = static_cast<double>((1u << 21) - 1) / extent;
   detail::with_threads(threads, [&] {
     tbb::parallel_for(tbb::blocked_range<std::size_t>(0, samples, 1024), [&](const auto& range) {
       for (std::size_t i = range.begin(); i != range.end(); ++i) {
         const auto [p, f] = sample_point(from, from_surface, stream, i);
-        points[i] = p;
+        points.col(static_cast<Eigen::Index>(i)) = p;
         sample_face[i] = f;
-        const Eigen::Vector3d g = ((p - lo) * scale).cwiseMax(0.0);
-        const std::uint64_t code = spread_bits(static_cast<std::uint64_t>(g.x())) |
-                                   spread_bits(static_cast<std::uint64_t>(g.y())) << 1 |
-                                   spread_bits(static_cast<std::uint64_t>(g.z())) << 2;
-        order[i] = {code, static_cast<std::uint32_t>(i)};
       }
     });
   });
-  std::sort(order.begin(), order.end());
+  const std::vector<std::uint32_t> order = spatial_order(points, threads);
 
   std::vector<double> dist(samples), normal_dot(samples);
   for (int chunk = 0; chunk < kProgressChunks / 2; ++chunk) {
@@ -182,8 +161,8 @@ OneSide one_side(const TriangleMesh& from, const Surface& from_surface, const Su
     detail::with_threads(threads, [&] {
       tbb::parallel_for(tbb::blocked_range<std::size_t>(begin, end, 256), [&](const auto& range) {
         for (std::size_t j = range.begin(); j != range.end(); ++j) {
-          const std::uint32_t i = order[j].second;
-          const detail::BvhHit hit = to_bvh.closest(points[i]);
+          const std::uint32_t i = order[j];
+          const detail::BvhHit hit = to_bvh.closest(points.col(i));
           dist[i] = std::sqrt(hit.dist_sq);
           normal_dot[i] =
               std::abs(from_surface.face_normal[sample_face[i]].dot(to_surface.face_normal[hit.face]));
