@@ -24,7 +24,8 @@ test: build
 test-sanitize: deps
 	@cmake -S . -B $(BUILD)-sanitize -DCMAKE_BUILD_TYPE=Debug -DTESSERA_SANITIZE=ON -DTESSERA_BUILD_BENCH=OFF >/dev/null
 	@cmake --build $(BUILD)-sanitize -j $(JOBS)
-	@cd $(BUILD)-sanitize && ctest --output-on-failure -j $(JOBS) --timeout 1800
+	@# The 100k-point shapes take tens of minutes under ASan; their code paths run at 5k/20k.
+	@cd $(BUILD)-sanitize && ctest --output-on-failure -j $(JOBS) --timeout 1800 -E BlueNoise100k
 
 bench:
 	@scripts/install-deps.sh --bench
