@@ -116,12 +116,13 @@ int run_reconstruct(const ReconstructOptions& opts, const GlobalOptions& global)
   progress.stage("stats", 1.0);
   write_mesh(mesh, opts.output, WriteOptions{.format = out_format, .progress = progress.callback()});
 
-  // Overlapping or noisy scans leave the pure pipeline with many small pieces and cracks;
-  // clean samples stay below one piece or loop per 2,500 points (docs/ldt.md, real-data table).
+  // Overlapping or noisy scans, and unevenly sampled meshes' vertices, leave the pure pipeline
+  // with many small pieces and cracks, which the scale-space pass mends (fandisk 13 pieces → 1,
+  // dragon 18 → 2); clean samples stay below one piece or loop per 2,500 points (docs/ldt.md).
   if (opts.method != "kernel" && opts.smooth == 0 && (ms.components + ms.boundary_loops) * 1000 > input.size()) {
     const std::string hint = std::to_string(ms.components) + " pieces and " + std::to_string(ms.boundary_loops) +
                              " boundary loops for " + std::to_string(input.size()) +
-                             " points: this looks like overlapping or noisy scans; try --smooth 2";
+                             " points: the sampling looks noisy, overlapping or uneven; try --smooth 2";
     summary["hint"] = hint;
     if (!global.quiet) std::fprintf(stderr, "tessera: note: %s\n", hint.c_str());
   }
