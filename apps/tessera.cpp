@@ -1,10 +1,15 @@
 // tessera — command-line front end. Parses, calls the library, prints. It owns stderr
 // and the exit codes: 0 success, 1 bad input or failed run, 2 bad command line.
 
+#include <tbb/global_control.h>
+
+#include <algorithm>
 #include <cstdio>
 #include <exception>
 #include <memory>
 #include <new>
+#include <optional>
+#include <thread>
 
 #include "cli.hpp"
 #include "tessera/core/error.hpp"
@@ -53,6 +58,14 @@ int main(int argc, char** argv) {
   } catch (const CLI::ParseError& e) {
     std::fprintf(stderr, "tessera: error: %s (see 'tessera --help')\n", e.what());
     return 2;
+  }
+
+  // More threads than cores is allowed (results never depend on the count), but oneTBB would
+  // cap its workers at cores − 1 and print a warning per arena; lift the cap to what was asked.
+  const unsigned cores = std::max(1u, std::thread::hardware_concurrency());
+  std::optional<tbb::global_control> allow_threads;
+  if (global.threads > static_cast<int>(cores)) {
+    allow_threads.emplace(tbb::global_control::max_allowed_parallelism, static_cast<std::size_t>(global.threads));
   }
 
   try {
