@@ -35,6 +35,7 @@ struct ReconstructOptions {
   std::size_t max_hole_edges = 40;
   std::size_t max_candidates = 32;
   int smooth = 0;
+  bool smooth_positions = false;
   std::shared_ptr<KernelCliOptions> kernel;
 };
 
@@ -54,7 +55,8 @@ nlohmann::json ldt_summary(const LdtResult& r, const LdtOptions& o) {
                            {"max_candidates", o.max_candidates},
                            {"repair", o.repair},
                            {"max_hole_edges", o.max_hole_edges},
-                           {"smoothing_iterations", o.smoothing_iterations}};
+                           {"smoothing_iterations", o.smoothing_iterations},
+                           {"output_smoothed_positions", o.output_smoothed_positions}};
   nlohmann::json times = nlohmann::json::object();
   for (const auto& [name, sec] : r.stage_seconds) times[name] = sec;
   return {{"status", status},
@@ -92,6 +94,10 @@ int run_reconstruct(const ReconstructOptions& opts, const GlobalOptions& global)
     o.max_hole_edges = opts.max_hole_edges;
     o.max_candidates = opts.max_candidates;
     o.smoothing_iterations = opts.smooth;
+    if (opts.smooth_positions && opts.smooth == 0) {
+      throw Error(ErrorCode::kInvalidArgument, "--smooth-positions needs --smooth N with N > 0");
+    }
+    o.output_smoothed_positions = opts.smooth_positions;
     o.threads = global.threads;
     o.progress = progress.callback();
     LdtPipelineResult run = reconstruct_ldt_from_points(
@@ -184,6 +190,9 @@ TESSERA_REGISTER_COMMAND({
                      "LDT scale-space pass: PCA-projection iterations before meshing, original positions kept "
                      "(for overlapping noisy scans; default 0)")
           ->check(CLI::Range(0, 100));
+      sub.add_flag("--smooth-positions", opts->smooth_positions,
+                   "LDT with --smooth: write the smoothed positions (a cleaner, approximating surface) "
+                   "instead of the input samples");
       opts->kernel = add_kernel_options(sub);
       sub.footer("Example: tessera reconstruct bunny.points.ply -o bunny.ply --threads 2 --json");
       return [opts](const GlobalOptions& global) { return run_reconstruct(*opts, global); };

@@ -472,7 +472,8 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
   st.faces = rep_out.triangles.size();
   result.orientable = st.orientation_conflicts == 0;
 
-  result.mesh.vertices = cloud.positions;  // connectivity from the (possibly smoothed) copy
+  // Connectivity from the (possibly smoothed) copy; vertices are the samples unless asked.
+  result.mesh.vertices = options.output_smoothed_positions && options.smoothing_iterations > 0 ? P : cloud.positions;
   result.mesh.normals = std::move(N);
   result.mesh.triangles = std::move(rep_out.triangles);
   std::vector<double> status_attr(n);
@@ -570,14 +571,14 @@ LdtResult detail::reconstruct_ldt_consuming(const PointCloud& cloud, const LdtOp
   std::vector<double>().swap(sorted_graph.dist_sq);
   std::vector<std::uint32_t>().swap(sorted_graph.indices);
 
-  LdtResult out = detail::to_input_order(std::move(r), order, cloud.positions);
+  LdtResult out = detail::to_input_order(std::move(r), order);
   if (!out.stage_seconds.empty()) out.stage_seconds.front().second += permute_seconds;
   return out;
 }
 
 namespace detail {
 
-LdtResult to_input_order(LdtResult&& r, std::span<const std::uint32_t> order, const Eigen::Matrix3Xd& input_positions) {
+LdtResult to_input_order(LdtResult&& r, std::span<const std::uint32_t> order) {
   const std::size_t n = order.size();
   LdtResult out;
   out.stats = r.stats;
@@ -590,7 +591,8 @@ LdtResult to_input_order(LdtResult&& r, std::span<const std::uint32_t> order, co
     out.status[order[s]] = r.status[s];
     out.representative[order[s]] = order[r.representative[s]];
   }
-  out.mesh.vertices = input_positions;
+  out.mesh.vertices.resize(3, static_cast<Eigen::Index>(n));
+  for (std::size_t s = 0; s < n; ++s) out.mesh.vertices.col(order[s]) = r.mesh.vertices.col(static_cast<Eigen::Index>(s));
   out.mesh.normals.resize(3, static_cast<Eigen::Index>(n));
   for (std::size_t s = 0; s < n; ++s) out.mesh.normals.col(order[s]) = r.mesh.normals.col(static_cast<Eigen::Index>(s));
   out.mesh.triangles = std::move(r.mesh.triangles);

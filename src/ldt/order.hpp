@@ -10,9 +10,8 @@
 namespace tessera::detail {
 
 /// `r` computed on the samples order[0], order[1], … of the input, re-expressed in input ids:
-/// status, representatives, triangles and vertex attributes; the mesh vertices become
-/// `input_positions`.
-LdtResult to_input_order(LdtResult&& r, std::span<const std::uint32_t> order, const Eigen::Matrix3Xd& input_positions);
+/// status, representatives, triangles, vertices and vertex attributes.
+LdtResult to_input_order(LdtResult&& r, std::span<const std::uint32_t> order);
 
 /// reconstruct_ldt(cloud, options, reuse), and when `consumable` (the graph reuse.graph points
 /// to) is given, that graph is freed as soon as LDT no longer needs it: the pipeline's peak

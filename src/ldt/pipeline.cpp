@@ -41,7 +41,7 @@ LdtPipelineResult reconstruct_ldt_from_points(const PointCloud& cloud, const Ldt
   }
   LdtResult r = detail::reconstruct_ldt_consuming(with_normals.cloud, lo, reuse, reuse.graph ? &with_normals.graph : nullptr);
   with_normals = OrientedNormals{};
-  out.ldt = in_order ? std::move(r) : detail::to_input_order(std::move(r), order, cloud.positions);
+  out.ldt = in_order ? std::move(r) : detail::to_input_order(std::move(r), order);
   out.sort_seconds = sort_seconds;
   return out;
 }

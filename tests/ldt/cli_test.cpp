@@ -2,6 +2,7 @@
 
 #include <gtest/gtest.h>
 
+#include <filesystem>
 #include <nlohmann/json.hpp>
 #include <string>
 
@@ -54,6 +55,33 @@ TEST(ReconstructCli, NoisyCloudGetsTheSmoothingHintAndSmoothingFixesIt) {
   r = test::run_cli("reconstruct '" + in + "' -o '" + out + "'");
   ASSERT_EQ(r.exit_code, 0) << r.err;
   EXPECT_EQ(r.err.find("note:"), std::string::npos) << r.err;
+}
+
+TEST(ReconstructCli, SmoothedPositionsLieCloserToTheSurface) {
+  test::ScratchDir dir("tessera-ldt-cli-smoothpos");
+  const std::string in = (dir / "noisy.ply").string(), truth = (dir / "truth.ply").string();
+  const std::string kept = (dir / "kept.ply").string(), moved = (dir / "moved.ply").string();
+  auto r = test::run_cli("sample sphere -n 5000 --noise 0.01 --distribution uniform -o '" + in + "' --truth '" + truth +
+                         "' --quiet");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  ASSERT_EQ(test::run_cli("reconstruct '" + in + "' -o '" + kept + "' --smooth 2 --quiet").exit_code, 0);
+  ASSERT_EQ(test::run_cli("reconstruct '" + in + "' -o '" + moved + "' --smooth 2 --smooth-positions --quiet").exit_code, 0);
+  auto mean_distance = [&](const std::string& mesh) {
+    const auto s = test::run_cli("--json stats '" + mesh + "' --ref '" + truth + "'");
+    EXPECT_EQ(s.exit_code, 0) << s.err;
+    const auto j = nlohmann::json::parse(s.out);
+    EXPECT_EQ(j["components"], 1);
+    EXPECT_EQ(j["manifold"], true);
+    return j["distance"]["mean_relative"].get<double>();
+  };
+  // Measured: 0.50% of the diagonal with the samples kept, 0.28% with the smoothed positions.
+  EXPECT_LT(mean_distance(moved), 0.75 * mean_distance(kept));
+  // Without --smooth the flag is refused, and nothing is written.
+  const std::string none = (dir / "none.ply").string();
+  r = test::run_cli("reconstruct '" + in + "' -o '" + none + "' --smooth-positions");
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_NE(r.err.find("--smooth-positions needs --smooth"), std::string::npos) << r.err;
+  EXPECT_FALSE(std::filesystem::exists(none));
 }
 
 TEST(ReconstructCli, ErrorsAndExitCodes) {

@@ -79,6 +79,9 @@ struct LdtOptions {
   /// smoothed copy and the output keeps the original positions. 0 = the pure pipeline.
   int smoothing_iterations = 0;
   std::size_t smoothing_neighbors = 15;  ///< k of the scale-space pass, ≥ 3
+  /// With smoothing_iterations > 0: the mesh vertices are the smoothed positions (an
+  /// approximating surface, cleaner on layered scans) instead of the input samples.
+  bool output_smoothed_positions = false;
   int threads = 0;                   ///< 0 = all cores; the result does not depend on it
   ProgressCallback progress;         ///< stages "ldt.smooth" (if enabled), "ldt.knn", "ldt.candidates", "ldt.fans", "ldt.triangles", "ldt.repair"
 };
