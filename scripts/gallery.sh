@@ -15,4 +15,10 @@ trap 'rm -rf "$W"' EXIT
 "$T" sample hemisphere -n 3000 --seed 1 -o "$W/hemi.ply" --quiet
 "$T" reconstruct "$W/hemi.ply" -o "$W/hemi_ldt.ply" --quiet
 "$T" render "$W/hemi_ldt.ply" -o "$G/hemisphere_ldt.png" --size 960x720 --view 30,-50 --wireframe --quiet
+# A real input when the shared data is there (read in place, never copied): 10 overlapping scans.
+D=${TESSERA_DATA_DIR:-../shared/data}
+if [ -f "$D/bunny_scans_aligned.points.ply" ]; then
+  "$T" reconstruct "$D/bunny_scans_aligned.points.ply" -o "$W/bsa.ply" --smooth 2 --smooth-positions --quiet
+  "$T" render "$W/bsa.ply" -o "$G/bunny_scans_aligned_smooth.png" --size 960x720 --views 4 --quiet
+fi
 echo "gallery written to $G"
