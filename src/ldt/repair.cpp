@@ -557,24 +557,12 @@ class Repair {
     // are computed on the first pair of loops that could be bridged (a union-find over all
     // faces is the costly part of this pass at 1M points).
     if (loop_stale.size() < 2) return 0;
-    std::vector<std::uint32_t> parent;
-    auto find = [&](std::uint32_t v) {
-      while (parent[v] != v) v = parent[v] = parent[parent[v]];
-      return v;
-    };
+    bool labelled = false;
     auto components = [&] {
-      if (!parent.empty()) return;
-      parent.resize(n);
-      for (std::uint32_t v = 0; v < n; ++v) parent[v] = v;
-      for (std::size_t f = 0; f < faces_.size(); ++f) {
-        if (!alive_[f]) continue;
-        const Triangle& t = faces_[f];
-        for (int i = 1; i < 3; ++i) {
-          const std::uint32_t r0 = find(t[0]), r1 = find(t[static_cast<std::size_t>(i)]);
-          if (r0 != r1) parent[std::max(r0, r1)] = std::min(r0, r1);
-        }
-      }
-      for (std::uint32_t& c : loop_component) c = find(c);
+      if (labelled) return;
+      labelled = true;
+      const std::vector<std::uint32_t> comp = vertex_components();
+      for (std::uint32_t& c : loop_component) c = comp[c];
     };
     std::size_t added = 0;
     for (std::uint32_t a = 0; a < n; ++a) {
@@ -617,9 +605,9 @@ class Repair {
     return added;
   }
 
-  /// Step H (see the header comment): remove components of at most kDebrisFaces faces when
-  /// another component is at least kDebrisRatio times larger. Returns the faces removed.
-  std::size_t remove_debris() {
+  /// Component label per vertex over the live faces: the smallest vertex id of its component
+  /// (union–find with the smaller root kept, so labels do not depend on the union order).
+  std::vector<std::uint32_t> vertex_components() const {
     const std::size_t n = g_.size();
     std::vector<std::uint32_t> parent(n);
     for (std::uint32_t v = 0; v < n; ++v) parent[v] = v;
@@ -635,6 +623,16 @@ class Repair {
         if (r0 != r1) parent[std::max(r0, r1)] = std::min(r0, r1);
       }
     }
+    for (std::uint32_t v = 0; v < n; ++v) parent[v] = find(v);
+    return parent;
+  }
+
+  /// Step H (see the header comment): remove components of at most kDebrisFaces faces when
+  /// another component is at least kDebrisRatio times larger. Returns the faces removed.
+  std::size_t remove_debris() {
+    const std::size_t n = g_.size();
+    const std::vector<std::uint32_t> comp = vertex_components();
+    auto find = [&](std::uint32_t v) { return comp[v]; };
     std::vector<std::uint32_t> size(n, 0);
     std::uint32_t largest = 0;
     for (std::size_t f = 0; f < faces_.size(); ++f) {
