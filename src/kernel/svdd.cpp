@@ -93,8 +93,7 @@ class ColumnGrid {
   // Row of slot i: runs [begin, end) and one value per variable of each run, concatenated.
   void row(std::uint32_t i, double gamma, detail::KernelRow& out) const {
     out.runs.clear();
-    out.value.clear();
-    out.nonzeros = 0;
+    std::size_t total = 0;
     const double* x = &xyz_[3 * static_cast<std::size_t>(i)];
     const double cut_sq = cutoff_ * cutoff_;
     const std::int64_t cx = cell(x[0], 0), cy = cell(x[1], 1);
@@ -129,17 +128,19 @@ class ColumnGrid {
         while (s1 > s0 && d_sq(s1 - 1) > cut_sq) --s1;
         if (s0 == s1) continue;
         out.runs.push_back({static_cast<std::uint32_t>(s0), static_cast<std::uint32_t>(s1)});
-        for (std::size_t s = s0; s < s1; ++s) {
-          const double e_sq = d_sq(s);
-          if (e_sq <= cut_sq) {
-            out.value.push_back(std::exp(-gamma * e_sq));
-            ++out.nonzeros;
-          } else {
-            out.value.push_back(0.0);
-          }
-        }
+        total += s1 - s0;
       }
     }
+    // Squared distances for every variable of the runs, then the kernel values in one
+    // contiguous pass (vectorised exp, zero beyond the cut-off): sized once, no push_back.
+    out.value.resize(total);
+    double* v = out.value.data();
+    for (const auto& run : out.runs)
+      for (std::size_t s = run[0]; s < run[1]; ++s) {
+        const double ex = x[0] - xyz_[3 * s], ey = x[1] - xyz_[3 * s + 1], ez = x[2] - xyz_[3 * s + 2];
+        *v++ = ex * ex + ey * ey + ez * ez;
+      }
+    out.nonzeros = detail::gaussian_from_dist_sq(out.value.data(), total, gamma, cut_sq);
   }
 
  private:
@@ -212,13 +213,57 @@ namespace detail {
 
 double cutoff_radius(double gamma, double kernel_tolerance) { return std::sqrt(std::log(1.0 / kernel_tolerance) / gamma); }
 
+// Kernel rows need tens of millions of exponentials of arguments in [−ln(1/tol), 0]; glibc's
+// scalar exp was ~7% of the bunny solve. Cody–Waite reduction with the fdlibm split of ln 2
+// (k·ln2_hi is exact for |k| < 2^20), then e^r by Horner; everything is plain arithmetic plus
+// one integer shift, so the compiler vectorises a loop of it.
+double exp_nonpositive(double x) {
+  constexpr double kLog2e = 1.4426950408889634074;
+  constexpr double kLn2Hi = 6.93147180369123816490e-01;
+  constexpr double kLn2Lo = 1.90821492927058770002e-10;
+  constexpr double kShifter = 6755399441055744.0;  // 1.5·2^52: adding it rounds to an integer
+  x = std::max(x, -700.0);
+  const double t = x * kLog2e + kShifter;  // k = nearest integer to x/ln2, in t's low bits
+  const double k = t - kShifter;
+  const double r = (x - k * kLn2Hi) - k * kLn2Lo;
+  // Taylor to degree 11: |r| ≤ 0.3466 leaves a remainder < 0.3466^12/12! < 7e-15 · e^r.
+  double p = 1.0 / 39916800.0;
+  p = p * r + 1.0 / 3628800.0;
+  p = p * r + 1.0 / 362880.0;
+  p = p * r + 1.0 / 40320.0;
+  p = p * r + 1.0 / 5040.0;
+  p = p * r + 1.0 / 720.0;
+  p = p * r + 1.0 / 120.0;
+  p = p * r + 1.0 / 24.0;
+  p = p * r + 1.0 / 6.0;
+  p = p * r + 0.5;
+  p = p * r + 1.0;
+  p = p * r + 1.0;
+  // t's bits are those of 1.5·2^52 plus k in the low mantissa bits; (bits + 1023) << 52 keeps
+  // only the low 12 bits, i.e. the biased exponent k + 1023 ∈ [13, 1023] of 2^k.
+  const std::uint64_t bits = (std::bit_cast<std::uint64_t>(t) + 1023) << 52;
+  return p * std::bit_cast<double>(bits);
+}
+
+std::size_t gaussian_from_dist_sq(double* v, std::size_t n, double gamma, double cut_sq) {
+  std::size_t inside = 0;
+  for (std::size_t q = 0; q < n; ++q) {
+    const double d_sq = v[q];
+    const double e = exp_nonpositive(-gamma * d_sq);
+    const bool in = d_sq <= cut_sq;
+    inside += in ? 1 : 0;
+    v[q] = in ? e : 0.0;
+  }
+  return inside;
+}
+
 
 }  // namespace detail
 
 double median_spacing(const KnnIndex& index, int threads) {
   if (index.size() < 2) throw Error(ErrorCode::kDegenerate, "median spacing needs at least 2 points");
   KnnGraph g = knn_graph(index, {.k = 1, .threads = threads});
-  std::vector<double> d = g.dist_sq;
+  std::vector<double> d(g.dist_sq.begin(), g.dist_sq.end());
   const auto mid = d.begin() + static_cast<std::ptrdiff_t>((d.size() - 1) / 2);
   std::nth_element(d.begin(), mid, d.end());
   return std::sqrt(*mid);

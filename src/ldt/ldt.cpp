@@ -181,7 +181,7 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
     parallel_points(n, [&](std::size_t lo, std::size_t hi) {
       for (std::size_t p = lo; p < hi; ++p) {
         rep[p] = static_cast<std::uint32_t>(p);
-        const double* d = &knn.dist_sq[p * stride];
+        const float* d = &knn.dist_sq[p * stride];
         const std::uint32_t* idx = &knn.indices[p * stride];
         const double robust_sq = d[std::min(options.spacing_neighbors, k) / 2];
         const double tol_sq = std::max(options.duplicate_tolerance * options.duplicate_tolerance * robust_sq, abs_eps_sq);
@@ -568,7 +568,7 @@ LdtResult detail::reconstruct_ldt_consuming(const PointCloud& cloud, const LdtOp
   });
   const double permute_seconds = std::chrono::duration<double>(Clock::now() - t0).count();
   LdtResult r = reconstruct_sorted(sorted, options, rows);
-  std::vector<double>().swap(sorted_graph.dist_sq);
+  std::vector<float>().swap(sorted_graph.dist_sq);
   std::vector<std::uint32_t>().swap(sorted_graph.indices);
 
   LdtResult out = detail::to_input_order(std::move(r), order);

@@ -13,12 +13,15 @@ namespace {
 
 // True when i is among the first k entries of row j. Rows are the k smallest of all other
 // points by (squared distance, index) (knn_graph's canonical rule, and squared distances
-// are exactly symmetric), so that is one comparison with row j's k-th entry instead of a
-// scan of the row.
-inline bool row_contains(const KnnGraph& graph, std::size_t k, std::size_t j, std::uint32_t i, double d_sq) {
+// are exactly symmetric), so one comparison with row j's k-th entry usually decides it.
+// The stored distances are rounded to float, which keeps strict order (rounding is
+// monotone) but may merge unequal doubles: an equal float asks the row itself.
+inline bool row_contains(const KnnGraph& graph, std::size_t k, std::size_t j, std::uint32_t i, float d_sq) {
   const std::size_t last = j * graph.k + k - 1;
-  const double dk = graph.dist_sq[last];
-  return d_sq < dk || (d_sq == dk && i <= graph.indices[last]);
+  const float dk = graph.dist_sq[last];
+  if (d_sq != dk) return d_sq < dk;
+  const std::uint32_t* row = graph.indices.data() + j * graph.k;
+  return std::find(row, row + k, i) != row + k;
 }
 
 }  // namespace

@@ -258,7 +258,8 @@ bool grid_knn_graph(const Eigen::Matrix3Xd& points, const std::vector<std::uint3
           }
         }
         std::copy_n(top.idx(), k, graph.indices.data() + std::size_t{self} * k);
-        std::copy_n(top.d2(), k, graph.dist_sq.data() + std::size_t{self} * k);
+        float* out = graph.dist_sq.data() + std::size_t{self} * k;
+        for (std::size_t t = 0; t < k; ++t) out[t] = static_cast<float>(top.d2()[t]);
       }
     });
   });

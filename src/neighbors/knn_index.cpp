@@ -242,7 +242,7 @@ KnnGraph knn_graph(const KnnIndex& index, const KnnGraphOptions& options) {
         for (std::size_t j = 0; j < idx.size() && out < end; ++j) {
           if (idx[j] == i) continue;
           graph.indices[out] = idx[j];
-          graph.dist_sq[out] = d2[j];
+          graph.dist_sq[out] = static_cast<float>(d2[j]);
           ++out;
         }
         // If i was not among its own k+1 results (≥ k+1 exact duplicates), drop the farthest.

@@ -255,7 +255,7 @@ std::size_t bridge_components(const PointCloud& cloud, const Eigen::Matrix3Xd& n
         if (label[i] == largest_label) continue;
         const Eigen::Vector3d pi = cloud.positions.col(static_cast<Eigen::Index>(i));
         const Eigen::Vector3d ni = normals.col(static_cast<Eigen::Index>(i));
-        const double reach = options.bridge_factor * std::sqrt(graph.dist_sq[i * stride + k - 1]);
+        const double reach = options.bridge_factor * std::sqrt(static_cast<double>(graph.dist_sq[i * stride + k - 1]));
         const double reach_sq = reach * reach;
         index.knn(pi, kb, idx, d2);
         seen.clear();
@@ -508,7 +508,7 @@ OrientResult orient_normals_with_graph(const PointCloud& cloud, const KnnGraph& 
   for (std::size_t i = 0; i < n; ++i) {
     const auto ii = static_cast<std::uint32_t>(i);
     const std::uint32_t c = comp_of[i];
-    const double area = k > 0 ? graph.dist_sq[i * stride + k - 1] : 1.0;
+    const double area = k > 0 ? static_cast<double>(graph.dist_sq[i * stride + k - 1]) : 1.0;
     const Eigen::Vector3d ni = static_cast<double>(sign[i]) * col(normals, ii);
     const double f = area * ni.dot(col(pos, ii) - centroid[c]);
     flux[c] += f;

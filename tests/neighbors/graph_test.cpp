@@ -46,6 +46,38 @@ TEST(SymmetricEdges, EachUndirectedPairExactlyOnce) {
   EXPECT_EQ(symmetric_edges(KnnGraph{}).size(), 0u);
 }
 
+// A unit lattice jittered by ~1e-10: distances to the lattice neighbours differ in double
+// but round to the same float, so membership cannot be read from equal stored distances.
+// Checked against the rows themselves for the full width and for a prefix (k < graph.k).
+TEST(SymmetricEdges, FloatTiesDoNotDecideMembership) {
+  std::mt19937_64 rng(33);
+  std::uniform_real_distribution<double> jitter(-1e-10, 1e-10);
+  Eigen::Matrix3Xd pts(3, 20 * 20 * 4);
+  for (Eigen::Index j = 0; j < pts.cols(); ++j) {
+    pts.col(j) = Eigen::Vector3d(static_cast<double>(j % 20) + jitter(rng), static_cast<double>((j / 20) % 20) + jitter(rng),
+                                 static_cast<double>(j / 400) + jitter(rng));
+  }
+  const KnnIndex index(pts);
+  const auto g = knn_graph(index, {.k = 12, .threads = 2});
+  std::size_t float_ties = 0;
+  for (std::size_t i = 0; i < g.size(); ++i) float_ties += g.dist_sq[i * g.k + 3] == g.dist_sq[i * g.k + 4] ? 1 : 0;
+  ASSERT_GT(float_ties, g.size() / 2);  // the case this test is about
+  for (std::size_t k : {std::size_t{5}, std::size_t{12}}) {
+    std::set<std::pair<std::uint32_t, std::uint32_t>> expected;
+    for (std::uint32_t i = 0; i < g.size(); ++i) {
+      for (std::size_t t = 0; t < k; ++t) {
+        const std::uint32_t j = g.indices[i * g.k + t];
+        expected.insert({std::min(i, j), std::max(i, j)});
+      }
+    }
+    const auto e = symmetric_edges(g, {.threads = 2, .k = k});
+    std::set<std::pair<std::uint32_t, std::uint32_t>> got;
+    for (std::size_t t = 0; t < e.size(); ++t) got.insert({e.u[t], e.v[t]});
+    EXPECT_EQ(got.size(), e.size()) << "k " << k << ": a pair emitted twice";
+    EXPECT_EQ(got, expected) << "k " << k;
+  }
+}
+
 TEST(KnnIndex, SpatialOrderIsAPermutationAndGraphRowsMatchBruteForce) {
   const auto pts = cloud(1500, 5);
   const KnnIndex index(pts);
@@ -64,8 +96,9 @@ TEST(KnnIndex, SpatialOrderIsAPermutationAndGraphRowsMatchBruteForce) {
     std::partial_sort(brute.begin(), brute.begin() + 12, brute.end());
     for (std::size_t t = 0; t < 12; ++t) {
       const auto row = static_cast<std::size_t>(i) * 12 + t;
-      ASSERT_DOUBLE_EQ(g.dist_sq[row], brute[t]);
-      ASSERT_DOUBLE_EQ((pts.col(g.indices[row]) - pts.col(i)).squaredNorm(), g.dist_sq[row]);
+      // Stored rounded to float (KnnGraph::dist_sq).
+      ASSERT_EQ(g.dist_sq[row], static_cast<float>(brute[t]));
+      ASSERT_EQ(static_cast<float>((pts.col(g.indices[row]) - pts.col(i)).squaredNorm()), g.dist_sq[row]);
     }
   }
 }

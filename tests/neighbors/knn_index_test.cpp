@@ -81,7 +81,7 @@ TEST(KnnGraph, ExcludesSelfAndIsThreadCountIndependent) {
     for (std::size_t j = 0; j < g1.k; ++j) EXPECT_NE(g1.indices[i * g1.k + j], i);
   }
   EXPECT_EQ(g1.indices[10 * 10], 20u);
-  EXPECT_DOUBLE_EQ(g1.dist_sq[10 * 10], 0.0);
+  EXPECT_EQ(g1.dist_sq[10 * 10], 0.0f);
 }
 
 // Integer lattice points: almost every query has many neighbours tied at the k-th distance.

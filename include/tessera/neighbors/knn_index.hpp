@@ -56,10 +56,15 @@ class KnnIndex {
 /// When n − 1 < k the graph has stride n − 1. Rows are prefixes of each other across k: the
 /// first k' entries of a row of the graph built with k ≥ k' equal that row of the graph built
 /// with k' (ties resolved by the lowest index), so one graph can serve several consumers.
+/// Rows and their order are decided on double squared distances; `dist_sq` keeps them
+/// rounded to float (half the memory of the graph's largest array). Rounding is monotone,
+/// so a row's dist_sq is non-decreasing, but equal floats may stand for unequal doubles:
+/// decide membership by the indices (or by comparing unequal floats), never by equal ones.
+/// Values below ~1e-45 round to 0, above ~3e38 to +inf.
 struct KnnGraph {
   std::size_t k = 0;
   std::vector<std::uint32_t> indices;
-  std::vector<double> dist_sq;
+  std::vector<float> dist_sq;
   /// The rows in spatial (Morton) order, for cache-friendly passes over the graph; empty
   /// means index order. Only the visiting order of per-row work depends on it.
   std::vector<std::uint32_t> order;
