@@ -38,7 +38,8 @@ void check_options(std::size_t n, const SvddOptions& o) {
     invalid("svdd: C = " + std::to_string(o.C) + " is infeasible for " + std::to_string(n) +
             " points: n*C must be at least 1 (sum of weights is 1), use C >= " + std::to_string(1.0 / static_cast<double>(n)));
   if (!(o.kkt_tolerance > 0.0) || !std::isfinite(o.kkt_tolerance)) invalid("svdd: kkt_tolerance must be > 0");
-  if (!(o.kernel_tolerance > 0.0 && o.kernel_tolerance < 1.0)) invalid("svdd: kernel_tolerance must be in (0, 1)");
+  // Below 1e-300 the exponent of exp(−γ r_c²) leaves the normal range of a double.
+  if (!(o.kernel_tolerance >= 1e-300 && o.kernel_tolerance < 1.0)) invalid("svdd: kernel_tolerance must be in [1e-300, 1)");
 }
 
 // Kernel rows as a few contiguous runs of variables. The solver numbers the points in
@@ -215,19 +216,22 @@ double cutoff_radius(double gamma, double kernel_tolerance) { return std::sqrt(s
 
 // Kernel rows need tens of millions of exponentials of arguments in [−ln(1/tol), 0]; glibc's
 // scalar exp was ~7% of the bunny solve. Cody–Waite reduction with the fdlibm split of ln 2
-// (k·ln2_hi is exact for |k| < 2^20), then e^r by Horner; everything is plain arithmetic plus
-// one integer shift, so the compiler vectorises a loop of it.
-double exp_nonpositive(double x) {
+// (k·ln2_hi is exact for |k| < 2^20), then e^r by Horner; only arithmetic and integer bit
+// operations (no branch, no select: GCC 12 will not if-convert a double comparison at the
+// baseline ISA), so loops over it vectorise.
+namespace {
+inline double exp_core(double x) {
   constexpr double kLog2e = 1.4426950408889634074;
   constexpr double kLn2Hi = 6.93147180369123816490e-01;
   constexpr double kLn2Lo = 1.90821492927058770002e-10;
   constexpr double kShifter = 6755399441055744.0;  // 1.5·2^52: adding it rounds to an integer
-  x = std::max(x, -700.0);
   const double t = x * kLog2e + kShifter;  // k = nearest integer to x/ln2, in t's low bits
   const double k = t - kShifter;
   const double r = (x - k * kLn2Hi) - k * kLn2Lo;
-  // Taylor to degree 11: |r| ≤ 0.3466 leaves a remainder < 0.3466^12/12! < 7e-15 · e^r.
-  double p = 1.0 / 39916800.0;
+  // Taylor to degree 13: |r| ≤ 0.3466 leaves a remainder < 0.3466^14/14! < 5e-18 · e^r.
+  double p = 1.0 / 6227020800.0;
+  p = p * r + 1.0 / 479001600.0;
+  p = p * r + 1.0 / 39916800.0;
   p = p * r + 1.0 / 3628800.0;
   p = p * r + 1.0 / 362880.0;
   p = p * r + 1.0 / 40320.0;
@@ -240,23 +244,27 @@ double exp_nonpositive(double x) {
   p = p * r + 1.0;
   p = p * r + 1.0;
   // t's bits are those of 1.5·2^52 plus k in the low mantissa bits; (bits + 1023) << 52 keeps
-  // only the low 12 bits, i.e. the biased exponent k + 1023 ∈ [13, 1023] of 2^k.
+  // only the low 12 bits, i.e. the biased exponent k + 1023 ∈ [13, 1023] of 2^k for x ≥ −700.
   const std::uint64_t bits = (std::bit_cast<std::uint64_t>(t) + 1023) << 52;
   return p * std::bit_cast<double>(bits);
 }
+}  // namespace
+
+double exp_nonpositive(double x) { return exp_core(x); }
 
 std::size_t gaussian_from_dist_sq(double* v, std::size_t n, double gamma, double cut_sq) {
-  std::size_t inside = 0;
+  std::uint64_t inside = 0;
   for (std::size_t q = 0; q < n; ++q) {
     const double d_sq = v[q];
-    const double e = exp_nonpositive(-gamma * d_sq);
-    const bool in = d_sq <= cut_sq;
-    inside += in ? 1 : 0;
-    v[q] = in ? e : 0.0;
+    const double e = exp_core(-gamma * d_sq);  // garbage beyond the cut-off, masked below
+    // Sign bit of cut² − d²: 1 exactly when d² > cut² (d² ≥ 0, so no −0 case). As a mask it
+    // zeroes e without a select.
+    const std::uint64_t outside = std::bit_cast<std::uint64_t>(cut_sq - d_sq) >> 63;
+    inside += 1 - outside;
+    v[q] = std::bit_cast<double>(std::bit_cast<std::uint64_t>(e) & (outside - 1));
   }
-  return inside;
+  return static_cast<std::size_t>(inside);
 }
-
 
 }  // namespace detail
 

@@ -22,5 +22,16 @@ struct KernelRow {
 /// r_c = sqrt(ln(1/tol)/γ): exp(−γ r²) < tol beyond it.
 double cutoff_radius(double gamma, double kernel_tolerance);
 
+/// exp(x) for x ∈ [−700, 0] without a libm call, written so that a loop over an array
+/// vectorises (range reduction x = k ln2 + r with |r| ≤ ln2/2, degree-13 Taylor polynomial of
+/// e^r, 2^k built in the exponent bits). Relative error to std::exp ≤ 1e-15 (a few ulp;
+/// tests/kernel checks it). Outside [−700, 0] the result is meaningless.
+double exp_nonpositive(double x);
+
+/// In place over v[0, n): a squared distance d² becomes exp(−γ d²) (exp_nonpositive) when
+/// d² ≤ cut_sq and exactly 0 otherwise; needs 0 ≤ d² and γ·cut_sq ≤ 700. Returns the number
+/// of entries with d² ≤ cut_sq.
+std::size_t gaussian_from_dist_sq(double* v, std::size_t n, double gamma, double cut_sq);
+
 }  // namespace detail
 }  // namespace tessera

@@ -4,12 +4,14 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <limits>
 #include <random>
 #include <vector>
 
+#include "kernel/svdd_detail.hpp"
 #include "tessera/core/error.hpp"
 #include "tessera/kernel/svdd.hpp"
 #include "tessera/neighbors/knn_index.hpp"
@@ -297,9 +299,53 @@ TEST(Svdd, RejectsBadParameters) {
   EXPECT_THROW(tessera::solve_svdd(p, opts(1.0, 1.0, -1.0)), tessera::Error);
   EXPECT_THROW(tessera::solve_svdd(Eigen::Matrix3Xd(3, 0), opts(1.0, 1.0, 1e-6)), tessera::Error);
   EXPECT_THROW(tessera::c_from_outlier_fraction(1.5, 10), tessera::Error);
+  SvddOptions tiny = opts(1.0, 1.0, 1e-6);
+  tiny.kernel_tolerance = 1e-310;  // exp(−γ r_c²) would be subnormal
+  EXPECT_THROW(tessera::solve_svdd(p, tiny), tessera::Error);
   // Every α = C when n·C = 1: the only feasible point.
   const SvddSolution s = tessera::solve_svdd(p, opts(1.0, 0.1, 1e-6));
   for (double a : s.alpha) EXPECT_NEAR(a, 0.1, 1e-15);
+}
+
+// The solver's own exp (kernel rows): within 2 ulp of std::exp over its whole range, on a
+// fixed grid, near the reduction boundaries ±ln2/2 and at random points (seed 71).
+TEST(KernelExp, MatchesStdExp) {
+  double worst = 0.0;
+  auto check = [&](double x) {
+    const double e = std::exp(x);
+    const double rel = std::abs(tessera::detail::exp_nonpositive(x) - e) / e;
+    worst = std::max(worst, rel);
+  };
+  for (int i = 0; i <= 700000; ++i) check(-0.001 * i);
+  for (int k = 0; k <= 1000; ++k)
+    for (double d : {-1e-12, 0.0, 1e-12}) check(std::min(0.0, -(k + 0.5) * std::log(2.0) + d));
+  std::mt19937_64 rng(71);
+  std::uniform_real_distribution<double> u(-700.0, 0.0), small(-1.0, 0.0);
+  for (int i = 0; i < 200000; ++i) {
+    check(u(rng));
+    check(small(rng));
+  }
+  std::printf("worst relative error %.3g (%.2f ulp)\n", worst, worst / std::numeric_limits<double>::epsilon());
+  EXPECT_LE(worst, 2.0 * std::numeric_limits<double>::epsilon());
+  EXPECT_EQ(tessera::detail::exp_nonpositive(0.0), 1.0);
+}
+
+// Kernel values from squared distances: exact 0 beyond the cut-off (also for huge d², where
+// the unmasked exp would be garbage), exp(−γ d²) within it, and the count of entries inside.
+TEST(KernelExp, GaussianFromDistSqMasksTheCutoff) {
+  const double gamma = 2.5, cut_sq = 4.0;
+  std::vector<double> d_sq = {0.0, 1e-300, 0.5, 3.999999, 4.0, std::nextafter(4.0, 5.0), 5.0, 1e6, 1e300};
+  const std::vector<double> in = d_sq;
+  const std::size_t inside = tessera::detail::gaussian_from_dist_sq(d_sq.data(), d_sq.size(), gamma, cut_sq);
+  EXPECT_EQ(inside, 5u);
+  for (std::size_t q = 0; q < in.size(); ++q) {
+    if (in[q] <= cut_sq) {
+      EXPECT_NEAR(d_sq[q], std::exp(-gamma * in[q]), 2.0 * std::numeric_limits<double>::epsilon() * std::exp(-gamma * in[q])) << q;
+    } else {
+      EXPECT_EQ(d_sq[q], 0.0) << q;
+      EXPECT_FALSE(std::signbit(d_sq[q])) << q;
+    }
+  }
 }
 
 }  // namespace

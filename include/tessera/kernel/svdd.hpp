@@ -46,7 +46,7 @@ struct SvddOptions {
   double gamma = 0.0;              ///< kernel width γ > 0, in 1/length² of the input
   double C = 1.0;                  ///< upper bound on α, needs n·C ≥ 1 (C ≥ 1: no outliers)
   double kkt_tolerance = 1e-6;     ///< stop when max_{α>0} (Kα)ᵢ − min_{α<C} (Kα)ᵢ ≤ this, > 0
-  double kernel_tolerance = 1e-12; ///< kernel entries below this are dropped, in (0, 1)
+  double kernel_tolerance = 1e-12; ///< kernel entries below this are dropped, in [1e-300, 1)
   std::size_t max_iterations = 0;  ///< 0 = 100·n + 1,000,000
   bool shrinking = true;           ///< drop bound variables from the working-set scan
   /// true: start from α = 1/n everywhere (needs every kernel row once, computed in parallel);
