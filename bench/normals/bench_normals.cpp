@@ -2,7 +2,10 @@
 // NormalEstimationOMP (k = 15) and CGAL's pca_estimate_normals + mst_orient_normals on the
 // same inputs in the same run. Prints per-stage medians, ratios and orientation quality.
 //
-//   bench_normals [--reps N] [--threads T] [--big N] [--no-peers-big]
+//   bench_normals [--reps N] [--threads T] [--big N] [--no-peers-big] [--no-peers] [--big-only]
+//
+// Each stage prints its wall-time median and, in brackets, the process CPU time median
+// (all threads; compare variants by CPU with --threads 1 on a loaded machine).
 //
 // Inputs: sample_shape torus (uniform, 200k points; exact normals → orientation share),
 // the aligned Stanford bunny scans (362k, when ../shared/data exists), and a 1M-point torus
@@ -13,6 +16,7 @@
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
+#include <ctime>
 #include <filesystem>
 #include <fstream>
 #include <functional>
@@ -46,6 +50,7 @@ namespace {
 using Clock = std::chrono::steady_clock;
 
 double seconds_since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
+double cpu_seconds() { return static_cast<double>(std::clock()) / CLOCKS_PER_SEC; }
 
 double median(std::vector<double> v) {
   std::sort(v.begin(), v.end());
@@ -87,6 +92,7 @@ void print_machine(int threads) {
 
 struct TesseraTimes {
   double index = 0, knn = 0, pca = 0, orient = 0;
+  double cpu_index = 0, cpu_knn = 0, cpu_pca = 0, cpu_orient = 0;
   double estimate() const { return index + knn + pca; }
   double total() const { return index + knn + pca + orient; }
 };
@@ -97,31 +103,41 @@ void run_one(const Input& in, int reps, int threads, bool peers) {
   tessera::PointCloud positions;
   positions.positions = in.cloud.positions;
 
-  std::vector<double> t_index, t_knn, t_pca, t_orient;
+  std::vector<double> t_index, t_knn, t_pca, t_orient, c_index, c_knn, c_pca, c_orient;
   Eigen::Matrix3Xd ours;
   tessera::OrientResult last_orient;
   for (int r = 0; r < reps; ++r) {
     auto t0 = Clock::now();
+    double c0 = cpu_seconds();
     const tessera::KnnIndex index(positions.positions);
     t_index.push_back(seconds_since(t0));
+    c_index.push_back(cpu_seconds() - c0);
     t0 = Clock::now();
+    c0 = cpu_seconds();
     const auto graph = tessera::knn_graph(index, {.k = 15, .threads = threads});
     t_knn.push_back(seconds_since(t0));
+    c_knn.push_back(cpu_seconds() - c0);
     t0 = Clock::now();
+    c0 = cpu_seconds();
     auto est = tessera::estimate_normals_with_graph(positions, graph, {.k = 15, .threads = threads, .progress = {}});
     t_pca.push_back(seconds_since(t0));
+    c_pca.push_back(cpu_seconds() - c0);
     tessera::PointCloud with = positions;
     with.normals = std::move(est.normals);
     t0 = Clock::now();
+    c0 = cpu_seconds();
     last_orient = tessera::orient_normals_with_graph(
         with, graph, {.k = 15, .max_normal_alignment = 0.25, .bridge_factor = 2.0, .threads = threads, .progress = {}});
     t_orient.push_back(seconds_since(t0));
+    c_orient.push_back(cpu_seconds() - c0);
     ours = last_orient.normals;
   }
-  TesseraTimes tt{median(t_index), median(t_knn), median(t_pca), median(t_orient)};
-  std::printf("tessera   index %.3f s | knn %.3f s | pca %.3f s | estimate (index+knn+pca) %.3f s | orient %.3f s | "
-              "total %.3f s\n",
-              tt.index, tt.knn, tt.pca, tt.estimate(), tt.orient, tt.total());
+  TesseraTimes tt{median(t_index), median(t_knn), median(t_pca), median(t_orient),
+                  median(c_index), median(c_knn), median(c_pca), median(c_orient)};
+  std::printf("tessera   index %.3f s [cpu %.3f] | knn %.3f s [%.3f] | pca %.3f s [%.3f] | estimate (index+knn+pca) %.3f s | "
+              "orient %.3f s [%.3f] | total %.3f s\n",
+              tt.index, tt.cpu_index, tt.knn, tt.cpu_knn, tt.pca, tt.cpu_pca, tt.estimate(), tt.orient, tt.cpu_orient,
+              tt.total());
   const double our_share = agree_share(ours, in.cloud.normals);
   if (our_share >= 0) {
     std::printf("tessera   orientation vs truth: %.5f correct; %zu components, orientable %d\n", our_share,
@@ -218,14 +234,16 @@ void run_one(const Input& in, int reps, int threads, bool peers) {
 int main(int argc, char** argv) {
   int reps = 5, threads = 0;
   std::size_t big = 1000000;
-  bool peers_big = true;
+  bool peers_big = true, peers = true, small = true;
   for (int a = 1; a < argc; ++a) {
     if (!std::strcmp(argv[a], "--reps") && a + 1 < argc) reps = std::max(1, std::atoi(argv[++a]));
     else if (!std::strcmp(argv[a], "--threads") && a + 1 < argc) threads = std::atoi(argv[++a]);
     else if (!std::strcmp(argv[a], "--big") && a + 1 < argc) big = std::strtoull(argv[++a], nullptr, 10);
     else if (!std::strcmp(argv[a], "--no-peers-big")) peers_big = false;
+    else if (!std::strcmp(argv[a], "--no-peers")) peers = peers_big = false;
+    else if (!std::strcmp(argv[a], "--big-only")) small = false;
     else {
-      std::fprintf(stderr, "usage: bench_normals [--reps N] [--threads T] [--big N] [--no-peers-big]\n");
+      std::fprintf(stderr, "usage: bench_normals [--reps N] [--threads T] [--big N] [--no-peers-big] [--no-peers] [--big-only]\n");
       return 2;
     }
   }
@@ -233,17 +251,19 @@ int main(int argc, char** argv) {
   print_machine(threads);
 
   std::vector<Input> inputs;
-  inputs.push_back({"torus (sample_shape uniform, seed 1)",
+  if (small) inputs.push_back({"torus (sample_shape uniform, seed 1)",
                     tessera::sample_shape(tessera::Shape::kTorus,
                                           {.n = 200000, .seed = 1, .noise = 0.0, .distribution = tessera::Distribution::kUniform})});
   const std::filesystem::path data = std::filesystem::path(TESSERA_SOURCE_DIR) / ".." / "shared" / "data";
   const auto scans = data / "bunny_scans_aligned.points.ply";
-  if (std::filesystem::exists(scans)) {
+  if (small && std::filesystem::exists(scans)) {
     auto cloud = tessera::read_point_cloud(scans);
     cloud.normals.resize(3, 0);
     inputs.push_back({"bunny_scans_aligned (10 real range scans)", std::move(cloud)});
   }
-  for (const auto& in : inputs) run_one(in, reps, threads, true);
+  if (small) {
+    for (const auto& in : inputs) run_one(in, reps, threads, peers);
+  }
   if (big > 0) {
     const Input in{"torus " + std::to_string(big) + " points (sample_shape uniform, seed 2)",
                    tessera::sample_shape(tessera::Shape::kTorus,

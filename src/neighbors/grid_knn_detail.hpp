@@ -19,7 +19,9 @@ namespace tessera::detail {
 /// ((q−p)x² + (q−p)y²) + (q−p)z², ties by the lower index, self excluded by index.
 /// Returns false, leaving the graph untouched, when the points are too unevenly spread
 /// for one grid (far outliers, most points coincident); the caller then uses the kd-tree.
+/// With `label` (n entries, a permutation), row i is stored at label[i] and its entries as
+/// label[j]: the same graph relabelled (ties are still decided by the original indices).
 bool grid_knn_graph(const Eigen::Matrix3Xd& points, const std::vector<std::uint32_t>& morton_order, std::size_t k,
-                    int threads, KnnGraph& graph);
+                    int threads, KnnGraph& graph, const std::uint32_t* label = nullptr);
 
 }  // namespace tessera::detail
