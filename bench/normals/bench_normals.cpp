@@ -132,12 +132,25 @@ void run_one(const Input& in, int reps, int threads, bool peers) {
     c_orient.push_back(cpu_seconds() - c0);
     ours = last_orient.normals;
   }
+  // The public entry point on the cloud as given (it sorts an unsorted cloud internally):
+  // this is the estimation time compared with the peers.
+  std::vector<double> t_public, c_public;
+  for (int r = 0; r < reps; ++r) {
+    const auto t0 = Clock::now();
+    const double c0 = cpu_seconds();
+    const auto est = tessera::estimate_normals(positions, {.k = 15, .threads = threads, .progress = {}});
+    t_public.push_back(seconds_since(t0));
+    c_public.push_back(cpu_seconds() - c0);
+  }
+  const double t_est = median(t_public);
   TesseraTimes tt{median(t_index), median(t_knn), median(t_pca), median(t_orient),
                   median(c_index), median(c_knn), median(c_pca), median(c_orient)};
   std::printf("tessera   index %.3f s [cpu %.3f] | knn %.3f s [%.3f] | pca %.3f s [%.3f] | estimate (index+knn+pca) %.3f s | "
               "orient %.3f s [%.3f] | total %.3f s\n",
               tt.index, tt.cpu_index, tt.knn, tt.cpu_knn, tt.pca, tt.cpu_pca, tt.estimate(), tt.orient, tt.cpu_orient,
               tt.total());
+  std::printf("tessera   estimate_normals(cloud) %.3f s [cpu %.3f] (the estimation compared below) | + orient = %.3f s\n",
+              t_est, median(c_public), t_est + tt.orient);
   const double our_share = agree_share(ours, in.cloud.normals);
   if (our_share >= 0) {
     std::printf("tessera   orientation vs truth: %.5f correct; %zu components, orientable %d\n", our_share,
@@ -169,7 +182,7 @@ void run_one(const Input& in, int reps, int threads, bool peers) {
     const double tp = median(t_pcl);
     std::printf("PCL       NormalEstimationOMP (k = 15, tree build included, no orientation) %.3f s  ->  "
                 "tessera estimation is %.2fx faster\n",
-                tp, tp / tt.estimate());
+                tp, tp / t_est);
   }
 #else
   std::printf("PCL       not built (install libpcl-dev: make bench)\n");
@@ -216,7 +229,7 @@ void run_one(const Input& in, int reps, int threads, bool peers) {
     const char* conc = "sequential";
 #endif
     std::printf("CGAL      pca_estimate_normals (%s) %.3f s  ->  tessera estimation is %.2fx faster\n", conc, tc,
-                tc / tt.estimate());
+                tc / t_est);
     std::printf("CGAL      mst_orient_normals %.3f s (%d run%s)  ->  tessera orientation is %.2fx faster "
                 "(%.2fx counting our kNN graph too)\n",
                 tm, cgal_reps, cgal_reps == 1 ? "" : "s", tm / tt.orient, tm / (tt.orient + tt.knn));

@@ -24,4 +24,12 @@ namespace tessera::detail {
 bool grid_knn_graph(const Eigen::Matrix3Xd& points, const std::vector<std::uint32_t>& morton_order, std::size_t k,
                     int threads, KnnGraph& graph, const std::uint32_t* label = nullptr);
 
+/// knn_graph(index, options) with point i renamed rank[i] (`rank` a permutation of the
+/// index's points): row rank[i] lists rank[j] for the j of row i, in the same order (ties
+/// still decided by the original indices), and `order` is left empty. With rank the inverse
+/// of index.spatial_order() this is the graph of the spatially sorted copy, for stages that
+/// work there and map their results back bit-identically.
+KnnGraph knn_graph_relabelled(const KnnIndex& index, const std::vector<std::uint32_t>& rank,
+                              const KnnGraphOptions& options);
+
 }  // namespace tessera::detail

@@ -216,6 +216,39 @@ void KnnIndex::radius(const Eigen::Vector3d& query, double radius, std::vector<s
   sort_by_distance_then_index(indices, dist_sq);
 }
 
+namespace detail {
+
+KnnGraph knn_graph_relabelled(const KnnIndex& index, const std::vector<std::uint32_t>& rank,
+                              const KnnGraphOptions& options) {
+  if (options.k == 0) throw Error(ErrorCode::kInvalidArgument, "knn_graph: k must be at least 1");
+  const std::size_t n = index.size();
+  if (rank.size() != n) throw Error(ErrorCode::kInvalidArgument, "knn_graph_relabelled: rank size differs from the index");
+  KnnGraph graph;
+  if (n < 2) return graph;
+  const std::size_t k = std::min(options.k, n - 1);
+  graph.k = k;
+  graph.indices.resize(n * k);
+  graph.dist_sq.resize(n * k);
+  if (options.use_grid && grid_knn_graph(index.points(), index.spatial_order(), k, options.threads, graph, rank.data())) {
+    return graph;
+  }
+  const KnnGraph plain = knn_graph(index, {.k = k, .threads = options.threads, .use_grid = false});
+  tessera::detail::with_threads(options.threads, [&] {
+    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 4096), [&](const tbb::blocked_range<std::size_t>& r) {
+      for (std::size_t i = r.begin(); i != r.end(); ++i) {
+        const std::size_t to = std::size_t{rank[i]} * k;
+        for (std::size_t t = 0; t < k; ++t) {
+          graph.indices[to + t] = rank[plain.indices[i * k + t]];
+          graph.dist_sq[to + t] = plain.dist_sq[i * k + t];
+        }
+      }
+    });
+  });
+  return graph;
+}
+
+}  // namespace detail
+
 KnnGraph knn_graph(const KnnIndex& index, const KnnGraphOptions& options) {
   if (options.k == 0) throw Error(ErrorCode::kInvalidArgument, "knn_graph: k must be at least 1");
   const std::size_t n = index.size();

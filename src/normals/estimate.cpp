@@ -12,6 +12,7 @@
 #include <string>
 
 #include "core/parallel.hpp"
+#include "neighbors/grid_knn_detail.hpp"
 #include "normals/normals_detail.hpp"
 #include "tessera/core/error.hpp"
 
@@ -26,6 +27,33 @@ constexpr double kMaxRefineCos = 0.8660254037844386;
 constexpr double kJetResidualShare = 0.25;
 // λ_min / λ_mid above this: re-estimate on the kNN graph's 2-ring.
 constexpr double kAmbiguous = 0.3;
+
+bool is_identity(const std::vector<std::uint32_t>& order) {
+  for (std::size_t s = 0; s < order.size(); ++s) {
+    if (order[s] != s) return false;
+  }
+  return true;
+}
+
+std::vector<std::uint32_t> inverse_permutation(const std::vector<std::uint32_t>& order, int threads) {
+  std::vector<std::uint32_t> rank(order.size());
+  with_threads(threads, [&] {
+    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, order.size(), 8192), [&](const tbb::blocked_range<std::size_t>& r) {
+      for (std::size_t s = r.begin(); s != r.end(); ++s) rank[order[s]] = static_cast<std::uint32_t>(s);
+    });
+  });
+  return rank;
+}
+
+Eigen::Matrix3Xd permuted_columns(const Eigen::Matrix3Xd& m, const std::vector<std::uint32_t>& order, int threads) {
+  Eigen::Matrix3Xd out(3, static_cast<Eigen::Index>(order.size()));
+  with_threads(threads, [&] {
+    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, order.size(), 8192), [&](const tbb::blocked_range<std::size_t>& r) {
+      for (std::size_t s = r.begin(); s != r.end(); ++s) out.col(static_cast<Eigen::Index>(s)) = m.col(order[s]);
+    });
+  });
+  return out;
+}
 
 Eigen::Vector3d any_perpendicular(const Eigen::Vector3d& dir) {
   Eigen::Index axis = 0;
@@ -299,9 +327,12 @@ void replace_outliers(const KnnGraph& graph, std::size_t k, NormalResult& result
   });
 }
 
-}  // namespace
-
-NormalResult estimate_normals_with_graph(const PointCloud& cloud, const KnnGraph& graph, const NormalOptions& options) {
+// The body of estimate_normals_with_graph. `caller` (nullable) gives each point's index in
+// the caller's cloud when `cloud` is a permuted copy of it: the 2-ring is then ordered by
+// those indices, so every sum runs in the same order as on the caller's cloud and the
+// result is bit-identical to it.
+NormalResult estimate_on_graph(const PointCloud& cloud, const KnnGraph& graph, const NormalOptions& options,
+                               const std::uint32_t* caller) {
   const std::size_t n = cloud.size();
   if (n < 3) {
     throw Error(ErrorCode::kInvalidArgument,
@@ -342,7 +373,11 @@ NormalResult estimate_normals_with_graph(const PointCloud& cloud, const KnnGraph
             const std::uint32_t* nb2 = graph.indices.data() + std::size_t{nb[t]} * stride;
             ring.insert(ring.end(), nb2, nb2 + k);
           }
-          std::sort(ring.begin(), ring.end());
+          if (caller != nullptr) {
+            std::sort(ring.begin(), ring.end(), [&](std::uint32_t a, std::uint32_t b) { return caller[a] < caller[b]; });
+          } else {
+            std::sort(ring.begin(), ring.end());
+          }
           ring.erase(std::unique(ring.begin(), ring.end()), ring.end());
           ring.erase(std::remove(ring.begin(), ring.end(), static_cast<std::uint32_t>(i)), ring.end());
           const auto wide = detail::pca_normal(cloud.positions, static_cast<std::uint32_t>(i), ring.data(), ring.size());
@@ -365,6 +400,12 @@ NormalResult estimate_normals_with_graph(const PointCloud& cloud, const KnnGraph
   return result;
 }
 
+}  // namespace
+
+NormalResult estimate_normals_with_graph(const PointCloud& cloud, const KnnGraph& graph, const NormalOptions& options) {
+  return estimate_on_graph(cloud, graph, options, nullptr);
+}
+
 NormalResult estimate_normals(const PointCloud& cloud, const NormalOptions& options) {
   if (options.k < 2) {
     throw Error(ErrorCode::kInvalidArgument,
@@ -377,9 +418,42 @@ NormalResult estimate_normals(const PointCloud& cloud, const NormalOptions& opti
   validate(cloud, "estimate_normals");
   report(options.progress, "knn", 0.0);
   const KnnIndex index(cloud.positions);
-  const KnnGraph graph = knn_graph(index, {.k = options.k, .threads = options.threads});
+  const std::vector<std::uint32_t>& order = index.spatial_order();
+  if (detail::is_identity(order)) {
+    const KnnGraph graph = knn_graph(index, {.k = options.k, .threads = options.threads});
+    report(options.progress, "knn", 1.0);
+    return estimate_normals_with_graph(cloud, graph, options);
+  }
+  // Unsorted input: work on the spatially sorted copy, where a point's neighbours lie near
+  // it in memory (the PCA gathers ~k of them per point; 2–3× less time on a shuffled
+  // cloud), and map the results back. Same rows in the same order, ties by the caller's
+  // indices: bit-identical to estimating on the cloud as given.
+  const std::size_t n = cloud.size();
+  const std::vector<std::uint32_t> rank = detail::inverse_permutation(order, options.threads);
+  const KnnGraph graph = detail::knn_graph_relabelled(index, rank, {.k = options.k, .threads = options.threads});
   report(options.progress, "knn", 1.0);
-  return estimate_normals_with_graph(cloud, graph, options);
+  PointCloud sorted;
+  sorted.positions = detail::permuted_columns(cloud.positions, order, options.threads);
+  NormalResult sorted_result = estimate_on_graph(sorted, graph, options, order.data());
+  NormalResult result;
+  result.normals.resize(3, static_cast<Eigen::Index>(n));
+  result.confidence.resize(n);
+  result.status.resize(n);
+  detail::with_threads(options.threads, [&] {
+    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 8192), [&](const tbb::blocked_range<std::size_t>& r) {
+      for (std::size_t s = r.begin(); s != r.end(); ++s) {
+        const std::uint32_t i = order[s];
+        result.normals.col(i) = sorted_result.normals.col(static_cast<Eigen::Index>(s));
+        result.confidence[i] = sorted_result.confidence[s];
+        result.status[i] = sorted_result.status[s];
+      }
+    });
+  });
+  result.flagged = sorted_result.flagged;
+  result.coincident = sorted_result.coincident;
+  result.collinear = sorted_result.collinear;
+  result.outliers = sorted_result.outliers;
+  return result;
 }
 
 }  // namespace tessera

@@ -43,6 +43,13 @@ bool solve_spd6(const std::array<double, 36>& a, const std::array<double, 6>& b,
 void smallest_eigenvector(const Eigen::Matrix3d& cov, Eigen::Vector3d& vector, Eigen::Vector3d& values,
                           bool& used_fallback, Eigen::Vector3d* major = nullptr);
 
+/// True when order[s] == s for all s (a cloud already in spatial order).
+bool is_identity(const std::vector<std::uint32_t>& order);
+/// rank[order[s]] = s.
+std::vector<std::uint32_t> inverse_permutation(const std::vector<std::uint32_t>& order, int threads);
+/// Columns m.col(order[0]), m.col(order[1]), …
+Eigen::Matrix3Xd permuted_columns(const Eigen::Matrix3Xd& m, const std::vector<std::uint32_t>& order, int threads);
+
 /// A unit vector ⟂ `dir` (unit), chosen deterministically from its smallest component.
 Eigen::Vector3d any_perpendicular(const Eigen::Vector3d& dir);
 

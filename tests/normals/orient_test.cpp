@@ -3,7 +3,9 @@
 
 #include <algorithm>
 #include <bit>
+#include <numeric>
 #include <random>
+#include <tuple>
 
 #include "normals/analytic.hpp"
 #include "normals/normals_detail.hpp"
@@ -192,6 +194,33 @@ TEST(Normals, WiderGraphGivesIdenticalNormals) {
   const auto ori = orient_normals_with_graph(unoriented, wide_graph, {.k = 15, .threads = 1, .progress = {}});
   EXPECT_EQ(ori.normals, base.cloud.normals);
   EXPECT_THROW(estimate_normals_with_graph(in, wide_graph, {.k = 1, .threads = 1, .progress = {}}), Error);
+}
+
+// estimate_normals works on a spatially sorted copy of an unsorted cloud and maps the results
+// back: it must equal, bit for bit, estimating on the cloud as given (the graph in the
+// caller's order). Shuffled (seed 5), noisy open hemisphere (boundary points take the 2-ring
+// path) and a lattice-snapped torus (distance ties).
+TEST(Normals, SortedCopyIsBitIdenticalToTheGivenOrder) {
+  for (const auto& [shape, noise, snap] : {std::tuple{Analytic::kHemisphere, 0.004, false}, std::tuple{Analytic::kTorus, 0.0, true}}) {
+    const auto truth = test::analytic_cloud(shape, 12000, 17, noise);
+    std::vector<std::uint32_t> perm(truth.size());
+    std::iota(perm.begin(), perm.end(), 0u);
+    std::shuffle(perm.begin(), perm.end(), std::mt19937_64(5));
+    PointCloud in;
+    in.positions = select_points(truth, perm).positions;
+    if (snap) in.positions = (in.positions * 64.0).array().round().matrix() / 64.0;
+    const KnnIndex index(in.positions);
+    ASSERT_NE(index.spatial_order()[0] + 1, index.spatial_order()[1]);  // really unsorted
+    const auto given = estimate_normals_with_graph(in, knn_graph(index, {.k = 15, .threads = 1}), {.k = 15, .threads = 1, .progress = {}});
+    for (int threads : {1, 2}) {
+      const auto fast = estimate_normals(in, {.k = 15, .threads = threads, .progress = {}});
+      EXPECT_EQ(fast.normals, given.normals) << name(shape) << " threads " << threads;
+      EXPECT_EQ(fast.confidence, given.confidence);
+      EXPECT_EQ(fast.status, given.status);
+      EXPECT_EQ(fast.flagged, given.flagged);
+      EXPECT_EQ(fast.outliers, given.outliers);
+    }
+  }
 }
 
 TEST(Normals, PolicyAutoInputEstimate) {
