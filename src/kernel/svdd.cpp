@@ -15,6 +15,7 @@
 #include <limits>
 #include <memory>
 #include <string>
+#include <type_traits>
 
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
@@ -92,7 +93,9 @@ class ColumnGrid {
   const std::vector<std::uint32_t>& order() const { return order_; }
 
   // Row of slot i: runs [begin, end) and one value per variable of each run, concatenated.
-  void row(std::uint32_t i, double gamma, detail::KernelRow& out) const {
+  // Values are computed in double (in `scratch` for float rows) and rounded once.
+  template <class Value>
+  void row(std::uint32_t i, double gamma, detail::KernelRow<Value>& out, std::vector<double>& scratch) const {
     out.runs.clear();
     std::size_t total = 0;
     const double* x = &xyz_[3 * static_cast<std::size_t>(i)];
@@ -134,14 +137,22 @@ class ColumnGrid {
     }
     // Squared distances for every variable of the runs, then the kernel values in one
     // contiguous pass (vectorised exp, zero beyond the cut-off): sized once, no push_back.
-    out.value.resize(total);
-    double* v = out.value.data();
-    for (const auto& run : out.runs)
-      for (std::size_t s = run[0]; s < run[1]; ++s) {
-        const double ex = x[0] - xyz_[3 * s], ey = x[1] - xyz_[3 * s + 1], ez = x[2] - xyz_[3 * s + 2];
-        *v++ = ex * ex + ey * ey + ez * ez;
-      }
-    out.nonzeros = detail::gaussian_from_dist_sq(out.value.data(), total, gamma, cut_sq);
+    auto fill = [&](std::vector<double>& d) {
+      d.resize(total);
+      double* v = d.data();
+      for (const auto& run : out.runs)
+        for (std::size_t s = run[0]; s < run[1]; ++s) {
+          const double ex = x[0] - xyz_[3 * s], ey = x[1] - xyz_[3 * s + 1], ez = x[2] - xyz_[3 * s + 2];
+          *v++ = ex * ex + ey * ey + ez * ez;
+        }
+      out.nonzeros = detail::gaussian_from_dist_sq(d.data(), total, gamma, cut_sq);
+    };
+    if constexpr (std::is_same_v<Value, double>) {
+      fill(out.value);
+    } else {
+      fill(scratch);
+      out.value.assign(scratch.begin(), scratch.end());  // rounded to nearest
+    }
   }
 
  private:
@@ -164,22 +175,24 @@ class ColumnGrid {
 
 // Kernel rows on demand. Rows are cached until the memory budget is exhausted, then the cache
 // is flushed wholesale (the working set after shrinking is small, so that is rare).
+template <class Value>
 class RowCache {
  public:
+  using Row = detail::KernelRow<Value>;
   RowCache(const ColumnGrid& grid, std::size_t n, double gamma, std::size_t budget_bytes)
       : grid_(grid), gamma_(gamma), budget_(budget_bytes), slot_(n, -1) {}
 
   // Makes sure both rows are resident; the returned references stay valid until the next call.
-  void fetch_pair(std::uint32_t i, std::uint32_t j, const detail::KernelRow*& ri, const detail::KernelRow*& rj) {
+  void fetch_pair(std::uint32_t i, std::uint32_t j, const Row*& ri, const Row*& rj) {
     if (used_ > budget_) flush();
     ri = &get(i);
     rj = &get(j);
   }
-  const detail::KernelRow& get(std::uint32_t i) {
+  const Row& get(std::uint32_t i) {
     if (slot_[i] >= 0) return *rows_[static_cast<std::size_t>(slot_[i])];
-    auto row = std::make_unique<detail::KernelRow>();
-    grid_.row(i, gamma_, *row);
-    used_ += row->value.size() * sizeof(double) + row->runs.size() * sizeof(row->runs[0]) + sizeof(detail::KernelRow);
+    auto row = std::make_unique<Row>();
+    grid_.row(i, gamma_, *row, scratch_);
+    used_ += row->value.size() * sizeof(Value) + row->runs.size() * sizeof(row->runs[0]) + sizeof(Row);
     ++computed_;
     entries_ += row->nonzeros;
     slot_[i] = static_cast<std::int32_t>(rows_.size());
@@ -205,7 +218,8 @@ class RowCache {
   std::size_t entries_ = 0;
   std::vector<std::int32_t> slot_;
   std::vector<std::uint32_t> owner_;
-  std::vector<std::unique_ptr<detail::KernelRow>> rows_;
+  std::vector<std::unique_ptr<Row>> rows_;
+  std::vector<double> scratch_;
 };
 
 }  // namespace
@@ -449,21 +463,23 @@ struct SmoRun {
 };
 
 // Adds `scale` × row to `grad`, run by run (streaming loops).
-void add_row(std::vector<double>& grad, const detail::KernelRow& row, double scale) {
-  const double* v = row.value.data();
+template <class Value>
+void add_row(std::vector<double>& grad, const detail::KernelRow<Value>& row, double scale) {
+  const Value* v = row.value.data();
   for (const auto& run : row.runs) {
     double* g = grad.data() + run[0];
     const std::size_t len = run[1] - run[0];
-    for (std::size_t q = 0; q < len; ++q) g[q] += scale * v[q];
+    for (std::size_t q = 0; q < len; ++q) g[q] += scale * static_cast<double>(v[q]);
     v += len;
   }
 }
 
 // SMO over the variables in the grid's slot order.
+template <class Value>
 SmoRun run_smo(const ColumnGrid& grid, std::size_t n, const SvddOptions& options, double C, double eps, std::size_t max_iter) {
   std::vector<double> alpha(n, 0.0);
   std::vector<double> grad(n, 0.0);
-  RowCache cache(grid, n, options.gamma, options.cache_mb << 20);
+  RowCache<Value> cache(grid, n, options.gamma, options.cache_mb << 20);
   auto progress = [&](double f) { report(options.progress, "solve", f); };
   if (options.uniform_start && static_cast<double>(n) * C >= 1.0) {
     // α = 1/n for every point (feasible since n·C ≥ 1). On a surface sampled evenly the
@@ -475,11 +491,12 @@ SmoRun run_smo(const ColumnGrid& grid, std::size_t n, const SvddOptions& options
     std::fill(alpha.begin(), alpha.end(), a0);
     detail::with_threads(options.threads, [&] {
       tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 256), [&](const tbb::blocked_range<std::size_t>& r) {
-        detail::KernelRow row;
+        detail::KernelRow<Value> row;
+        std::vector<double> scratch;
         for (std::size_t t = r.begin(); t != r.end(); ++t) {
-          grid.row(static_cast<std::uint32_t>(t), options.gamma, row);
+          grid.row(static_cast<std::uint32_t>(t), options.gamma, row, scratch);
           double sum = 0.0;
-          for (double v : row.value) sum += v;
+          for (Value v : row.value) sum += static_cast<double>(v);
           grad[t] = sum * a0;
         }
       });
@@ -561,8 +578,8 @@ SmoRun run_smo(const ColumnGrid& grid, std::size_t n, const SvddOptions& options
     double kij = 0.0;
     bool low_seen = false;
     {
-      const detail::KernelRow& row = cache.get(ui);
-      const double* val = row.value.data();
+      const detail::KernelRow<Value>& row = cache.get(ui);
+      const Value* val = row.value.data();
       for (const auto& run : row.runs) {
         const std::uint32_t s0 = run[0], s1 = run[1];
         for (std::uint32_t w = s0 >> 6; w <= (s1 - 1) >> 6; ++w) {
@@ -573,7 +590,7 @@ SmoRun run_smo(const ColumnGrid& grid, std::size_t n, const SvddOptions& options
           while (m != 0) {
             const std::uint32_t t = (w << 6) + static_cast<std::uint32_t>(std::countr_zero(m));
             m &= m - 1;
-            const double k = val[t - s0];
+            const double k = static_cast<double>(val[t - s0]);
             if (k == 0.0) continue;  // beyond the cut-off: off the row
             low_seen |= (t == t_low);
             const double b = grad[t] - g_up;
@@ -603,8 +620,8 @@ SmoRun run_smo(const ColumnGrid& grid, std::size_t n, const SvddOptions& options
     if (j < 0) throw Error(ErrorCode::kInternal, "svdd: no working pair although the KKT gap is positive");
     const auto uj = static_cast<std::uint32_t>(j);
 
-    const detail::KernelRow* ri = nullptr;
-    const detail::KernelRow* rj = nullptr;
+    const detail::KernelRow<Value>* ri = nullptr;
+    const detail::KernelRow<Value>* rj = nullptr;
     cache.fetch_pair(ui, uj, ri, rj);
     double a = 2.0 - 2.0 * kij;
     if (a <= 0.0) a = kTau;
@@ -683,7 +700,8 @@ SvddSolution solve_svdd(const KnnIndex& original_index, const SvddOptions& optio
   const ColumnGrid grid(original_index.points(), cutoff);
   const std::vector<std::uint32_t>& order = grid.order();
   report(options.progress, "solve", 0.0);
-  SmoRun run = run_smo(grid, n, options, C, eps, max_iter);
+  const bool float_rows = options.float_rows && eps >= kFloatRowsMinTolerance && options.kernel_tolerance >= 1e-30;
+  SmoRun run = float_rows ? run_smo<float>(grid, n, options, C, eps, max_iter) : run_smo<double>(grid, n, options, C, eps, max_iter);
   const std::vector<double>& alpha = run.alpha;
   const std::vector<double>& grad = run.grad;
   const bool converged = run.converged;
@@ -694,6 +712,7 @@ SvddSolution solve_svdd(const KnnIndex& original_index, const SvddOptions& optio
   sol.gamma = options.gamma;
   sol.C = options.C;
   sol.cutoff_radius = cutoff;
+  sol.float_rows = float_rows;
   sol.converged = converged;
   sol.iterations = iter;
   sol.kkt_violation = std::max(gap, 0.0);

@@ -12,10 +12,12 @@ namespace detail {
 
 /// One truncated kernel row of the solver, over variables in its internal order: contiguous
 /// runs [begin, end) of variables and one value per variable of each run, concatenated;
-/// a value is exp(−γ d²) within the cut-off radius and exactly 0 beyond it.
+/// a value is exp(−γ d²) within the cut-off radius and exactly 0 beyond it, stored as Value
+/// (double, or float when the stopping tolerance allows it: see svdd.hpp).
+template <class Value>
 struct KernelRow {
   std::vector<std::array<std::uint32_t, 2>> runs;
-  std::vector<double> value;
+  std::vector<Value> value;
   std::size_t nonzeros = 0;
 };
 

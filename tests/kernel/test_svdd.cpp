@@ -145,6 +145,48 @@ TEST_P(SvddOracle, MatchesDenseReferenceAndKkt) {
   }
 }
 
+// At a stopping tolerance ≥ kFloatRowsMinTolerance the solver stores rows as float. Both row
+// types must meet the stated bounds against the dense double kernel: KKT violation within
+// tol + 2·2⁻²⁴ (float rounding of each gradient entry, G ≤ 1) + truncation, and, by convexity,
+// W(α) − W* ≤ 2 × that violation (W − W* ≤ 2Gᵀ(α − α*) ≤ 2·gap since Σα = 1).
+TEST_P(SvddOracle, FloatRowsMeetTheirBounds) {
+  const Case cs = GetParam();
+  std::printf("seed %llu, n %zu\n", static_cast<unsigned long long>(cs.seed), cs.n);
+  const Eigen::Matrix3Xd p = random_problem(cs.n, cs.seed);
+  tessera::KnnIndex index(p);
+  SvddOptions o;
+  o.gamma = tessera::gamma_from_spacing(tessera::median_spacing(index), cs.spacing_factor);
+  o.C = tessera::c_from_outlier_fraction(cs.outlier_fraction, cs.n);
+  o.kkt_tolerance = 1e-6;
+  ASSERT_GE(o.kkt_tolerance, tessera::kFloatRowsMinTolerance);
+  const double c = std::min(o.C, 1.0);
+  const Eigen::MatrixXd k = dense_kernel(p, o.gamma);
+  const double w_ref = objective(k, dense_reference(k, c, 1e-13));
+  const double float_eps = std::ldexp(1.0, -24);
+  for (const bool allow_float : {true, false}) {
+    SCOPED_TRACE(allow_float ? "float rows" : "double rows");
+    o.float_rows = allow_float;
+    const SvddSolution sol = tessera::solve_svdd(index, o);
+    ASSERT_TRUE(sol.converged);
+    EXPECT_EQ(sol.float_rows, allow_float);
+    const double row_err = allow_float ? float_eps : 0.0;
+    const Eigen::VectorXd g = k * Eigen::Map<const Eigen::VectorXd>(sol.alpha.data(), k.rows());
+    double hi = -1e300, lo = 1e300;
+    for (Eigen::Index t = 0; t < k.rows(); ++t) {
+      const double a = sol.alpha[static_cast<std::size_t>(t)];
+      if (a > 0) hi = std::max(hi, g[t]);
+      if (a < c) lo = std::min(lo, g[t]);
+      EXPECT_NEAR(g[t], sol.gradient[static_cast<std::size_t>(t)], row_err * g[t] + 1e-12);
+    }
+    const double gap_bound = o.kkt_tolerance + 2.0 * row_err + 3e-12;
+    EXPECT_LE(hi - lo, gap_bound);
+    const double w = objective(k, sol.alpha);
+    EXPECT_NEAR(w, sol.objective, row_err * w + 1e-11);
+    EXPECT_LE(w, w_ref + 2.0 * gap_bound);
+    EXPECT_GE(w, w_ref - 1e-12 - 1e-9 * w_ref);
+  }
+}
+
 
 INSTANTIATE_TEST_SUITE_P(Random, SvddOracle,
                          ::testing::Values(Case{60, 2.0, 0.0, 11}, Case{300, 3.0, 0.0, 12}, Case{300, 2.0, 0.05, 13},

@@ -22,6 +22,18 @@
 //   - R²(x) below by at most 3 · kernel_tolerance,
 // all far below the default KKT tolerance (1e-6), so the truncated problem's solution is
 // the dense one's to within the stopping rule.
+//
+// Float rows. When the stopping rule is loose enough, kkt_tolerance ≥ kFloatRowsMinTolerance
+// = 16·2⁻²⁴ ≈ 9.5e-7 (and kernel_tolerance ≥ 1e-30, so every kept entry is a normal float),
+// the cached rows hold each entry rounded to float: |k_f − k̃| ≤ 2⁻²⁴ k̃, still exactly
+// symmetric. SMO then runs exactly on that matrix, in double; since all terms are positive
+// and Σα = 1, this moves
+//   - each gradient entry by at most 2⁻²⁴ Gᵢ ≤ 2⁻²⁴ (≤ 1/16 of the tolerance),
+//   - the KKT violation measured with K̃ by at most 2·2⁻²⁴ (≤ 1/8 of the tolerance),
+//   - the objective by at most 2⁻²⁴ ≈ 6e-8 relative.
+// It halves the row cache's memory and the memory traffic of every pair step, which is what
+// bounds the solver (SvddOptions::float_rows = false keeps double rows; the solution says
+// which was used).
 
 #include <Eigen/Core>
 #include <cstddef>
@@ -42,6 +54,9 @@ enum class SvddStatus : std::uint8_t {
   kOutlier = 2,  ///< α = C: outside the ball (the paper: marks boundaries)
 };
 
+/// Smallest kkt_tolerance at which kernel rows may be stored as float (16·2⁻²⁴).
+inline constexpr double kFloatRowsMinTolerance = 16.0 / 16777216.0;
+
 struct SvddOptions {
   double gamma = 0.0;              ///< kernel width γ > 0, in 1/length² of the input
   double C = 1.0;                  ///< upper bound on α, needs n·C ≥ 1 (C ≥ 1: no outliers)
@@ -56,6 +71,7 @@ struct SvddOptions {
   /// (spread evenly over space here).
   bool uniform_start = false;
   std::size_t cache_mb = 1024;     ///< memory for cached kernel rows
+  bool float_rows = true;          ///< float rows when kkt_tolerance ≥ kFloatRowsMinTolerance
   int threads = 0;                 ///< 0 = all cores; the result does not depend on it
   ProgressCallback progress;       ///< stage "solve"
 };
@@ -71,6 +87,7 @@ struct SvddSolution {
   double gamma = 0.0;               ///< the γ used
   double C = 0.0;                   ///< the C used
   double cutoff_radius = 0.0;       ///< r_c used for kernel rows
+  bool float_rows = false;          ///< rows were stored as float (see the note above)
   std::size_t support_vectors = 0;  ///< α > 0
   std::size_t free_support_vectors = 0;
   std::size_t outliers = 0;         ///< α = C
