@@ -77,6 +77,10 @@ constexpr double kSeamMaxAlignment = 0.05;
 
 constexpr int kRepairSweeps = 8;
 
+// Filter-Kruskal's first round sorts about this many edges per point (a surface's spanning
+// tree has one per point; the lightest two per point leave few trees to join).
+constexpr std::size_t kLightEdgesPerPoint = 2;
+
 void repair_signs(const Eigen::Matrix3Xd& positions, const Eigen::Matrix3Xd& normals, const UndirectedEdges& edges,
                   int threads, std::vector<std::int8_t>& sign) {
   const std::size_t n = sign.size();
@@ -341,6 +345,61 @@ void sort_edge_keys(std::vector<std::uint64_t>& keys, int threads) {
   }
 }
 
+std::uint64_t light_edge_pivot(const std::vector<std::uint64_t>& keys, std::size_t wanted) {
+  constexpr std::uint64_t kDropped = std::numeric_limits<std::uint64_t>::max();
+  if (keys.size() <= wanted) return kDropped;
+  // A fixed sample (every stride-th key, kDropped ones included: they sort last) gives a
+  // pivot that depends only on the keys.
+  const std::size_t stride = std::max<std::size_t>(1, keys.size() / 8192);
+  std::vector<std::uint64_t> sample;
+  sample.reserve(keys.size() / stride + 1);
+  for (std::size_t t = 0; t < keys.size(); t += stride) sample.push_back(keys[t]);
+  const double share = static_cast<double>(wanted) / static_cast<double>(keys.size());
+  const auto at = std::min(sample.size() - 1, static_cast<std::size_t>(share * static_cast<double>(sample.size())));
+  std::nth_element(sample.begin(), sample.begin() + static_cast<std::ptrdiff_t>(at), sample.end());
+  return sample[at];
+}
+
+std::vector<std::uint64_t> split_heavy_edge_keys(std::vector<std::uint64_t>& keys, std::uint64_t pivot, int threads) {
+  constexpr std::uint64_t kDropped = std::numeric_limits<std::uint64_t>::max();
+  // Block-wise compaction in input order: both halves keep the ascending edge order that
+  // sort_edge_keys' stability relies on.
+  const std::size_t m = keys.size();
+  constexpr std::size_t kBlock = 1 << 16;
+  const std::size_t blocks = (m + kBlock - 1) / kBlock;
+  std::vector<std::size_t> light_at(blocks + 1, 0), heavy_at(blocks + 1, 0);
+  with_threads(threads, [&] {
+    tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t b) {
+      std::size_t l = 0, h = 0;
+      for (std::size_t t = b * kBlock; t < std::min(m, (b + 1) * kBlock); ++t) {
+        l += keys[t] < pivot ? 1 : 0;
+        h += keys[t] >= pivot && keys[t] != kDropped ? 1 : 0;
+      }
+      light_at[b + 1] = l;
+      heavy_at[b + 1] = h;
+    });
+  });
+  for (std::size_t b = 0; b < blocks; ++b) {
+    light_at[b + 1] += light_at[b];
+    heavy_at[b + 1] += heavy_at[b];
+  }
+  std::vector<std::uint64_t> light(light_at[blocks]), heavy(heavy_at[blocks]);
+  with_threads(threads, [&] {
+    tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t b) {
+      std::size_t l = light_at[b], h = heavy_at[b];
+      for (std::size_t t = b * kBlock; t < std::min(m, (b + 1) * kBlock); ++t) {
+        if (keys[t] < pivot) {
+          light[l++] = keys[t];
+        } else if (keys[t] != kDropped) {
+          heavy[h++] = keys[t];
+        }
+      }
+    });
+  });
+  keys.swap(light);
+  return heavy;
+}
+
 Eigen::Matrix3Xd normalized_normals(const PointCloud& cloud, const char* what) {
   if (!cloud.has_normals()) {
     throw Error(ErrorCode::kInvalidArgument, std::string(what) + ": the cloud has no normals");
@@ -416,19 +475,45 @@ OrientResult orient_normals_with_graph(const PointCloud& cloud, const KnnGraph& 
       }
     });
   });
-  detail::sort_edge_keys(keys, options.threads);
-  report(options.progress, "orient", 0.3);
-
-  // 2. Kruskal's minimum spanning forest over the kept edges.
+  // 2. Kruskal's minimum spanning forest over the kept edges, filtered (Osipov, Sanders,
+  //    Singler 2009, "The filter-Kruskal minimum spanning tree algorithm"): only the
+  //    lightest ~kLightEdgesPerPoint·n edges are sorted and scanned first; of the rest only
+  //    those joining two different trees of that forest can still enter, so the others are
+  //    dropped by one parallel test before the second sort. Kruskal would reject exactly
+  //    those, so the forest is the one of the full sorted scan (same keys, same ties).
   DisjointSets sets(n);
   std::vector<std::uint32_t> tree_u, tree_v;
   tree_u.reserve(n);
   tree_v.reserve(n);
-  for (std::size_t t = 0; t < keys.size() && tree_u.size() + 1 < n; ++t) {
-    const auto e = static_cast<std::size_t>(keys[t] & 0xffffffffu);
-    if (sets.unite(edges.u[e], edges.v[e])) {
-      tree_u.push_back(edges.u[e]);
-      tree_v.push_back(edges.v[e]);
+  auto kruskal = [&](const std::vector<std::uint64_t>& sorted) {
+    for (std::size_t t = 0; t < sorted.size() && tree_u.size() + 1 < n; ++t) {
+      const auto e = static_cast<std::size_t>(sorted[t] & 0xffffffffu);
+      if (sets.unite(edges.u[e], edges.v[e])) {
+        tree_u.push_back(edges.u[e]);
+        tree_v.push_back(edges.v[e]);
+      }
+    }
+  };
+  {
+    const std::uint64_t pivot = detail::light_edge_pivot(keys, kLightEdgesPerPoint * n);
+    std::vector<std::uint64_t> heavy = detail::split_heavy_edge_keys(keys, pivot, options.threads);
+    detail::sort_edge_keys(keys, options.threads);
+    report(options.progress, "orient", 0.3);
+    kruskal(keys);
+    std::vector<std::uint64_t>().swap(keys);
+    if (tree_u.size() + 1 < n && !heavy.empty()) {
+      std::vector<std::uint32_t> root(n);
+      for (std::uint32_t i = 0; i < n; ++i) root[i] = sets.find(i);
+      detail::with_threads(options.threads, [&] {
+        tbb::parallel_for(tbb::blocked_range<std::size_t>(0, heavy.size(), 8192), [&](const tbb::blocked_range<std::size_t>& r) {
+          for (std::size_t t = r.begin(); t != r.end(); ++t) {
+            const auto e = static_cast<std::size_t>(heavy[t] & 0xffffffffu);
+            if (root[edges.u[e]] == root[edges.v[e]]) heavy[t] = kDropped;
+          }
+        });
+      });
+      detail::sort_edge_keys(heavy, options.threads);  // drops the kDropped ones
+      kruskal(heavy);
     }
   }
   report(options.progress, "orient", 0.5);

@@ -126,6 +126,33 @@ TEST(Orient, EdgeKeySortMatchesStdSort) {
   }
 }
 
+// Filter-Kruskal's split: the light keys (< pivot) and the heavy ones partition the kept
+// keys, each in input order; the pivot leaves about the wanted number below it.
+TEST(Orient, LightHeavySplitPartitionsTheKeysInOrder) {
+  std::mt19937_64 rng(41);  // seed 41
+  constexpr std::uint64_t kDropped = ~std::uint64_t{0};
+  std::vector<std::uint64_t> keys(200000);
+  for (std::size_t e = 0; e < keys.size(); ++e) {
+    keys[e] = rng() % 7 == 0 ? kDropped : ((rng() % 5000) << 32 | e);  // many equal weights
+  }
+  const std::uint64_t pivot = detail::light_edge_pivot(keys, 40000);
+  std::size_t below = 0;
+  for (std::uint64_t key : keys) below += key < pivot ? 1 : 0;
+  EXPECT_NEAR(static_cast<double>(below), 40000.0, 4000.0);
+  std::vector<std::uint64_t> light_ref, heavy_ref;
+  for (std::uint64_t key : keys) {
+    if (key < pivot) light_ref.push_back(key);
+    else if (key != kDropped) heavy_ref.push_back(key);
+  }
+  for (int threads : {1, 2}) {
+    std::vector<std::uint64_t> light = keys;
+    const auto heavy = detail::split_heavy_edge_keys(light, pivot, threads);
+    EXPECT_EQ(light, light_ref);
+    EXPECT_EQ(heavy, heavy_ref);
+  }
+  EXPECT_EQ(detail::light_edge_pivot(keys, keys.size()), kDropped);  // everything is light
+}
+
 TEST(Orient, BadInputThrows) {
   PointCloud c = test::analytic_cloud(Analytic::kSphere, 100, 1);
   c.normals.col(5).setZero();
