@@ -8,6 +8,7 @@
 #include <Eigen/Geometry>
 #include <algorithm>
 #include <array>
+#include <bit>
 #include <cmath>
 #include <string>
 
@@ -327,6 +328,40 @@ void replace_outliers(const KnnGraph& graph, std::size_t k, NormalResult& result
   });
 }
 
+// A set of point ids for one 2-ring at a time: open addressing, entries of older rings
+// told apart by a generation stamp, so a reset costs nothing.
+class RingSet {
+ public:
+  void reset(std::size_t capacity) {
+    const std::size_t want = std::bit_ceil(2 * capacity + 1);
+    if (id_.size() < want) {
+      id_.assign(want, 0);
+      gen_.assign(want, 0);
+      current_ = 0;
+    }
+    mask_ = id_.size() - 1;
+    if (++current_ == 0) {  // the stamp wrapped: forget everything once
+      std::fill(gen_.begin(), gen_.end(), 0);
+      current_ = 1;
+    }
+  }
+  bool insert(std::uint32_t x) {
+    std::size_t h = (std::size_t{x} * 2654435761u) & mask_;
+    while (gen_[h] == current_) {
+      if (id_[h] == x) return false;
+      h = (h + 1) & mask_;
+    }
+    gen_[h] = current_;
+    id_[h] = x;
+    return true;
+  }
+
+ private:
+  std::vector<std::uint32_t> id_, gen_;
+  std::uint32_t current_ = 0;
+  std::size_t mask_ = 0;
+};
+
 // The body of estimate_normals_with_graph. `caller` (nullable) gives each point's index in
 // the caller's cloud when `cloud` is a permuted copy of it: the 2-ring is then ordered by
 // those indices, so every sum runs in the same order as on the caller's cloud and the
@@ -357,6 +392,8 @@ NormalResult estimate_on_graph(const PointCloud& cloud, const KnnGraph& graph, c
   detail::with_threads(options.threads, [&] {
     tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 1024), [&](const tbb::blocked_range<std::size_t>& r) {
       std::vector<std::uint32_t> ring;
+      std::vector<std::uint64_t> keyed;
+      RingSet seen;
       for (std::size_t s = r.begin(); s != r.end(); ++s) {
         const std::size_t i = graph.order.size() == n ? graph.order[s] : s;  // spatial order: cache-friendly
         const auto pca = detail::pca_normal(cloud.positions, static_cast<std::uint32_t>(i),
@@ -366,20 +403,27 @@ NormalResult estimate_on_graph(const PointCloud& cloud, const KnnGraph& graph, c
           // λ_min close to λ_mid: the patch is about as thin across one tangent direction
           // (e.g. a one-sided neighbourhood at an open boundary) as the noise is deep, so the
           // plane is ill-defined. The graph's 2-ring is wider; keep it if it is less ambiguous.
+          // The ring's distinct points other than i, ascending by (caller) index: duplicates
+          // dropped by a small hash set first, so only the ~k·k/3 distinct ones are sorted.
           ring.clear();
+          seen.reset(k + k * k);
           const std::uint32_t* nb = graph.indices.data() + i * stride;
+          auto add = [&](std::uint32_t x) {
+            if (x != i && seen.insert(x)) ring.push_back(x);
+          };
           for (std::size_t t = 0; t < k; ++t) {
-            ring.push_back(nb[t]);
+            add(nb[t]);
             const std::uint32_t* nb2 = graph.indices.data() + std::size_t{nb[t]} * stride;
-            ring.insert(ring.end(), nb2, nb2 + k);
+            for (std::size_t u = 0; u < k; ++u) add(nb2[u]);
           }
           if (caller != nullptr) {
-            std::sort(ring.begin(), ring.end(), [&](std::uint32_t a, std::uint32_t b) { return caller[a] < caller[b]; });
+            keyed.resize(ring.size());
+            for (std::size_t t = 0; t < ring.size(); ++t) keyed[t] = std::uint64_t{caller[ring[t]]} << 32 | ring[t];
+            std::sort(keyed.begin(), keyed.end());
+            for (std::size_t t = 0; t < ring.size(); ++t) ring[t] = static_cast<std::uint32_t>(keyed[t]);
           } else {
             std::sort(ring.begin(), ring.end());
           }
-          ring.erase(std::unique(ring.begin(), ring.end()), ring.end());
-          ring.erase(std::remove(ring.begin(), ring.end(), static_cast<std::uint32_t>(i)), ring.end());
           const auto wide = detail::pca_normal(cloud.positions, static_cast<std::uint32_t>(i), ring.data(), ring.size());
           if (wide.status == NormalStatus::kOk && wide.ambiguity < pca.ambiguity) best = wide;
         }
