@@ -17,6 +17,9 @@
 #include <string>
 #include <type_traits>
 
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
 
@@ -314,18 +317,20 @@ SvddSolution solve_svdd(const Eigen::Matrix3Xd& points, const SvddOptions& optio
 
 namespace {
 
-// Two-level tournament over the variables: per block of 16 and per group of 64 blocks, the
+// Two-level tournament over the variables: per block of 32 and per group of 32 blocks, the
 // minimum of G over {α < C, active} (candidates for i) and the maximum over {α > 0, active}
 // (for the violation and j's first-order fallback), ties by lowest index. Eligibility is kept
 // as additive penalties (0 or +∞) so a block's extremes are plain min/max loops over
 // G + penalty; the block holding an extreme is found through the groups and its lowest
 // variable attaining it by one scan. A pair update changes G only on two kernel rows, so only
-// the blocks those rows touch are recomputed.
+// the blocks those rows touch are recomputed, in one ascending sweep over both rows' runs.
+// Sizes measured on the bunny LIBSVM problem: 32 × 32 is ~15% faster than 16 × 64 (fewer
+// block recomputes per row, each a longer streaming loop), 8 and 64 per block are slower.
 class Tournament {
  public:
-  static constexpr std::size_t kShift = 4;       // 16 variables per block
+  static constexpr std::size_t kShift = 5;       // 32 variables per block
   static constexpr std::size_t kBlock = std::size_t{1} << kShift;
-  static constexpr std::size_t kGroupShift = 6;  // 64 blocks per group
+  static constexpr std::size_t kGroupShift = 5;  // 32 blocks per group
   static constexpr double kInf = std::numeric_limits<double>::infinity();
   Tournament(const std::vector<double>& g, const std::vector<double>& up_pen, const std::vector<double>& low_pen)
       : g_(g), up_pen_(up_pen), low_pen_(low_pen), n_(g.size()) {
@@ -334,8 +339,6 @@ class Tournament {
     bup_.resize(nb_);
     blow_.resize(nb_);
     grp_.resize(ng_);
-    bdirty_.assign(nb_, 0);
-    gdirty_.assign(ng_, 0);
     rebuild();
   }
   struct Best {
@@ -348,28 +351,28 @@ class Tournament {
     for (std::size_t b = 0; b < nb_; ++b) block(b);
     for (std::size_t q = 0; q < ng_; ++q) group(q);
   }
-  // Marks t's block for a recompute.
-  void touch(std::uint32_t t) { mark(t >> kShift); }
-  // Marks the blocks of variables [s0, s1) (their G changed).
-  void touch_run(std::uint32_t s0, std::uint32_t s1) {
-    for (std::size_t b = s0 >> kShift, e = ((s1 - 1) >> kShift); b <= e; ++b) mark(b);
-  }
-  void update() {
-    for (std::size_t b : dirty_) {
-      block(b);
-      bdirty_[b] = 0;
-      const std::size_t q = b >> kGroupShift;
-      if (!gdirty_[q]) {
-        gdirty_[q] = 1;
-        gdirty_list_.push_back(q);
+  // Recomputes the blocks that meet runs of either sorted list (each once, in ascending order:
+  // the two rows are merged on the fly) and then their groups.
+  void update_rows(const std::vector<std::array<std::uint32_t, 2>>& a, const std::vector<std::array<std::uint32_t, 2>>& b) {
+    std::size_t ia = 0, ib = 0, next = 0;  // blocks below `next` are done
+    std::size_t last_group = ~std::size_t{0};
+    auto blocks = [&](std::uint32_t s0, std::uint32_t s1) {
+      for (std::size_t q = std::max<std::size_t>(s0 >> kShift, next), e = ((s1 - 1) >> kShift); q <= e; ++q) {
+        block(q);
+        const std::size_t g = q >> kGroupShift;
+        if (g != last_group) {
+          if (last_group != ~std::size_t{0}) group(last_group);
+          last_group = g;
+        }
       }
+      next = std::max<std::size_t>(next, ((s1 - 1) >> kShift) + 1);
+    };
+    while (ia < a.size() || ib < b.size()) {
+      const bool take_a = ib == b.size() || (ia < a.size() && a[ia][0] <= b[ib][0]);
+      const auto& run = take_a ? a[ia++] : b[ib++];
+      blocks(run[0], run[1]);
     }
-    dirty_.clear();
-    for (std::size_t q : gdirty_list_) {
-      group(q);
-      gdirty_[q] = 0;
-    }
-    gdirty_list_.clear();
+    if (last_group != ~std::size_t{0}) group(last_group);
   }
   Best best() const {
     Best r;
@@ -402,12 +405,6 @@ class Tournament {
     double up = kInf, low = -kInf;
     std::size_t up_block = 0, low_block = 0;
   };
-  void mark(std::size_t b) {
-    if (!bdirty_[b]) {
-      bdirty_[b] = 1;
-      dirty_.push_back(b);
-    }
-  }
   void block(std::size_t b) {
     const std::size_t begin = b << kShift;
     const double* g = g_.data() + begin;
@@ -415,12 +412,29 @@ class Tournament {
     const double* pl = low_pen_.data() + begin;
     double up[4] = {kInf, kInf, kInf, kInf}, low[4] = {-kInf, -kInf, -kInf, -kInf};
     if (begin + kBlock <= n_) {
+#if defined(__SSE2__)
+      // GCC keeps std::min/max reductions scalar (they are not associative for NaN and ±0; neither
+      // occurs here: G is finite, penalties are 0 or ±∞), so pack two lanes by hand.
+      __m128d u0 = _mm_set1_pd(kInf), u1 = u0, l0 = _mm_set1_pd(-kInf), l1 = l0;
+      for (std::size_t t = 0; t < kBlock; t += 4) {
+        const __m128d g0 = _mm_loadu_pd(g + t), g1 = _mm_loadu_pd(g + t + 2);
+        u0 = _mm_min_pd(u0, _mm_add_pd(g0, _mm_loadu_pd(pu + t)));
+        u1 = _mm_min_pd(u1, _mm_add_pd(g1, _mm_loadu_pd(pu + t + 2)));
+        l0 = _mm_max_pd(l0, _mm_sub_pd(g0, _mm_loadu_pd(pl + t)));
+        l1 = _mm_max_pd(l1, _mm_sub_pd(g1, _mm_loadu_pd(pl + t + 2)));
+      }
+      _mm_storeu_pd(up, u0);
+      _mm_storeu_pd(up + 2, u1);
+      _mm_storeu_pd(low, l0);
+      _mm_storeu_pd(low + 2, l1);
+#else
       // Four independent accumulators: no loop-carried dependency through one min/max.
       for (std::size_t t = 0; t < kBlock; t += 4)
         for (std::size_t l = 0; l < 4; ++l) {
           up[l] = std::min(up[l], g[t + l] + pu[t + l]);
           low[l] = std::max(low[l], g[t + l] - pl[t + l]);
         }
+#endif
     } else {
       for (std::size_t t = 0; begin + t < n_; ++t) {
         up[0] = std::min(up[0], g[t] + pu[t]);
@@ -445,8 +459,6 @@ class Tournament {
   std::size_t n_, nb_ = 0, ng_ = 0;
   std::vector<double> bup_, blow_;
   std::vector<Group> grp_;
-  std::vector<char> bdirty_, gdirty_;
-  std::vector<std::size_t> dirty_, gdirty_list_;
 };
 
 }  // namespace
@@ -463,6 +475,16 @@ struct SmoRun {
 };
 
 // Adds `scale` × row to `grad`, run by run (streaming loops).
+// A cached row usually sits in the last-level cache; its runs are too short for the hardware
+// prefetcher, and the scan for j touches it sparsely. Requesting all its lines up front lets
+// the misses overlap instead of stalling one by one.
+template <class Value>
+void prefetch(const detail::KernelRow<Value>& row) {
+  const char* p = reinterpret_cast<const char*>(row.value.data());
+  const std::size_t bytes = row.value.size() * sizeof(Value);
+  for (std::size_t b = 0; b < bytes; b += 64) __builtin_prefetch(p + b);
+}
+
 template <class Value>
 void add_row(std::vector<double>& grad, const detail::KernelRow<Value>& row, double scale) {
   const Value* v = row.value.data();
@@ -579,6 +601,7 @@ SmoRun run_smo(const ColumnGrid& grid, std::size_t n, const SvddOptions& options
     bool low_seen = false;
     {
       const detail::KernelRow<Value>& row = cache.get(ui);
+      prefetch(row);
       const Value* val = row.value.data();
       for (const auto& run : row.runs) {
         const std::uint32_t s0 = run[0], s1 = run[1];
@@ -623,6 +646,7 @@ SmoRun run_smo(const ColumnGrid& grid, std::size_t n, const SvddOptions& options
     const detail::KernelRow<Value>* ri = nullptr;
     const detail::KernelRow<Value>* rj = nullptr;
     cache.fetch_pair(ui, uj, ri, rj);
+    prefetch(*rj);  // overlaps with the update along row i, which is already in cache
     double a = 2.0 - 2.0 * kij;
     if (a <= 0.0) a = kTau;
     double delta = (grad[uj] - grad[ui]) / a;
@@ -647,10 +671,6 @@ SmoRun run_smo(const ColumnGrid& grid, std::size_t n, const SvddOptions& options
     add_row(grad, *rj, -delta);
     refresh(ui);
     refresh(uj);
-    tour.touch(ui);
-    tour.touch(uj);
-    for (const auto& run : ri->runs) tour.touch_run(run[0], run[1]);
-    for (const auto& run : rj->runs) tour.touch_run(run[0], run[1]);
     ++iter;
 
     // Shrinking (LIBSVM's rule for y = +1): a variable at a bound whose gradient says it would
@@ -668,7 +688,8 @@ SmoRun run_smo(const ColumnGrid& grid, std::size_t n, const SvddOptions& options
       }
       tour.rebuild();
     } else {
-      tour.update();
+      // G changed only on the two rows (which contain i and j themselves: K̃_ii = 1).
+      tour.update_rows(ri->runs, rj->runs);
     }
     if (options.progress && iter % 1000 == 0 && first_gap > eps) {
       const double f = std::log(first_gap / std::max(gap, eps)) / std::log(first_gap / eps);
