@@ -96,6 +96,24 @@ void check_options(const LdtOptions& o) {
   if (o.smoothing_neighbors < 3 || o.smoothing_neighbors > 256) bad("smoothing_neighbors must be in [3, 256]");
 }
 
+/// Squared distance from sample p to its neighbour q, evaluated as the kNN search does (the
+/// rows are read without their stored distances, which a graph need not keep).
+inline double row_dist_sq(const Eigen::Matrix3Xd& P, std::size_t p, std::uint32_t q) {
+  const double* a = P.col(static_cast<Eigen::Index>(p)).data();
+  const double* b = P.col(q).data();
+  const double dx = a[0] - b[0], dy = a[1] - b[1], dz = a[2] - b[2];
+  double r = 0.0;
+  r += dx * dx;
+  r += dy * dy;
+  r += dz * dz;
+  return r;
+}
+
+/// The far corners (b, c) of a fan triangle (p, b, c), counter-clockwise at p.
+struct FanEdge {
+  std::uint32_t b, c;
+};
+
 /// Deterministic tangent frame of a unit normal.
 inline void tangent_frame(const Eigen::Vector3d& n, Eigen::Vector3d& u, Eigen::Vector3d& v) {
   u = n.unitOrthogonal();
@@ -148,12 +166,13 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
   std::vector<std::uint32_t> rep(n);
   std::vector<double> spacing_sq(n, 0.0);
   const std::size_t maxc = options.max_candidates;
-  std::vector<std::uint32_t> cand(n * maxc);
   std::vector<std::uint32_t> cand_count(n, 0);
   std::vector<std::uint8_t> truncated(n, 0);
   detail::CandidateGraph graph;
-  std::vector<std::uint32_t> fan_b, fan_c, fan_count(n, 0);
-  std::vector<std::uint8_t> seen_code;
+  std::vector<FanEdge> fans;  // fan triangles (p, b, c) of every p, CSR by fan_start
+  std::vector<std::uint64_t> fan_start;
+  std::vector<std::uint32_t> fan_count(n, 0);
+  std::vector<detail::FanTriangle> tris;
   std::vector<std::uint32_t> conflict(n, 0);
 
   detail::with_threads(options.threads, [&] {
@@ -181,11 +200,10 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
     parallel_points(n, [&](std::size_t lo, std::size_t hi) {
       for (std::size_t p = lo; p < hi; ++p) {
         rep[p] = static_cast<std::uint32_t>(p);
-        const float* d = &knn.dist_sq[p * stride];
         const std::uint32_t* idx = &knn.indices[p * stride];
-        const double robust_sq = d[std::min(options.spacing_neighbors, k) / 2];
+        const double robust_sq = row_dist_sq(P, p, idx[std::min(options.spacing_neighbors, k) / 2]);
         const double tol_sq = std::max(options.duplicate_tolerance * options.duplicate_tolerance * robust_sq, abs_eps_sq);
-        for (std::size_t j = 0; j < k && d[j] <= tol_sq; ++j) {
+        for (std::size_t j = 0; j < k && row_dist_sq(P, p, idx[j]) <= tol_sq; ++j) {
           if (caller_id(idx[j]) < caller_id(rep[p])) rep[p] = idx[j];
         }
         if (rep[p] != p) flags[p] |= kFlagDuplicate;
@@ -204,7 +222,7 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
         for (std::size_t j = 0; j < k && vals.size() < wanted; ++j) {
           const std::uint32_t q = knn.indices[p * stride + j];
           if (flags[q] & kFlagDuplicate || rep[q] == rep[p]) continue;
-          double v = knn.dist_sq[p * stride + j];
+          double v = row_dist_sq(P, p, q);
           if (anisotropic) {
             const double h = np.dot(P.col(q) - pp);
             v += h * h;
@@ -227,17 +245,25 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
     clock.end();
 
     // ---- step 2: candidates P_p (§6.7), then symmetric ------------------------------------
+    // Rows are written compactly per block of points (a dense n × max_candidates table was
+    // 128 bytes per point, most of it zeros), then joined in block order: the layout does
+    // not depend on the schedule.
     clock.begin("ldt.candidates");
-    parallel_points(n, [&](std::size_t lo, std::size_t hi) {
+    constexpr std::size_t kBlock = 4096;
+    const std::size_t blocks = (n + kBlock - 1) / kBlock;
+    std::vector<std::vector<std::uint32_t>> block_rows(blocks);
+    tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t blk) {
       std::vector<std::uint32_t> ridx;
       std::vector<double> rd;
-      for (std::size_t p = lo; p < hi; ++p) {
+      std::vector<std::uint32_t> out(maxc);
+      auto& rows_out = block_rows[blk];
+      rows_out.reserve(std::min(n, (blk + 1) * kBlock) - blk * kBlock);
+      for (std::size_t p = blk * kBlock; p < std::min(n, (blk + 1) * kBlock); ++p) {
         if (flags[p] & (kFlagDuplicate | kFlagDegenerate)) continue;
         const Eigen::Vector3d pp = P.col(static_cast<Eigen::Index>(p));
         const Eigen::Vector3d np = N.col(static_cast<Eigen::Index>(p));
         const double lp_sq = spacing_sq[p];
         const double limit = m_sq * lp_sq;
-        std::uint32_t* out = &cand[p * maxc];
         std::uint32_t count = 0;
         bool reached_limit = false;  // saw a neighbour beyond the Euclidean bound
         auto consider = [&](std::uint32_t q, double d_sq) {
@@ -265,7 +291,7 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
           }
         };
         for (std::size_t j = 0; j < k; ++j) {
-          const double d_sq = knn.dist_sq[p * stride + j];
+          const double d_sq = row_dist_sq(P, p, knn.indices[p * stride + j]);
           if (d_sq > limit) {
             reached_limit = true;
             break;
@@ -285,24 +311,33 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
           for (std::size_t j = 0; j < ridx.size(); ++j) consider(ridx[j], rd[j]);
         }
         cand_count[p] = count;
-        std::sort(out, out + count);
+        std::sort(out.begin(), out.begin() + count);
+        rows_out.insert(rows_out.end(), out.begin(), out.begin() + count);
       }
+    });
+    // Nothing after this reads the kNN rows: free the largest block of memory now.
+    own_graph = KnnGraph{};
+    if (reuse.release != nullptr) *reuse.release = KnnGraph{};
+    std::vector<std::uint64_t> row_start(n + 1, 0);  // one-sided rows, CSR
+    for (std::size_t p = 0; p < n; ++p) row_start[p + 1] = row_start[p] + cand_count[p];
+    std::vector<std::uint32_t> cand(row_start[n]);
+    tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t blk) {
+      std::copy(block_rows[blk].begin(), block_rows[blk].end(), cand.begin() + static_cast<std::ptrdiff_t>(row_start[blk * kBlock]));
+      std::vector<std::uint32_t>().swap(block_rows[blk]);
     });
     // Symmetrise: q ∈ P_p ⇒ p ∈ P_q. Most pairs are mutual already; the few one-sided ones
     // are collected per block of points, then appended in block order and only the rows that
     // received some are re-sorted — independent of the schedule, one search per pair.
     auto has = [&](std::size_t q, std::uint32_t p) {
-      const std::uint32_t* row = &cand[q * maxc];
+      const std::uint32_t* row = cand.data() + row_start[q];
       return std::binary_search(row, row + cand_count[q], p);
     };
-    constexpr std::size_t kBlock = 4096;
-    const std::size_t blocks = (n + kBlock - 1) / kBlock;
     std::vector<std::vector<std::pair<std::uint32_t, std::uint32_t>>> one_sided(blocks);  // (q, p): q needs p
     tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t blk) {
       auto& list = one_sided[blk];
       for (std::size_t p = blk * kBlock; p < std::min(n, (blk + 1) * kBlock); ++p) {
-        for (std::uint32_t j = 0; j < cand_count[p]; ++j) {
-          const std::uint32_t q = cand[p * maxc + j];
+        for (std::uint64_t s = row_start[p]; s < row_start[p + 1]; ++s) {
+          const std::uint32_t q = cand[s];
           if (!has(q, static_cast<std::uint32_t>(p))) list.emplace_back(q, static_cast<std::uint32_t>(p));
         }
       }
@@ -316,10 +351,12 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
     graph.indices.resize(graph.offsets[n]);
     parallel_points(n, [&](std::size_t lo, std::size_t hi) {
       for (std::size_t p = lo; p < hi; ++p) {
-        std::copy_n(&cand[p * maxc], cand_count[p], graph.indices.data() + graph.offsets[p]);
+        std::copy_n(cand.data() + row_start[p], cand_count[p], graph.indices.data() + graph.offsets[p]);
         extra[p] = cand_count[p];  // becomes the fill cursor within the row
       }
     });
+    std::vector<std::uint32_t>().swap(cand);
+    std::vector<std::uint64_t>().swap(row_start);
     for (const auto& list : one_sided) {
       for (const auto& [q, p] : list) graph.indices[graph.offsets[q] + extra[q]++] = p;
     }
@@ -330,21 +367,21 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
                   graph.indices.begin() + static_cast<std::ptrdiff_t>(graph.offsets[p + 1]));
       }
     });
-    std::vector<std::uint32_t>().swap(cand);
-    own_graph = KnnGraph{};
-    if (reuse.release != nullptr) *reuse.release = KnnGraph{};
     clock.end();
 
     // ---- steps 3–5: rotation projection, angular order, Delaunay neighbours ---------------
+    // Each point's fan triangles (p, b, c) go to its block's buffer, joined in block order
+    // into one CSR (about six per point, where rows sized like the candidate rows cost 8
+    // bytes per candidate).
     clock.begin("ldt.fans");
-    fan_b.resize(graph.indices.size());
-    fan_c.resize(graph.indices.size());
-    parallel_points(n, [&](std::size_t lo, std::size_t hi) {
+    std::vector<std::vector<FanEdge>> block_fans(blocks);
+    tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t blk) {
       std::vector<Eigen::Vector2d> pts;
       std::vector<std::uint32_t> ids;
       detail::LocalFanScratch scratch;
       detail::LocalFan fan;
-      for (std::size_t p = lo; p < hi; ++p) {
+      auto& fans_out = block_fans[blk];
+      for (std::size_t p = blk * kBlock; p < std::min(n, (blk + 1) * kBlock); ++p) {
         if (flags[p] & (kFlagDuplicate | kFlagDegenerate)) continue;
         const Eigen::Vector3d pp = P.col(static_cast<Eigen::Index>(p));
         Eigen::Vector3d u, v;
@@ -373,31 +410,38 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
         const std::size_t kk = fan.neighbors.size();
         for (std::size_t i = 0; i < kk; ++i) {
           if (!fan.closes[i]) continue;
-          fan_b[graph.offsets[p] + c] = ids[fan.neighbors[i]];
-          fan_c[graph.offsets[p] + c] = ids[fan.neighbors[(i + 1) % kk]];
+          fans_out.push_back({ids[fan.neighbors[i]], ids[fan.neighbors[(i + 1) % kk]]});
           ++c;
         }
         fan_count[p] = c;
       }
     });
+    fan_start.assign(n + 1, 0);
+    for (std::size_t p = 0; p < n; ++p) fan_start[p + 1] = fan_start[p] + fan_count[p];
+    fans.resize(fan_start[n]);
+    tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t blk) {
+      std::copy(block_fans[blk].begin(), block_fans[blk].end(), fans.begin() + static_cast<std::ptrdiff_t>(fan_start[blk * kBlock]));
+      std::vector<FanEdge>().swap(block_fans[blk]);
+    });
     clock.end();
 
     // ---- step 6: the consistency rule (§4.6) --------------------------------------------
     clock.begin("ldt.triangles");
-    seen_code.assign(graph.indices.size(), 0);
     auto fan_has = [&](std::uint32_t x, std::uint32_t b, std::uint32_t c) {
-      const std::uint64_t o = graph.offsets[x];
-      for (std::uint32_t j = 0; j < fan_count[x]; ++j) {
-        if (fan_b[o + j] == b && fan_c[o + j] == c) return true;
+      for (std::uint64_t s = fan_start[x]; s < fan_start[x + 1]; ++s) {
+        if (fans[s].b == b && fans[s].c == c) return true;
       }
       return false;
     };
-    parallel_points(n, [&](std::size_t lo, std::size_t hi) {
-      for (std::size_t p = lo; p < hi; ++p) {
+    // Each triangle is emitted once, by its lowest corner among those that see it; blocks
+    // are joined in order, so the list is the serial one.
+    std::vector<std::vector<detail::FanTriangle>> block_tris(blocks);
+    tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t blk) {
+      auto& tris_out = block_tris[blk];
+      for (std::size_t p = blk * kBlock; p < std::min(n, (blk + 1) * kBlock); ++p) {
         const auto pu = static_cast<std::uint32_t>(p);
-        const std::uint64_t o = graph.offsets[p];
-        for (std::uint32_t j = 0; j < fan_count[p]; ++j) {
-          const std::uint32_t b = fan_b[o + j], c = fan_c[o + j];
+        for (std::uint64_t s = fan_start[p]; s < fan_start[p + 1]; ++s) {
+          const std::uint32_t b = fans[s].b, c = fans[s].c;
           // (p, b, c) counter-clockwise at p is (b, c, p) at b and (c, p, b) at c.
           const bool seen_b = fan_has(b, c, pu);
           const bool seen_c = fan_has(c, pu, b);
@@ -411,26 +455,25 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
           std::uint32_t owner = pu;
           if (seen_b) owner = std::min(owner, b);
           if (seen_c) owner = std::min(owner, c);
-          if (owner == pu) seen_code[o + j] = static_cast<std::uint8_t>(1 + (seen_b ? 1 : 0) + (seen_c ? 1 : 0));
+          if (owner == pu) tris_out.push_back({pu, b, c, static_cast<std::uint8_t>(1 + (seen_b ? 1 : 0) + (seen_c ? 1 : 0))});
         }
       }
     });
-  });
-  std::vector<detail::FanTriangle> tris;
-  for (std::size_t p = 0; p < n; ++p) {
-    const std::uint64_t o = graph.offsets[p];
-    for (std::uint32_t j = 0; j < fan_count[p]; ++j) {
-      const std::uint8_t code = seen_code[o + j];
-      if (code == 0) continue;
-      tris.push_back({static_cast<std::uint32_t>(p), fan_b[o + j], fan_c[o + j], code});
-      if (code == 3) ++result.stats.triangles_seen_by_3;
-      else if (code == 2) ++result.stats.triangles_seen_by_2;
-      else ++result.stats.triangles_seen_by_1;
+    std::size_t total = 0;
+    for (const auto& list : block_tris) total += list.size();
+    tris.reserve(total);
+    for (auto& list : block_tris) {
+      for (const detail::FanTriangle& t : list) {
+        if (t.seen == 3) ++result.stats.triangles_seen_by_3;
+        else if (t.seen == 2) ++result.stats.triangles_seen_by_2;
+        else ++result.stats.triangles_seen_by_1;
+      }
+      tris.insert(tris.end(), list.begin(), list.end());
+      std::vector<detail::FanTriangle>().swap(list);
     }
-  }
-  std::vector<std::uint32_t>().swap(fan_b);
-  std::vector<std::uint32_t>().swap(fan_c);
-  std::vector<std::uint8_t>().swap(seen_code);
+  });
+  std::vector<FanEdge>().swap(fans);
+  std::vector<std::uint64_t>().swap(fan_start);
   clock.end();
 
   // ---- reconciliation: oriented 2-manifold (repair.cpp) ----------------------------------
@@ -549,14 +592,12 @@ LdtResult detail::reconstruct_ldt_consuming(const PointCloud& cloud, const LdtOp
     if (reuse.graph != nullptr && options.smoothing_iterations == 0) {
       sorted_graph.k = reuse_k;
       sorted_graph.indices.resize(n * reuse_k);
-      sorted_graph.dist_sq.resize(n * reuse_k);
       const std::size_t stride = reuse.graph->k;
       parallel_points(n, [&](std::size_t lo, std::size_t hi) {
         for (std::size_t s = lo; s < hi; ++s) {
           const std::size_t src = order[s] * stride;
           for (std::size_t j = 0; j < reuse_k; ++j) {
             sorted_graph.indices[s * reuse_k + j] = rank[reuse.graph->indices[src + j]];
-            sorted_graph.dist_sq[s * reuse_k + j] = reuse.graph->dist_sq[src + j];
           }
         }
       });
@@ -568,7 +609,6 @@ LdtResult detail::reconstruct_ldt_consuming(const PointCloud& cloud, const LdtOp
   });
   const double permute_seconds = std::chrono::duration<double>(Clock::now() - t0).count();
   LdtResult r = reconstruct_sorted(sorted, options, rows);
-  std::vector<float>().swap(sorted_graph.dist_sq);
   std::vector<std::uint32_t>().swap(sorted_graph.indices);
 
   LdtResult out = detail::to_input_order(std::move(r), order);
