@@ -8,13 +8,6 @@
 
 namespace tessera::detail {
 
-double pseudo_angle(double x, double y) {
-  // Diamond angle: piecewise-rational, strictly monotone in the polar angle, no trig —
-  // the same idea as the dissertation's per-quadrant sin² ordering (§4.4).
-  if (y >= 0.0) return x >= 0.0 ? y / (x + y) : 1.0 - x / (-x + y);
-  return x < 0.0 ? 2.0 - y / (-x - y) : 3.0 + x / (x - y);
-}
-
 namespace {
 constexpr double kCocircularTolerance = 1e-4;
 inline double cross(const Eigen::Vector2d& a, const Eigen::Vector2d& b) { return a.x() * b.y() - a.y() * b.x(); }
@@ -29,27 +22,35 @@ void local_delaunay(std::span<const Eigen::Vector2d> points, LocalFanScratch& sc
   if (n == 0) return;
 
   // Step 4: angular order; ties (same direction) keep the nearest, ties of that by index.
-  // Sorted by value (key, squared length, index) rather than through an index array: these
-  // ~20-element sorts run once per sample and the indirection was most of their cost.
-  auto& ring = scratch.ring;
-  ring.resize(n);
-  for (std::size_t i = 0; i < n; ++i) {
-    ring[i] = {pseudo_angle(points[i].x(), points[i].y()), points[i].squaredNorm(), static_cast<std::uint32_t>(i)};
-  }
-  std::sort(ring.begin(), ring.end(), [](const LocalFanScratch::Entry& a, const LocalFanScratch::Entry& b) {
-    if (a.key != b.key) return a.key < b.key;
-    if (a.length_sq != b.length_sq) return a.length_sq < b.length_sq;
-    return a.index < b.index;
-  });
   auto& key = scratch.key;
   auto& order = scratch.order;
   key.resize(n);
   order.resize(n);
+  for (std::size_t i = 0; i < n; ++i) key[i] = pseudo_angle(points[i].x(), points[i].y());
+  auto before = [&](std::uint32_t a, std::uint32_t b) {
+    if (key[a] != key[b]) return key[a] < key[b];
+    const double la = points[a].squaredNorm(), lb = points[b].squaredNorm();
+    if (la != lb) return la < lb;
+    return a < b;
+  };
+  if (n <= 48) {
+    // Insertion sort: for the usual ~20 candidates std::sort's set-up costs more than it
+    // saves. The same strict order, so the same result.
+    for (std::size_t i = 0; i < n; ++i) {
+      const auto e = static_cast<std::uint32_t>(i);
+      std::size_t j = i;
+      for (; j > 0 && before(e, order[j - 1]); --j) order[j] = order[j - 1];
+      order[j] = e;
+    }
+  } else {
+    for (std::size_t i = 0; i < n; ++i) order[i] = static_cast<std::uint32_t>(i);
+    std::sort(order.begin(), order.end(), before);
+  }
+  // Keep the first (nearest) of each run of equal directions.
   std::size_t m = 0;
   for (std::size_t i = 0; i < n; ++i) {
-    if (m > 0 && ring[i].key == key[order[m - 1]]) continue;
-    key[ring[i].index] = ring[i].key;
-    order[m++] = ring[i].index;
+    if (m > 0 && key[order[i]] == key[order[m - 1]]) continue;
+    order[m++] = order[i];
   }
   order.resize(m);
 
@@ -99,8 +100,12 @@ void local_delaunay(std::span<const Eigen::Vector2d> points, LocalFanScratch& sc
       const Eigen::Vector2d u = ab - aa, w = ac - ab;
       const double turn = cross(u, w);
       if (turn > 0.0 && !tie_rule) break;
-      if (tie_rule && a != kOrigin && c != kOrigin) {
-        const double tol = kCocircularTolerance * std::sqrt(u.squaredNorm() * w.squaredNorm());
+      // The square root is taken only near a tie: far from it, turn² clears the squared
+      // tolerance by a margin no rounding can close.
+      const double prod = u.squaredNorm() * w.squaredNorm();
+      if (tie_rule && a != kOrigin && c != kOrigin &&
+          turn * turn <= (1.0 + 1e-6) * (kCocircularTolerance * kCocircularTolerance) * prod) {
+        const double tol = kCocircularTolerance * std::sqrt(prod);
         if (std::abs(turn) <= tol) {
           // p, A, B, C cocircular: keep B iff the diagonal p–B holds the quad's lowest id.
           const std::uint32_t lowest = std::min({self, ids[a], ids[b], ids[c]});

@@ -23,12 +23,6 @@ struct LocalFan {
 
 /// Scratch buffers reused across calls by one thread.
 struct LocalFanScratch {
-  struct Entry {
-    double key;        ///< pseudo-angle
-    double length_sq;  ///< ‖q‖²
-    std::uint32_t index;
-  };
-  std::vector<Entry> ring;
   std::vector<Eigen::Vector2d> dual;
   std::vector<double> key;
   std::vector<std::uint32_t> order;
@@ -36,7 +30,12 @@ struct LocalFanScratch {
 };
 
 /// Diamond pseudo-angle in [0, 4): monotone in the polar angle of (x, y), (x, y) ≠ 0.
-double pseudo_angle(double x, double y);
+/// Piecewise-rational, no trig — the same idea as the dissertation's per-quadrant sin²
+/// ordering (§4.4). Inline: it runs once per candidate of every sample.
+inline double pseudo_angle(double x, double y) {
+  if (y >= 0.0) return x >= 0.0 ? y / (x + y) : 1.0 - x / (-x + y);
+  return x < 0.0 ? 2.0 - y / (-x - y) : 3.0 + x / (x - y);
+}
 
 /// Delaunay neighbours of the origin among `points` (none at the origin). Points in the same
 /// direction keep only the nearest. Among cocircular configurations the pass drops a point
