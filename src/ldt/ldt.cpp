@@ -611,7 +611,8 @@ LdtResult detail::reconstruct_ldt_consuming(const PointCloud& cloud, const LdtOp
   LdtResult r = reconstruct_sorted(sorted, options, rows);
   std::vector<std::uint32_t>().swap(sorted_graph.indices);
 
-  LdtResult out = detail::to_input_order(std::move(r), order);
+  LdtResult out;
+  detail::with_threads(options.threads, [&] { out = detail::to_input_order(std::move(r), order); });
   if (!out.stage_seconds.empty()) out.stage_seconds.front().second += permute_seconds;
   return out;
 }
@@ -627,22 +628,29 @@ LdtResult to_input_order(LdtResult&& r, std::span<const std::uint32_t> order) {
   out.stage_seconds = std::move(r.stage_seconds);
   out.status.resize(n);
   out.representative.resize(n);
-  for (std::size_t s = 0; s < n; ++s) {
+  out.mesh.vertices.resize(3, static_cast<Eigen::Index>(n));
+  out.mesh.normals.resize(3, static_cast<Eigen::Index>(n));
+  // Pure permutations (each slot written once): parallel, with any schedule the same.
+  auto each = [](std::size_t count, auto&& body) {
+    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, count, 4096), [&](const tbb::blocked_range<std::size_t>& br) {
+      for (std::size_t i = br.begin(); i < br.end(); ++i) body(i);
+    });
+  };
+  each(n, [&](std::size_t s) {
+    const auto dst = static_cast<Eigen::Index>(order[s]);
     out.status[order[s]] = r.status[s];
     out.representative[order[s]] = order[r.representative[s]];
-  }
-  out.mesh.vertices.resize(3, static_cast<Eigen::Index>(n));
-  for (std::size_t s = 0; s < n; ++s) out.mesh.vertices.col(order[s]) = r.mesh.vertices.col(static_cast<Eigen::Index>(s));
-  out.mesh.normals.resize(3, static_cast<Eigen::Index>(n));
-  for (std::size_t s = 0; s < n; ++s) out.mesh.normals.col(order[s]) = r.mesh.normals.col(static_cast<Eigen::Index>(s));
+    out.mesh.vertices.col(dst) = r.mesh.vertices.col(static_cast<Eigen::Index>(s));
+    out.mesh.normals.col(dst) = r.mesh.normals.col(static_cast<Eigen::Index>(s));
+  });
   out.mesh.triangles = std::move(r.mesh.triangles);
-  for (Triangle& t : out.mesh.triangles) {
-    for (auto& v : t) v = order[v];
-  }
+  each(out.mesh.triangles.size(), [&](std::size_t f) {
+    for (auto& v : out.mesh.triangles[f]) v = order[v];
+  });
   for (const auto& [name, values] : r.mesh.vertex_attributes) {
     std::vector<double>& dst = out.mesh.vertex_attributes[name];
     dst.resize(values.size());
-    for (std::size_t s = 0; s < n; ++s) dst[order[s]] = values[s];
+    each(n, [&](std::size_t s) { dst[order[s]] = values[s]; });
   }
   return out;
 }

@@ -10,7 +10,8 @@
 namespace tessera::detail {
 
 /// `r` computed on the samples order[0], order[1], … of the input, re-expressed in input ids:
-/// status, representatives, triangles, vertices and vertex attributes.
+/// status, representatives, triangles, vertices and vertex attributes. Runs in the calling
+/// oneTBB arena (wrap it in detail::with_threads); the result does not depend on it.
 LdtResult to_input_order(LdtResult&& r, std::span<const std::uint32_t> order);
 
 /// reconstruct_ldt(cloud, options, reuse), and when `consumable` (the graph reuse.graph points

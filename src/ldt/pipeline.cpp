@@ -4,6 +4,7 @@
 #include <chrono>
 #include <vector>
 
+#include "core/parallel.hpp"
 #include "ldt/order.hpp"
 #include "tessera/core/error.hpp"
 #include "tessera/ldt/ldt.hpp"
@@ -41,7 +42,11 @@ LdtPipelineResult reconstruct_ldt_from_points(const PointCloud& cloud, const Ldt
   }
   LdtResult r = detail::reconstruct_ldt_consuming(with_normals.cloud, lo, reuse, reuse.graph ? &with_normals.graph : nullptr);
   with_normals = OrientedNormals{};
-  out.ldt = in_order ? std::move(r) : detail::to_input_order(std::move(r), order);
+  if (in_order) {
+    out.ldt = std::move(r);
+  } else {
+    detail::with_threads(lo.threads, [&] { out.ldt = detail::to_input_order(std::move(r), order); });
+  }
   out.sort_seconds = sort_seconds;
   return out;
 }
