@@ -131,7 +131,7 @@ struct LdtResult {
 /// scale-space pass, whose smoothed copy has neighbours of its own.
 struct LdtNeighborhoods {
   const KnnIndex* index = nullptr;  ///< built over exactly cloud.positions
-  const KnnGraph* graph = nullptr;  ///< knn_graph of that index
+  const KnnGraph* graph = nullptr;  ///< knn_graph of that index (only its ids are read; dist_sq may be empty)
 };
 
 /// Reconstructs a triangle mesh from `cloud`, which must carry oriented unit normals
