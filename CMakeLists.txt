@@ -31,10 +31,11 @@ set(TESSERA_WARNINGS -Wall -Wextra -Wpedantic)
 
 # ---- the library: one static library per pipeline stage, tessera::tessera = all of them ----
 # Stage dependencies point one way (see STYLE.md).
-set(TESSERA_STAGES core io neighbors normals ldt mc kernel eval synth render)
+set(TESSERA_STAGES core io neighbors filter normals ldt mc kernel eval synth render)
 set(TESSERA_DEPS_core "")
 set(TESSERA_DEPS_io core)
 set(TESSERA_DEPS_neighbors core)
+set(TESSERA_DEPS_filter core neighbors)
 set(TESSERA_DEPS_normals core neighbors)
 set(TESSERA_DEPS_ldt core neighbors normals)
 set(TESSERA_DEPS_mc core)
