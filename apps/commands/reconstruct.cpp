@@ -11,6 +11,7 @@
 #include "commands/reconstruct_kernel.hpp"
 #include "tessera/core/error.hpp"
 #include "tessera/eval/mesh_stats.hpp"
+#include "tessera/filter/outliers.hpp"
 #include "tessera/io/io.hpp"
 #include "tessera/ldt/ldt.hpp"
 #include "tessera/neighbors/knn_index.hpp"
@@ -36,6 +37,8 @@ struct ReconstructOptions {
   std::size_t max_candidates = 32;
   int smooth = 0;
   bool smooth_positions = false;
+  bool remove_outliers = false;
+  double outlier_ratio = 3.0;
   std::shared_ptr<KernelCliOptions> kernel;
 };
 
@@ -74,9 +77,23 @@ int run_reconstruct(const ReconstructOptions& opts, const GlobalOptions& global)
   if (!policy) throw Error(ErrorCode::kInvalidArgument, "--normals: unknown policy '" + opts.normals + "'");
 
   Progress progress(global);
-  const PointCloud input = read_point_cloud(opts.input, ReadOptions{.progress = progress.callback()});
+  PointCloud input = read_point_cloud(opts.input, ReadOptions{.progress = progress.callback()});
   nlohmann::json summary = {{"command", "reconstruct"}, {"input", opts.input}, {"output", opts.output},
                             {"method", opts.method}, {"points", input.size()}};
+  if (opts.remove_outliers) {
+    progress.stage("outliers", 0.0);
+    const OutlierResult found =
+        find_statistical_outliers(input.positions, {.ratio = opts.outlier_ratio, .threads = global.threads});
+    progress.stage("outliers", 1.0);
+    summary["outliers"] = {{"removed", found.removed}, {"candidates", found.candidates},
+                           {"median_mean_distance", found.median}, {"threshold", found.threshold}};
+    if (!global.quiet && !global.json) {
+      std::printf("%s: removed %zu stray point%s of %zu (mean neighbour distance above %.4g, median %.4g)\n",
+                  opts.input.c_str(), found.removed, found.removed == 1 ? "" : "s", input.size(), found.threshold,
+                  found.median);
+    }
+    if (found.removed > 0) input = remove_outliers(input, found);
+  }
   TriangleMesh mesh;
   if (opts.method == "kernel") {
     if (!opts.kernel) throw Error(ErrorCode::kUnsupported, "--method kernel: the kernel method is not part of this build");
@@ -128,7 +145,8 @@ int run_reconstruct(const ReconstructOptions& opts, const GlobalOptions& global)
   if (opts.method != "kernel" && opts.smooth == 0 && (ms.components + ms.boundary_loops) * 1000 > input.size()) {
     const std::string hint = std::to_string(ms.components) + " pieces and " + std::to_string(ms.boundary_loops) +
                              " boundary loops for " + std::to_string(input.size()) +
-                             " points: the sampling looks noisy, overlapping or uneven; try --smooth 2";
+                             " points: the sampling looks noisy, overlapping or uneven; try --smooth 2" +
+                             (opts.remove_outliers ? std::string() : std::string(", and --remove-outliers for stray points"));
     summary["hint"] = hint;
     if (!global.quiet) std::fprintf(stderr, "tessera: note: %s\n", hint.c_str());
   }
@@ -190,6 +208,11 @@ TESSERA_REGISTER_COMMAND({
                      "LDT scale-space pass: PCA-projection iterations before meshing, original positions kept "
                      "(for overlapping noisy scans; default 0)")
           ->check(CLI::Range(0, 100));
+      sub.add_flag("--remove-outliers", opts->remove_outliers,
+                   "Drop stray points first: mean distance to 16 neighbours above the median + "
+                   "--outlier-ratio robust deviations (at least 2.5x the median), in groups under 1% of the cloud");
+      sub.add_option("--outlier-ratio", opts->outlier_ratio, "With --remove-outliers: deviations above the median (default 3)")
+          ->check(CLI::Range(0.01, 1000.0));
       sub.add_flag("--smooth-positions", opts->smooth_positions,
                    "LDT with --smooth: write the smoothed positions (a cleaner, approximating surface) "
                    "instead of the input samples");
