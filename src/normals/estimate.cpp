@@ -362,11 +362,9 @@ class RingSet {
   std::size_t mask_ = 0;
 };
 
-// The body of estimate_normals_with_graph. `caller` (nullable) gives each point's index in
-// the caller's cloud when `cloud` is a permuted copy of it: the 2-ring is then ordered by
-// those indices, so every sum runs in the same order as on the caller's cloud and the
-// result is bit-identical to it.
-NormalResult estimate_on_graph(const PointCloud& cloud, const KnnGraph& graph, const NormalOptions& options,
+}  // namespace
+
+NormalResult detail::estimate_on_graph(const PointCloud& cloud, const KnnGraph& graph, const NormalOptions& options,
                                const std::uint32_t* caller) {
   const std::size_t n = cloud.size();
   if (n < 3) {
@@ -444,10 +442,8 @@ NormalResult estimate_on_graph(const PointCloud& cloud, const KnnGraph& graph, c
   return result;
 }
 
-}  // namespace
-
 NormalResult estimate_normals_with_graph(const PointCloud& cloud, const KnnGraph& graph, const NormalOptions& options) {
-  return estimate_on_graph(cloud, graph, options, nullptr);
+  return detail::estimate_on_graph(cloud, graph, options, nullptr);
 }
 
 NormalResult estimate_normals(const PointCloud& cloud, const NormalOptions& options) {
@@ -478,7 +474,7 @@ NormalResult estimate_normals(const PointCloud& cloud, const NormalOptions& opti
   report(options.progress, "knn", 1.0);
   PointCloud sorted;
   sorted.positions = detail::permuted_columns(cloud.positions, order, options.threads);
-  NormalResult sorted_result = estimate_on_graph(sorted, graph, options, order.data());
+  NormalResult sorted_result = detail::estimate_on_graph(sorted, graph, options, order.data());
   NormalResult result;
   result.normals.resize(3, static_cast<Eigen::Index>(n));
   result.confidence.resize(n);

@@ -43,6 +43,13 @@ bool solve_spd6(const std::array<double, 36>& a, const std::array<double, 6>& b,
 void smallest_eigenvector(const Eigen::Matrix3d& cov, Eigen::Vector3d& vector, Eigen::Vector3d& values,
                           bool& used_fallback, Eigen::Vector3d* major = nullptr);
 
+/// The body of estimate_normals_with_graph. `caller` (nullable) gives each point's index in
+/// the caller's cloud when `cloud` is a permuted copy of it (and `graph` the relabelled
+/// graph, detail::knn_graph_relabelled): the 2-ring is then ordered by those indices, so
+/// every sum runs in the same order as on the caller's cloud and the result is bit-identical.
+NormalResult estimate_on_graph(const PointCloud& cloud, const KnnGraph& graph, const NormalOptions& options,
+                               const std::uint32_t* caller);
+
 /// True when order[s] == s for all s (a cloud already in spatial order).
 bool is_identity(const std::vector<std::uint32_t>& order);
 /// rank[order[s]] = s.

@@ -1,9 +1,17 @@
 // "Make sure a cloud has oriented normals": input normals when allowed and usable, else
 // PCA estimation + MST orientation on one shared kNN graph (DESIGN.md §1).
 
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+
 #include <algorithm>
 #include <cmath>
+#include <limits>
+#include <numeric>
 #include <string>
+
+#include "core/parallel.hpp"
+#include "neighbors/grid_knn_detail.hpp"
 
 #include "normals/normals_detail.hpp"
 #include "tessera/core/error.hpp"
@@ -28,6 +36,79 @@ std::string_view to_string(NormalsPolicy policy) {
 }
 
 namespace {
+
+// compute_oriented_normals' estimation on an unsorted cloud: everything runs on the
+// spatially sorted copy (neighbours near in memory) and is mapped back. The estimate is
+// bit-identical to the given order's (estimate_on_graph with caller indices); the
+// orientation is the sorted copy's, which can differ from a run in the given order only in
+// how exact ties (equal float edge weights, equal component sizes) are broken — component
+// ids are re-ranked so that ties still go to the lowest caller index.
+void estimate_on_sorted_copy(const PointCloud& cloud, const OrientedNormalsOptions& options, OrientedNormals& out) {
+  const std::size_t n = cloud.size();
+  const std::vector<std::uint32_t>& order = out.index->spatial_order();
+  const std::vector<std::uint32_t> rank = detail::inverse_permutation(order, options.threads);
+  report(options.progress, "knn", 0.0);
+  KnnGraph sorted_graph =
+      detail::knn_graph_relabelled(*out.index, rank, {.k = std::max(options.k, options.graph_k), .threads = options.threads});
+  report(options.progress, "knn", 1.0);
+  PointCloud sorted;
+  sorted.positions = detail::permuted_columns(cloud.positions, order, options.threads);
+  NormalResult est = detail::estimate_on_graph(sorted, sorted_graph, {.k = options.k, .threads = options.threads, .progress = options.progress}, order.data());
+  sorted.normals = est.normals;
+  OrientResult ori = orient_normals_with_graph(sorted, sorted_graph, {.k = options.k, .max_normal_alignment = 0.25, .bridge_factor = 2.0, .threads = options.threads, .progress = options.progress});
+
+  out.estimated = true;
+  out.estimate = est;
+  out.estimate.normals = detail::permuted_columns(est.normals, rank, options.threads);
+  out.orientation = ori;
+  out.orientation.normals = detail::permuted_columns(ori.normals, rank, options.threads);
+  // Component ids by size, ties by the lowest caller index (OrientResult's rule).
+  const std::size_t comps = ori.components;
+  std::vector<std::size_t> count(comps, 0);
+  std::vector<std::uint32_t> lowest(comps, std::numeric_limits<std::uint32_t>::max());
+  for (std::size_t s = 0; s < n; ++s) {
+    const std::uint32_t c = ori.component[s];
+    ++count[c];
+    lowest[c] = std::min(lowest[c], order[s]);
+  }
+  std::vector<std::uint32_t> by_rank(comps);
+  std::iota(by_rank.begin(), by_rank.end(), 0u);
+  std::sort(by_rank.begin(), by_rank.end(), [&](std::uint32_t a, std::uint32_t b) {
+    return count[a] != count[b] ? count[a] > count[b] : lowest[a] < lowest[b];
+  });
+  std::vector<std::uint32_t> new_id(comps);
+  for (std::uint32_t r = 0; r < comps; ++r) new_id[by_rank[r]] = r;
+  for (std::size_t i = 0; i < n; ++i) {
+    out.estimate.confidence[i] = est.confidence[rank[i]];
+    out.estimate.status[i] = est.status[rank[i]];
+    out.orientation.component[i] = new_id[ori.component[rank[i]]];
+  }
+  for (auto& c : out.orientation.non_orientable_components) c = new_id[c];
+  std::sort(out.orientation.non_orientable_components.begin(), out.orientation.non_orientable_components.end());
+  // The graph handed back is over cloud.positions (caller indices), as knn_graph gives it.
+  const std::size_t kg = sorted_graph.k;
+  out.graph.k = kg;
+  out.graph.order = order;
+  out.graph.indices.resize(sorted_graph.indices.size());
+  out.graph.dist_sq.resize(sorted_graph.dist_sq.size());
+  detail::with_threads(options.threads, [&] {
+    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 4096), [&](const tbb::blocked_range<std::size_t>& r) {
+      for (std::size_t s = r.begin(); s != r.end(); ++s) {
+        const std::size_t to = std::size_t{order[s]} * kg, from = s * kg;
+        for (std::size_t t = 0; t < kg; ++t) {
+          out.graph.indices[to + t] = order[sorted_graph.indices[from + t]];
+          out.graph.dist_sq[to + t] = sorted_graph.dist_sq[from + t];
+        }
+      }
+    });
+  });
+  out.cloud = cloud;
+  out.cloud.normals = out.orientation.normals;
+  out.cloud.attributes["confidence"] = out.estimate.confidence;
+  std::vector<double> status(n);
+  for (std::size_t i = 0; i < n; ++i) status[i] = static_cast<double>(out.estimate.status[i]);
+  out.cloud.attributes["normal_status"] = std::move(status);
+}
 
 bool usable_normals(const PointCloud& cloud) {
   if (!cloud.has_normals()) return false;
@@ -63,6 +144,10 @@ OrientedNormals compute_oriented_normals(const PointCloud& cloud, const Oriented
   report(options.progress, "index", 0.0);
   out.index.emplace(cloud.positions);
   report(options.progress, "index", 1.0);
+  if (!detail::is_identity(out.index->spatial_order())) {
+    estimate_on_sorted_copy(cloud, options, out);
+    return out;
+  }
   report(options.progress, "knn", 0.0);
   out.graph = knn_graph(*out.index, {.k = std::max(options.k, options.graph_k), .threads = options.threads});
   report(options.progress, "knn", 1.0);

@@ -250,6 +250,53 @@ TEST(Normals, SortedCopyIsBitIdenticalToTheGivenOrder) {
   }
 }
 
+// compute_oriented_normals on an unsorted cloud runs on the sorted copy and maps back: the
+// estimate equals estimate_normals bit for bit, the graph equals knn_graph of the returned
+// index, and (no exact ties on a noisy cloud) the oriented normals equal those computed on
+// the sorted cloud itself, mapped back. Two equal spheres check the component tie rule.
+TEST(Normals, OrientedNormalsOfAnUnsortedCloud) {
+  const auto torus = test::analytic_cloud(Analytic::kTorus, 15000, 23, 0.002);  // seed 23
+  const auto sphere = test::analytic_cloud(Analytic::kSphere, 3000, 24);         // seed 24
+  PointCloud truth;
+  truth.positions.resize(3, 21000);
+  truth.normals.resize(3, 21000);
+  truth.positions << torus.positions, sphere.positions.array() * 0.3 + 5.0, sphere.positions.array() * 0.3 - 5.0;
+  truth.normals << torus.normals, sphere.normals, sphere.normals;
+  std::vector<std::uint32_t> perm(truth.size());
+  std::iota(perm.begin(), perm.end(), 0u);
+  std::shuffle(perm.begin(), perm.end(), std::mt19937_64(8));  // seed 8
+  const PointCloud shuffled_truth = select_points(truth, perm);
+  PointCloud in;
+  in.positions = shuffled_truth.positions;
+  const auto out = compute_oriented_normals(in, {.policy = NormalsPolicy::kEstimate, .k = 15, .graph_k = 20, .threads = 2, .progress = {}});
+  ASSERT_TRUE(out.index.has_value());
+  const auto est = estimate_normals(in, {.k = 15, .threads = 1, .progress = {}});
+  EXPECT_EQ(out.estimate.normals, est.normals);
+  EXPECT_EQ(out.estimate.confidence, est.confidence);
+  EXPECT_EQ(out.estimate.status, est.status);
+  const auto graph = knn_graph(*out.index, {.k = 20, .threads = 1});
+  EXPECT_EQ(out.graph.k, graph.k);
+  EXPECT_EQ(out.graph.indices, graph.indices);
+  EXPECT_EQ(out.graph.dist_sq, graph.dist_sq);
+  EXPECT_EQ(out.graph.order, graph.order);
+  std::size_t agree = 0;
+  for (Eigen::Index i = 0; i < in.positions.cols(); ++i) agree += out.cloud.normals.col(i).dot(shuffled_truth.normals.col(i)) > 0.0 ? 1 : 0;
+  EXPECT_EQ(agree, in.size());
+  ASSERT_EQ(out.orientation.components, 3u);
+  // The spheres tie in size: id 1 goes to the one holding the lower caller index.
+  std::uint32_t first_sphere = 0;
+  while (out.orientation.component[first_sphere] == 0) ++first_sphere;
+  EXPECT_EQ(out.orientation.component[first_sphere], 1u);
+  // Against the sorted cloud itself: the same signs everywhere; the normals differ at most
+  // in the last bits (a 2-ring is summed in caller-index order here, sorted-index order there).
+  const auto& order = out.index->spatial_order();
+  const auto sorted = compute_oriented_normals(select_points(in, order), {.policy = NormalsPolicy::kEstimate, .k = 15, .threads = 1, .progress = {}});
+  for (std::size_t s = 0; s < order.size(); ++s) {
+    ASSERT_LT((out.cloud.normals.col(order[s]) - sorted.cloud.normals.col(static_cast<Eigen::Index>(s))).norm(), 1e-12) << s;
+  }
+  EXPECT_EQ(out.orientation.flipped, sorted.orientation.flipped);
+}
+
 TEST(Normals, PolicyAutoInputEstimate) {
   const auto truth = test::analytic_cloud(Analytic::kSphere, 2000, 3);
   PointCloud with = truth;
