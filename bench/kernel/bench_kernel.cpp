@@ -217,6 +217,7 @@ int main(int argc, char** argv) {
   std::printf("(the full-size row uses the issue's exact gamma 31250); tessera's KKT tolerance = eps/(nu n), the same rule on its scale\n");
   std::printf("%8s %10s | %9s %8s %9s %7s %14s | %9s %8s %7s %14s | %7s %7s %9s\n", "n", "gamma", "tessera s", "cpu s", "iters", "SVs", "objective",
               "libsvm s", "cpu s", "SVs", "objective", "speedup", "cpu", "rel.diff");
+  std::string row_types;
   for (std::size_t n : sizes) {
     n = std::min<std::size_t>(n, bunny.size());
     const std::size_t stride = bunny.size() / n;
@@ -235,6 +236,7 @@ int main(int argc, char** argv) {
     const tessera::SvddSolution sol = tessera::solve_svdd(index, o);
     const double t_ours = seconds_since(t0), c_ours = thread_cpu_seconds() - c0;
     std::printf("%8zu %10.1f | %9.3f %8.3f %9zu %7zu %14.10f |", n, gamma, t_ours, c_ours, sol.iterations, sol.support_vectors, sol.objective);
+    row_types += " " + std::to_string(n) + (sol.float_rows ? ": float" : ": double");
 #ifdef TESSERA_BENCH_LIBSVM
     if (!skip_libsvm) {
       svm_set_print_string_function([](const char*) {});
@@ -274,6 +276,9 @@ int main(int argc, char** argv) {
     std::printf(" (LIBSVM not found at build time)\n");
 #endif
   }
+
+  std::printf("tessera's kernel rows (float when the KKT tolerance >= %.2g, svdd.hpp):%s\n", tessera::kFloatRowsMinTolerance,
+              row_types.c_str());
 
   std::printf("\nWhole pipeline on the bunny (%zu points), default parameters, resolution 256, all cores\n", bunny.size());
   tessera::KernelOptions ko;
