@@ -31,6 +31,8 @@ OutlierResult find_statistical_outliers(const Eigen::Matrix3Xd& positions, const
   if (options.neighbors < 1 || options.neighbors > 256) bad("neighbors must be in [1, 256], got " + std::to_string(options.neighbors));
   if (!(options.ratio > 0.0) || !std::isfinite(options.ratio)) bad("ratio must be a positive number");
   if (!(options.min_factor >= 1.0) || !std::isfinite(options.min_factor)) bad("min_factor must be ≥ 1");
+  if (!(options.local_ratio >= 1.0) || !std::isfinite(options.local_ratio)) bad("local_ratio must be ≥ 1");
+  if (!(options.far_factor >= options.min_factor) || !std::isfinite(options.far_factor)) bad("far_factor must be ≥ min_factor");
   if (!(options.link_factor >= 1.0 && options.link_factor <= options.min_factor)) bad("link_factor must be in [1, min_factor]");
   if (!(options.max_group_fraction > 0.0 && options.max_group_fraction <= 1.0)) bad("max_group_fraction must be in (0, 1]");
   if (options.threads < 0) bad("threads must be ≥ 0");
@@ -39,7 +41,7 @@ OutlierResult find_statistical_outliers(const Eigen::Matrix3Xd& positions, const
   if (!positions.allFinite()) bad("the points have non-finite coordinates");
 
   OutlierResult out;
-  std::vector<double> mean(n, 0.0);
+  std::vector<double> mean(n, 0.0), theirs_median(n, 0.0);
   KnnGraph graph;
   detail::with_threads(options.threads, [&] {
     const KnnIndex index(positions);
@@ -52,6 +54,13 @@ OutlierResult find_statistical_outliers(const Eigen::Matrix3Xd& positions, const
         double sum = 0.0;
         for (std::size_t j = 0; j < k; ++j) sum += (positions.col(graph.indices[i * k + j]) - positions.col(static_cast<Eigen::Index>(i))).norm();
         mean[i] = sum / static_cast<double>(k);
+      }
+    });
+    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 2048), [&](const tbb::blocked_range<std::size_t>& r) {
+      std::vector<double> theirs(k);
+      for (std::size_t i = r.begin(); i < r.end(); ++i) {
+        for (std::size_t j = 0; j < k; ++j) theirs[j] = mean[graph.indices[i * k + j]];
+        theirs_median[i] = median_of(theirs);
       }
     });
   });
@@ -93,7 +102,8 @@ OutlierResult find_statistical_outliers(const Eigen::Matrix3Xd& positions, const
   out.outlier.assign(n, 0);
   out.kept.reserve(n);
   for (std::size_t i = 0; i < n; ++i) {
-    if (mean[i] > out.threshold && group_size[find(static_cast<std::uint32_t>(i))] < max_group) {
+    const bool isolated = mean[i] > options.local_ratio * theirs_median[i] || mean[i] > options.far_factor * out.median;
+    if (mean[i] > out.threshold && isolated && group_size[find(static_cast<std::uint32_t>(i))] < max_group) {
       out.outlier[i] = 1;
       ++out.removed;
     } else {

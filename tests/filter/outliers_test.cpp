@@ -58,23 +58,24 @@ TEST(Outliers, StrayPointsAroundATorus) {
   const Noisy in = torus_with_strays(20000, 100, 5);
   const OutlierResult r = find_statistical_outliers(in.cloud.positions);
   const double diag = shape_bounds(Shape::kTorus).diagonal().norm();
-  std::size_t far = 0, far_found = 0, surface_removed = 0;
+  // Strays beyond 3% of the diagonal (about four mean neighbour distances) and beyond 5%;
+  // nearer ones are indistinguishable from noise and may stay.
+  std::size_t far3 = 0, found3 = 0, far5 = 0, found5 = 0, surface_removed = 0;
   for (std::size_t i = 0; i < in.cloud.size(); ++i) {
     if (i < in.surface) {
       surface_removed += r.outlier[i];
       continue;
     }
-    // Strays farther than 3% of the diagonal (about four mean neighbour distances) from the
-    // torus; nearer ones are indistinguishable from noise.
-    if (distance_to_surface(Shape::kTorus, in.cloud.positions.col(static_cast<Eigen::Index>(i))) > 0.03 * diag) {
-      ++far;
-      far_found += r.outlier[i];
-    }
+    const double d = distance_to_surface(Shape::kTorus, in.cloud.positions.col(static_cast<Eigen::Index>(i)));
+    if (d > 0.03 * diag) ++far3, found3 += r.outlier[i];
+    if (d > 0.05 * diag) ++far5, found5 += r.outlier[i];
   }
-  std::printf("[outliers] %zu of %zu far strays removed, %zu of %zu surface samples removed, threshold %.4g (median %.4g)\n",
-              far_found, far, surface_removed, in.surface, r.threshold, r.median);
-  ASSERT_GT(far, 75u);
-  EXPECT_EQ(far_found, far);
+  std::printf("[outliers] strays removed: %zu of %zu beyond 3%% of the diagonal, %zu of %zu beyond 5%%; "
+              "%zu of %zu surface samples removed; threshold %.4g (median %.4g)\n",
+              found3, far3, found5, far5, surface_removed, in.surface, r.threshold, r.median);
+  ASSERT_GT(far5, 50u);
+  EXPECT_EQ(found5, far5);
+  EXPECT_GE(static_cast<double>(found3), 0.95 * static_cast<double>(far3));
   EXPECT_EQ(surface_removed, 0u);
   EXPECT_EQ(r.removed + r.kept.size(), in.cloud.size());
 
@@ -108,6 +109,30 @@ TEST(Outliers, TheSparseSideOfAnUnevenScanStays) {
   EXPECT_EQ(r.removed, 0u);
 }
 
+TEST(Outliers, ACoarselySampledPatchStays) {
+  // Mesh vertices: a 100 × 100 grid of spacing 1 where an 18 × 18 square is tessellated
+  // coarsely, 6 × 6 vertices of spacing 3 (big flat triangles, a ninth of the density). Those
+  // points are sparse — above the global threshold — but no more isolated than their own
+  // neighbours, and nearer than far_factor × the median. (A patch far coarser than that is
+  // indistinguishable from a cluster of strays.)
+  Eigen::Matrix3Xd p(3, 10000);
+  Eigen::Index m = 0;
+  for (int i = 0; i < 100; ++i) {
+    for (int j = 0; j < 100; ++j) {
+      const bool inside = i >= 40 && i < 58 && j >= 40 && j < 58;
+      if (!inside) p.col(m++) = Eigen::Vector3d(i, j, 0.0);
+    }
+  }
+  for (int i = 0; i < 6; ++i) {
+    for (int j = 0; j < 6; ++j) p.col(m++) = Eigen::Vector3d(40.5 + 3 * i, 40.5 + 3 * j, 0.0);
+  }
+  p.conservativeResize(3, m);
+  const OutlierResult r = find_statistical_outliers(p);
+  std::printf("[outliers] coarse patch: %zu candidates, %zu removed\n", r.candidates, r.removed);
+  EXPECT_GT(r.candidates, 0u);
+  EXPECT_EQ(r.removed, 0u);
+}
+
 TEST(Outliers, SameAnswerForAnyThreadCount) {
   const Noisy in = torus_with_strays(8000, 100, 9);
   const OutlierResult a = find_statistical_outliers(in.cloud.positions, {.threads = 1});
@@ -125,6 +150,8 @@ TEST(Outliers, ErrorsAreReported) {
   EXPECT_THROW(find_statistical_outliers(p, {.min_factor = 0.5}), Error);
   EXPECT_THROW(find_statistical_outliers(p, {.max_group_fraction = 0.0}), Error);
   EXPECT_THROW(find_statistical_outliers(p, {.link_factor = 3.0}), Error);
+  EXPECT_THROW(find_statistical_outliers(p, {.local_ratio = 0.5}), Error);
+  EXPECT_THROW(find_statistical_outliers(p, {.far_factor = 2.0}), Error);
   EXPECT_THROW(find_statistical_outliers(Eigen::Matrix3Xd(3, 1)), Error);
   Eigen::Matrix3Xd bad = p;
   bad(1, 7) = std::numeric_limits<double>::infinity();

@@ -8,13 +8,17 @@
 // the distribution of that mean over the cloud — but with robust statistics: the centre is
 // the median and the spread 1.4826 × the median absolute deviation (the standard deviation
 // for normally distributed values), so the outliers being removed cannot inflate the
-// threshold that should catch them. Two guards keep real samples that a plain global test
-// (PCL, Open3D) removes: the threshold is never below `min_factor` × the median (boundary
-// rows and corners have one-sided neighbourhoods; a square's corner sees a quarter disc, about
-// twice the typical mean), and points above it go only in small groups: points above
-// `link_factor` × the median, joined through kNN edges, form groups, and a group holding less
-// than `max_group_fraction` of the cloud is stray. The sparse side of an uneven scan is one
-// large group and stays; stray points and small clusters of them go.
+// threshold that should catch them. Three guards keep real samples that a plain global test
+// (PCL, Open3D) removes:
+// - the threshold is never below `min_factor` × the median (boundary rows and corners have
+//   one-sided neighbourhoods; a square's corner sees a quarter disc, about twice the mean);
+// - a point above it must also be isolated from its own neighbours — its mean over the median
+//   of theirs above `local_ratio` — unless it is beyond `far_factor` × the median, far from
+//   everything: a coarsely sampled patch of a mesh (big flat triangles) has neighbours as
+//   sparse as itself, a stray next to a surface does not;
+// - points go only in small groups: points above `link_factor` × the median, joined through
+//   kNN edges, form groups, and only a group holding less than `max_group_fraction` of the
+//   cloud is stray. The sparse side of an uneven scan is one large group and stays.
 
 #include <Eigen/Core>
 #include <cstddef>
@@ -31,6 +35,10 @@ struct OutlierOptions {
   /// spread = 1.4826 × the median absolute deviation. ratio > 0, min_factor ≥ 1.
   double ratio = 3.0;
   double min_factor = 2.5;
+  /// Isolation: mean over the median of the neighbours' means above local_ratio (≥ 1), or the
+  /// mean above far_factor × the median (≥ min_factor).
+  double local_ratio = 3.0;
+  double far_factor = 8.0;
   /// Groups: points with mean distance above link_factor × the median, connected through kNN
   /// edges; in [1, min_factor].
   double link_factor = 1.5;
