@@ -169,8 +169,9 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
   std::vector<std::uint32_t> cand_count(n, 0);
   std::vector<std::uint8_t> truncated(n, 0);
   detail::CandidateGraph graph;
-  std::vector<FanEdge> fans;  // fan triangles (p, b, c) of every p, CSR by fan_start
-  std::vector<std::uint64_t> fan_start;
+  // Fan triangles (p, b, c): per block of points, p's at fan_local[p] in its block's list.
+  std::vector<std::vector<FanEdge>> block_fans;
+  std::vector<std::uint32_t> fan_local(n, 0);
   std::vector<std::uint32_t> fan_count(n, 0);
   std::vector<detail::FanTriangle> tris;
   std::vector<std::uint32_t> conflict(n, 0);
@@ -318,9 +319,14 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
     // Nothing after this reads the kNN rows: free the largest block of memory now.
     own_graph = KnnGraph{};
     if (reuse.release != nullptr) *reuse.release = KnnGraph{};
-    std::vector<std::uint64_t> row_start(n + 1, 0);  // one-sided rows, CSR
+    // One-sided rows as CSR in `cand`, whose capacity already holds the symmetric graph (at
+    // most twice the entries): the rows are widened in place, and untouched capacity costs no
+    // memory, where a second array of the graph's size was the stage's peak.
+    std::vector<std::uint64_t> row_start(n + 1, 0);
     for (std::size_t p = 0; p < n; ++p) row_start[p + 1] = row_start[p] + cand_count[p];
-    std::vector<std::uint32_t> cand(row_start[n]);
+    std::vector<std::uint32_t> cand;
+    cand.reserve(2 * row_start[n]);
+    cand.resize(row_start[n]);
     tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t blk) {
       std::copy(block_rows[blk].begin(), block_rows[blk].end(), cand.begin() + static_cast<std::ptrdiff_t>(row_start[blk * kBlock]));
       std::vector<std::uint32_t>().swap(block_rows[blk]);
@@ -348,18 +354,20 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
     }
     graph.offsets.assign(n + 1, 0);
     for (std::size_t p = 0; p < n; ++p) graph.offsets[p + 1] = graph.offsets[p] + cand_count[p] + extra[p];
-    graph.indices.resize(graph.offsets[n]);
-    parallel_points(n, [&](std::size_t lo, std::size_t hi) {
-      for (std::size_t p = lo; p < hi; ++p) {
-        std::copy_n(cand.data() + row_start[p], cand_count[p], graph.indices.data() + graph.offsets[p]);
-        extra[p] = cand_count[p];  // becomes the fill cursor within the row
-      }
-    });
-    std::vector<std::uint32_t>().swap(cand);
-    std::vector<std::uint64_t>().swap(row_start);
-    for (const auto& list : one_sided) {
-      for (const auto& [q, p] : list) graph.indices[graph.offsets[q] + extra[q]++] = p;
+    cand.resize(graph.offsets[n]);  // within the capacity: no reallocation
+    // Widen from the last row down: a row only moves up, never over a row not yet moved.
+    for (std::size_t p = n; p-- > 0;) {
+      if (graph.offsets[p] == row_start[p]) break;  // this row and all below stay put
+      std::copy_backward(cand.begin() + static_cast<std::ptrdiff_t>(row_start[p]),
+                         cand.begin() + static_cast<std::ptrdiff_t>(row_start[p] + cand_count[p]),
+                         cand.begin() + static_cast<std::ptrdiff_t>(graph.offsets[p] + cand_count[p]));
     }
+    std::vector<std::uint64_t>().swap(row_start);
+    for (std::size_t p = 0; p < n; ++p) extra[p] = cand_count[p];  // the fill cursor within each row
+    for (const auto& list : one_sided) {
+      for (const auto& [q, p] : list) cand[graph.offsets[q] + extra[q]++] = p;
+    }
+    graph.indices = std::move(cand);
     parallel_points(n, [&](std::size_t lo, std::size_t hi) {
       for (std::size_t p = lo; p < hi; ++p) {
         if (graph.offsets[p + 1] - graph.offsets[p] == cand_count[p]) continue;  // already sorted
@@ -370,11 +378,11 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
     clock.end();
 
     // ---- steps 3–5: rotation projection, angular order, Delaunay neighbours ---------------
-    // Each point's fan triangles (p, b, c) go to its block's buffer, joined in block order
-    // into one CSR (about six per point, where rows sized like the candidate rows cost 8
-    // bytes per candidate).
+    // Each point's fan triangles (p, b, c) go to its block's list and stay there (about six
+    // per point; rows sized like the candidate rows cost 8 bytes per candidate, a joined copy
+    // the lists' size again).
     clock.begin("ldt.fans");
-    std::vector<std::vector<FanEdge>> block_fans(blocks);
+    block_fans.resize(blocks);
     tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t blk) {
       std::vector<Eigen::Vector2d> pts;
       std::vector<std::uint32_t> ids;
@@ -407,6 +415,7 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
         detail::local_delaunay(pts, scratch, fan, ids, static_cast<std::uint32_t>(p));
         if (fan.open) flags[p] |= kFlagOpen;
         std::uint32_t c = 0;
+        fan_local[p] = static_cast<std::uint32_t>(fans_out.size());
         const std::size_t kk = fan.neighbors.size();
         for (std::size_t i = 0; i < kk; ++i) {
           if (!fan.closes[i]) continue;
@@ -416,20 +425,15 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
         fan_count[p] = c;
       }
     });
-    fan_start.assign(n + 1, 0);
-    for (std::size_t p = 0; p < n; ++p) fan_start[p + 1] = fan_start[p] + fan_count[p];
-    fans.resize(fan_start[n]);
-    tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t blk) {
-      std::copy(block_fans[blk].begin(), block_fans[blk].end(), fans.begin() + static_cast<std::ptrdiff_t>(fan_start[blk * kBlock]));
-      std::vector<FanEdge>().swap(block_fans[blk]);
-    });
     clock.end();
 
     // ---- step 6: the consistency rule (§4.6) --------------------------------------------
     clock.begin("ldt.triangles");
+    auto fans_of = [&](std::uint32_t x) { return block_fans[x / kBlock].data() + fan_local[x]; };
     auto fan_has = [&](std::uint32_t x, std::uint32_t b, std::uint32_t c) {
-      for (std::uint64_t s = fan_start[x]; s < fan_start[x + 1]; ++s) {
-        if (fans[s].b == b && fans[s].c == c) return true;
+      const FanEdge* f = fans_of(x);
+      for (std::uint32_t j = 0; j < fan_count[x]; ++j) {
+        if (f[j].b == b && f[j].c == c) return true;
       }
       return false;
     };
@@ -440,8 +444,9 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
       auto& tris_out = block_tris[blk];
       for (std::size_t p = blk * kBlock; p < std::min(n, (blk + 1) * kBlock); ++p) {
         const auto pu = static_cast<std::uint32_t>(p);
-        for (std::uint64_t s = fan_start[p]; s < fan_start[p + 1]; ++s) {
-          const std::uint32_t b = fans[s].b, c = fans[s].c;
+        const FanEdge* f = fans_of(pu);
+        for (std::uint32_t j = 0; j < fan_count[p]; ++j) {
+          const std::uint32_t b = f[j].b, c = f[j].c;
           // (p, b, c) counter-clockwise at p is (b, c, p) at b and (c, p, b) at c.
           const bool seen_b = fan_has(b, c, pu);
           const bool seen_c = fan_has(c, pu, b);
@@ -472,8 +477,8 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
       std::vector<detail::FanTriangle>().swap(list);
     }
   });
-  std::vector<FanEdge>().swap(fans);
-  std::vector<std::uint64_t>().swap(fan_start);
+  std::vector<std::vector<FanEdge>>().swap(block_fans);
+  std::vector<std::uint32_t>().swap(fan_local);
   clock.end();
 
   // ---- reconciliation: oriented 2-manifold (repair.cpp) ----------------------------------
