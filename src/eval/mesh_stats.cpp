@@ -1,23 +1,37 @@
-// Mesh topology and triangle quality (DESIGN.md §4). Everything is built from flat arrays:
-// half-edges bucketed (CSR) by their lower vertex and sorted inside each bucket, so edges
-// come out of one linear scan with no hash map of vertex pairs. The same scan joins the
-// corners of faces that share an edge (union–find), which gives the fans at every vertex;
-// boundary loops pair one-face edges within fans; components are vertex-connected.
+// Mesh topology and triangle quality (DESIGN.md §4). Two paths give the same numbers:
+// - Fast path (topology_clean), taken when every edge has one face, or two that traverse it
+//   in opposite directions (what the reconstructions produce): per-vertex corner lists
+//   (CSR, filled in parallel), and each vertex's link w → u of its faces (v, w, u) read in
+//   parallel: fans are link components, boundary edges pair at the ends of link paths,
+//   edges are counted at their lower endpoint; components by a lock-free union–find.
+// - General path (topology_general), any face soup: half-edges bucketed (CSR) by their lower
+//   vertex and sorted inside each bucket, so edges come out of one linear scan with no hash
+//   map of vertex pairs. The same scan joins the corners of faces that share an edge
+//   (union–find), which gives the fans at every vertex; boundary loops pair one-face edges
+//   within fans; components are vertex-connected.
+// Angles are computed per face in parallel; the 1st percentile by a histogram and a
+// selection inside one bin.
 
 #include "tessera/eval/mesh_stats.hpp"
 
 #include <tbb/blocked_range.h>
+#include <tbb/combinable.h>
 #include <tbb/parallel_for.h>
 #include <Eigen/Geometry>
 
 #include <algorithm>
+#include <bit>
+#include <atomic>
 #include <cmath>
 #include <cstdint>
 #include <limits>
+#include <memory>
 #include <numbers>
+#include <span>
 #include <string>
 
 #include "core/parallel.hpp"
+#include "eval/mesh_stats_detail.hpp"
 #include "tessera/core/error.hpp"
 
 namespace tessera {
@@ -66,62 +80,51 @@ class MinRootUnionFind {
   std::vector<std::uint32_t> parent_;
 };
 
+/// Lock-free union–find for threads: a root is only ever linked below a smaller root, so the
+/// root of every set is its smallest element and the partition does not depend on the order
+/// in which threads unite (parents only decrease, so no cycle can form).
+class ConcurrentMinUnionFind {
+ public:
+  explicit ConcurrentMinUnionFind(std::size_t n) : parent_(n) {
+    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 1 << 16), [&](const auto& r) {
+      for (std::size_t i = r.begin(); i != r.end(); ++i) parent_[i] = static_cast<std::uint32_t>(i);
+    });
+  }
+  std::uint32_t find(std::uint32_t x) {
+    while (true) {
+      std::uint32_t p = ref(x).load(std::memory_order_relaxed);
+      if (p == x) return x;
+      const std::uint32_t g = ref(p).load(std::memory_order_relaxed);
+      if (g != p) ref(x).compare_exchange_weak(p, g, std::memory_order_relaxed);  // path halving
+      x = g;
+    }
+  }
+  void unite(std::uint32_t a, std::uint32_t b) {
+    while (true) {
+      a = find(a);
+      b = find(b);
+      if (a == b) return;
+      if (a < b) std::swap(a, b);
+      std::uint32_t expected = a;  // link root a below the smaller root b, if a is still a root
+      if (ref(a).compare_exchange_strong(expected, b, std::memory_order_relaxed)) return;
+    }
+  }
+
+ private:
+  std::atomic_ref<std::uint32_t> ref(std::uint32_t i) { return std::atomic_ref<std::uint32_t>(parent_[i]); }
+  std::vector<std::uint32_t> parent_;
+};
+
 long floor_div2(long x) {
   return x >= 0 ? x / 2 : -((-x + 1) / 2);
 }
 
-}  // namespace
-
-MeshStats mesh_stats(const TriangleMesh& mesh, const MeshStatsOptions& options) {
-  validate(mesh, "mesh_stats");
+/// General topology (any face soup): half-edges bucketed by lower endpoint. Fills every
+/// topological field of `stats`.
+void topology_general(const TriangleMesh& mesh, std::span<const std::uint8_t> status, const MeshStatsOptions& options,
+                      MeshStats& stats) {
   const std::size_t nv = mesh.num_vertices();
   const std::size_t nf = mesh.num_triangles();
-  if (nf >= kForwardBit / 3 || nv >= kNone) {
-    throw Error(ErrorCode::kInvalidArgument,
-                "mesh_stats: " + std::to_string(nf) + " faces exceed the 32-bit half-edge index range");
-  }
-  const auto& pos = mesh.vertices;
-
-  MeshStats stats;
-  stats.vertices = nv;
-  stats.faces = nf;
-
-  // ---- per-face status and smallest angle (parallel, one slot per face) ----
-  std::vector<std::uint8_t> status(nf);
-  std::vector<double> min_angle_tan(nf, 0.0);  // tan of the face's smallest angle
-  detail::with_threads(options.threads, [&] {
-    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, nf, 4096), [&](const auto& range) {
-      for (std::size_t f = range.begin(); f != range.end(); ++f) {
-        const Triangle& t = mesh.triangles[f];
-        if (t[0] == t[1] || t[1] == t[2] || t[2] == t[0]) {
-          status[f] = kRepeatedIndex;
-          continue;
-        }
-        const Eigen::Vector3d a = pos.col(t[0]), b = pos.col(t[1]), c = pos.col(t[2]);
-        const Eigen::Vector3d ab = b - a, bc = c - b, ca = a - c;
-        const double twice_area = ab.cross(-ca).norm();
-        const double ab_sq = ab.squaredNorm(), bc_sq = bc.squaredNorm(), ca_sq = ca.squaredNorm();
-        if (!(twice_area > kZeroAreaRelative * std::max({ab_sq, bc_sq, ca_sq}))) {
-          status[f] = kZeroArea;
-          continue;
-        }
-        // The smallest angle is opposite the shortest edge and is at most 60°, so its
-        // tangent 2A / (dot of the two edges at that corner) is positive and monotone in
-        // the angle: store it and take atan only for the reported quantiles (atan2 per
-        // face dominated the whole function).
-        double dot;
-        if (bc_sq <= ca_sq && bc_sq <= ab_sq)
-          dot = ab.dot(-ca);  // corner a
-        else if (ca_sq <= ab_sq)
-          dot = bc.dot(-ab);  // corner b
-        else
-          dot = ca.dot(-bc);  // corner c
-        status[f] = kGood;
-        min_angle_tan[f] = twice_area / dot;
-      }
-    });
-  });
-
   // Topology runs on vertex ids renumbered by first use in the face list: reconstructions
   // list faces in spatial order but keep the input's vertex order, often shuffled, and the
   // edge scan below then jumped across the corner arrays at every vertex. Every count is
@@ -392,24 +395,380 @@ MeshStats mesh_stats(const TriangleMesh& mesh, const MeshStatsOptions& options) 
     stats.per_component.push_back(c);
   }
 
-  // ---- angle statistics over good faces (on tangents, which order like the angles) ----
-  std::vector<double> tangents;
-  tangents.reserve(nf);
-  for (std::size_t f = 0; f < nf; ++f) {
-    if (status[f] == kGood) tangents.push_back(min_angle_tan[f]);
+}
+
+/// Fast path for the common case, a mesh that is manifold along its edges and consistently
+/// oriented: every face has three distinct indices, and at every vertex no two faces leave it
+/// along the same edge nor enter it along the same edge. Then an edge has one face or two
+/// that traverse it in opposite directions, the faces at a vertex form paths and cycles in
+/// its link (w → u for each face (v, w, u)), and every count is a property of one vertex:
+/// fans are link components, a fan that is a path pairs the two boundary edges at its ends
+/// (the only pairing the general rule can make), every component is orientable (no flip
+/// ever propagates). Vertex → corner lists are built and read in parallel; no count depends
+/// on the order within a list. Returns false, with `stats` untouched, when the mesh does not
+/// qualify (the general path then runs); the two paths give the same numbers.
+bool topology_clean(const TriangleMesh& mesh, std::span<const std::uint8_t> status, const MeshStatsOptions& options,
+                    MeshStats& stats) {
+  const std::size_t nv = mesh.num_vertices();
+  const std::size_t nf = mesh.num_triangles();
+  if (std::find(status.begin(), status.end(), kRepeatedIndex) != status.end()) return false;
+  // Vertex ids renumbered by first use, as in the general path: the faces come in spatial
+  // order, so a vertex's faces are then close together in memory. The same serial pass
+  // counts the faces at each vertex.
+  std::vector<std::uint32_t> old_id(nv);
+  std::vector<Triangle> tris(nf);
+  std::vector<std::uint32_t> first(nv + 1, 0);  // then: offsets of the corner lists
+  {
+    std::vector<std::uint32_t> new_id(nv, kNone);
+    std::uint32_t next = 0;
+    for (std::size_t f = 0; f < nf; ++f) {
+      if (f + 16 < nf) {
+        for (VertexIndex v : mesh.triangles[f + 16]) __builtin_prefetch(new_id.data() + v);
+      }
+      for (int k = 0; k < 3; ++k) {
+        const VertexIndex v = mesh.triangles[f][k];
+        if (new_id[v] == kNone) {
+          new_id[v] = next;
+          old_id[next++] = v;
+        }
+        tris[f][k] = new_id[v];
+        ++first[new_id[v] + 1];
+      }
+    }
+    for (std::size_t v = 0; v < nv; ++v) {
+      if (new_id[v] == kNone) old_id[next++] = static_cast<std::uint32_t>(v);
+    }
   }
-  if (!tangents.empty()) {
-    const double tan_10deg = std::tan(10.0 / kRadToDeg);
-    stats.min_angle_deg = std::atan(*std::min_element(tangents.begin(), tangents.end())) * kRadToDeg;
-    stats.share_min_angle_under_10deg =
-        static_cast<double>(
-            std::count_if(tangents.begin(), tangents.end(), [&](double t) { return t < tan_10deg; })) /
-        static_cast<double>(tangents.size());
-    const auto rank = static_cast<std::size_t>(0.01 * static_cast<double>(tangents.size() - 1));
-    std::nth_element(tangents.begin(), tangents.begin() + static_cast<std::ptrdiff_t>(rank), tangents.end());
-    stats.min_angle_p01_deg = std::atan(tangents[rank]) * kRadToDeg;
+  constexpr std::size_t kGrain = 1 << 14;
+
+  // ---- vertex → corner (3f + k) lists, filled with atomic cursors ----
+  std::unique_ptr<std::uint32_t[]> corners(new std::uint32_t[3 * nf]);  // first touched in parallel
+  std::vector<std::uint32_t> cursor;
+  std::uint32_t max_degree = 0;
+  for (std::size_t v = 0; v < nv; ++v) {
+    max_degree = std::max(max_degree, first[v + 1]);
+    first[v + 1] += first[v];
+  }
+  cursor.assign(first.begin(), first.end() - 1);
+  detail::with_threads(options.threads, [&] {
+    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, nf, kGrain), [&](const auto& range) {
+      for (std::size_t f = range.begin(); f != range.end(); ++f) {
+        for (std::uint32_t k = 0; k < 3; ++k) {
+          const std::uint32_t at = std::atomic_ref<std::uint32_t>(cursor[tris[f][k]]).fetch_add(1, std::memory_order_relaxed);
+          corners[at] = static_cast<std::uint32_t>(3 * f + k);
+        }
+      }
+    });
+  });
+  cursor = {};
+
+  // ---- per vertex: link shape, edges at their lower endpoint, boundary pairs ----
+  std::atomic<bool> clean{true};
+  std::atomic<std::size_t> edges{0}, boundary_edges{0}, pinched{0};
+  std::vector<std::uint32_t> low_edges(nv, 0), low_boundary(nv, 0);  // edges (v, x > v)
+  std::vector<std::uint8_t> duplicate(nf, 0);
+  const std::size_t blocks = (nv + kGrain - 1) / kGrain;
+  std::vector<std::vector<std::pair<std::uint32_t, std::uint32_t>>> block_pairs(blocks);
+  detail::with_threads(options.threads, [&] {
+    tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t b) {
+      std::vector<std::uint32_t> scratch(6 * std::size_t{max_degree});
+      std::vector<std::uint8_t> marks(max_degree);
+      std::uint32_t* const w = scratch.data();
+      std::uint32_t* const u = w + max_degree;
+      std::uint32_t* const face = u + max_degree;
+      std::uint32_t* const at = face + max_degree;
+      std::uint32_t* const next = at + max_degree;
+      std::uint32_t* const prev = next + max_degree;
+      std::uint8_t* const mark = marks.data();
+      std::size_t my_edges = 0, my_boundary = 0, my_pinched = 0;
+      for (std::size_t v = b * kGrain, end = std::min(nv, (b + 1) * kGrain); v < end && clean.load(std::memory_order_relaxed); ++v) {
+        const std::uint32_t k = first[v + 1] - first[v];
+        if (k == 0) continue;
+        std::fill(mark, mark + k, std::uint8_t{0});
+        for (std::uint32_t j = 0; j < k; ++j) {
+          const std::uint32_t c = corners[first[v] + j];
+          face[j] = c / 3;
+          at[j] = c % 3;
+          w[j] = tris[face[j]][(at[j] + 1) % 3];
+          u[j] = tris[face[j]][(at[j] + 2) % 3];
+        }
+        // next[j] = the face whose w is u[j]; more than one such face, or a repeated u, is a
+        // directed edge used twice: not clean.
+        bool ok = true;
+        for (std::uint32_t j = 0; j < k; ++j) {
+          // Branch-free: each of w[j], u[j] must occur once (itself).
+          std::uint32_t same = 0, nx = kNone;
+          const std::uint32_t wj = w[j], uj = u[j];
+          for (std::uint32_t i = 0; i < k; ++i) {
+            same += (w[i] == wj ? 1u : 0u) + (u[i] == uj ? 1u : 0u);
+            nx = w[i] == uj ? i : nx;
+          }
+          ok = ok && same == 2;
+          next[j] = nx;
+          if (nx != kNone) mark[nx] |= 1, prev[nx] = j;  // has a predecessor
+        }
+        if (!ok) {
+          clean.store(false, std::memory_order_relaxed);
+          break;
+        }
+        // Fans: walk each path from its start, then the cycles that are left.
+        std::uint32_t fans = 0;
+        for (std::uint32_t j = 0; j < k; ++j) {
+          if (mark[j] & 1) continue;
+          ++fans;
+          std::uint32_t last = j;
+          for (std::uint32_t i = j, guard = 0; i != kNone && guard < k; i = next[i], ++guard) mark[i] |= 2, last = i;
+          // Boundary edges at the ends of this path: v→w[j] (face j) and u[last]→v (face last).
+          const std::uint32_t h0 = 3 * face[j] + at[j];
+          const std::uint32_t h1 = 3 * face[last] + (at[last] + 2) % 3;
+          block_pairs[b].emplace_back(std::min(h0, h1), std::max(h0, h1));
+        }
+        for (std::uint32_t j = 0; j < k; ++j) {
+          if (mark[j] & 2) continue;
+          ++fans;
+          for (std::uint32_t i = j, guard = 0; i != kNone && !(mark[i] & 2) && guard < k; i = next[i], ++guard) mark[i] |= 2;
+        }
+        if (fans > 1) ++my_pinched;
+        // Edges (v, x) with x > v, each counted once: x = w[j] (two faces when some face
+        // has u = x, i.e. j has a predecessor), or x = u[j] with no face leaving along it.
+        for (std::uint32_t j = 0; j < k; ++j) {
+          if (w[j] > v) {
+            ++low_edges[v];
+            if (!(mark[j] & 1)) {
+              ++low_boundary[v];
+            } else {
+              // The two faces of edge (v, w[j]): j and the face i with u[i] = w[j]. The same
+              // third vertex means the same vertex set: the later face is a duplicate.
+              const std::uint32_t i = prev[j];
+              if (w[i] == u[j]) {
+                std::atomic_ref<std::uint8_t>(duplicate[std::max(face[i], face[j])]).store(1, std::memory_order_relaxed);
+              }
+            }
+          }
+          if (u[j] > v && next[j] == kNone) ++low_edges[v], ++low_boundary[v];
+        }
+        my_edges += low_edges[v];
+        my_boundary += low_boundary[v];
+      }
+      edges.fetch_add(my_edges, std::memory_order_relaxed);
+      boundary_edges.fetch_add(my_boundary, std::memory_order_relaxed);
+      pinched.fetch_add(my_pinched, std::memory_order_relaxed);
+    });
+  });
+  if (!clean.load()) return false;
+
+  // ---- boundary loops: the pairs join boundary half-edges into cycles ----
+  std::vector<std::pair<std::uint32_t, std::uint32_t>> pairs;
+  for (const auto& part : block_pairs) pairs.insert(pairs.end(), part.begin(), part.end());
+  block_pairs = {};
+  std::vector<std::uint32_t> boundary_he;
+  boundary_he.reserve(2 * pairs.size());
+  for (const auto& [h0, h1] : pairs) boundary_he.push_back(h0), boundary_he.push_back(h1);
+  std::sort(boundary_he.begin(), boundary_he.end());
+  boundary_he.erase(std::unique(boundary_he.begin(), boundary_he.end()), boundary_he.end());
+  auto boundary_index = [&](std::uint32_t h) {
+    return static_cast<std::uint32_t>(std::lower_bound(boundary_he.begin(), boundary_he.end(), h) - boundary_he.begin());
+  };
+  MinRootUnionFind loop_sets(boundary_he.size());
+  for (const auto& [h0, h1] : pairs) loop_sets.unite(boundary_index(h0), boundary_index(h1));
+
+  // ---- components: faces connected through shared vertices; root = lowest vertex ----
+  std::vector<std::uint32_t> root(nv);
+  detail::with_threads(options.threads, [&] {
+    ConcurrentMinUnionFind vertex_sets(nv);
+    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, nf, kGrain), [&](const auto& range) {
+      for (std::size_t f = range.begin(); f != range.end(); ++f) {
+        vertex_sets.unite(tris[f][0], tris[f][1]);
+        vertex_sets.unite(tris[f][0], tris[f][2]);
+      }
+    });
+    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, nv, kGrain), [&](const auto& range) {
+      for (std::size_t v = range.begin(); v != range.end(); ++v) root[v] = vertex_sets.find(static_cast<std::uint32_t>(v));
+    });
+  });
+  struct Acc {
+    std::uint32_t lowest_input_vertex = kNone;
+    std::size_t vertices = 0, edges = 0, corners = 0, loops = 0;
+  };
+  std::vector<Acc> acc;
+  std::vector<std::uint32_t> comp_of_root(nv, kNone);
+  auto comp_of_vertex = [&](std::uint32_t v) -> Acc& {
+    const std::uint32_t r = root[v];
+    if (comp_of_root[r] == kNone) {
+      comp_of_root[r] = static_cast<std::uint32_t>(acc.size());
+      acc.emplace_back();
+    }
+    return acc[comp_of_root[r]];
+  };
+  std::size_t isolated = 0;
+  for (std::uint32_t v = 0; v < nv; ++v) {
+    const std::uint32_t k = first[v + 1] - first[v];
+    if (k == 0) {
+      ++isolated;
+      continue;
+    }
+    Acc& a = comp_of_vertex(v);
+    a.lowest_input_vertex = std::min(a.lowest_input_vertex, old_id[v]);
+    ++a.vertices;
+    a.corners += k;
+    a.edges += low_edges[v];
+  }
+  for (std::size_t b = 0; b < boundary_he.size(); ++b) {
+    if (loop_sets.find(static_cast<std::uint32_t>(b)) == b) ++comp_of_vertex(tris[boundary_he[b] / 3][0]).loops;
+  }
+
+  stats.isolated_vertices = isolated;
+  stats.degenerate_faces = static_cast<std::size_t>(std::count_if(status.begin(), status.end(), [](std::uint8_t s) { return s != kGood; }));
+  stats.duplicate_faces = static_cast<std::size_t>(std::count(duplicate.begin(), duplicate.end(), 1));
+  stats.edges = edges.load();
+  stats.boundary_edges = boundary_edges.load();
+  stats.nonmanifold_edges = 0;
+  stats.nonmanifold_vertices = pinched.load();
+  stats.manifold = stats.nonmanifold_vertices == 0;
+  stats.consistently_oriented = true;
+  std::sort(acc.begin(), acc.end(), [](const Acc& a, const Acc& b) {
+    const std::size_t fa = a.corners / 3, fb = b.corners / 3;
+    return fa != fb ? fa > fb : a.lowest_input_vertex < b.lowest_input_vertex;
+  });
+  stats.components = acc.size();
+  stats.orientable = true;
+  for (const Acc& a : acc) {
+    ComponentStats c;
+    c.vertices = a.vertices;
+    c.edges = a.edges;
+    c.faces = a.corners / 3;
+    c.euler_characteristic = static_cast<long>(c.vertices) - static_cast<long>(c.edges) + static_cast<long>(c.faces);
+    c.boundary_loops = a.loops;
+    c.genus = floor_div2(2 - c.euler_characteristic - static_cast<long>(a.loops));
+    c.orientable = true;
+    stats.euler_characteristic += c.euler_characteristic;
+    stats.genus += c.genus;
+    stats.boundary_loops += c.boundary_loops;
+    stats.per_component.push_back(c);
+  }
+  return true;
+}
+
+}  // namespace
+
+namespace detail {
+
+MeshStats mesh_stats_impl(const TriangleMesh& mesh, const MeshStatsOptions& options, bool allow_fast_path) {
+  validate(mesh, "mesh_stats");
+  const std::size_t nv = mesh.num_vertices();
+  const std::size_t nf = mesh.num_triangles();
+  if (nf >= kForwardBit / 3 || nv >= kNone) {
+    throw Error(ErrorCode::kInvalidArgument,
+                "mesh_stats: " + std::to_string(nf) + " faces exceed the 32-bit half-edge index range");
+  }
+  const auto& pos = mesh.vertices;
+
+  MeshStats stats;
+  stats.vertices = nv;
+  stats.faces = nf;
+
+  // ---- per-face status and smallest angle (parallel, one slot per face) ----
+  std::vector<std::uint8_t> status(nf);
+  std::vector<double> min_angle_tan(nf, 0.0);  // tan of the face's smallest angle
+  detail::with_threads(options.threads, [&] {
+    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, nf, 4096), [&](const auto& range) {
+      for (std::size_t f = range.begin(); f != range.end(); ++f) {
+        // The vertices are often in shuffled input order: request those of a face a few
+        // steps ahead so that the loads overlap.
+        if (f + 16 < range.end()) {
+          for (VertexIndex v : mesh.triangles[f + 16]) __builtin_prefetch(pos.data() + 3 * static_cast<std::size_t>(v));
+        }
+        const Triangle& t = mesh.triangles[f];
+        if (t[0] == t[1] || t[1] == t[2] || t[2] == t[0]) {
+          status[f] = kRepeatedIndex;
+          continue;
+        }
+        const Eigen::Vector3d a = pos.col(t[0]), b = pos.col(t[1]), c = pos.col(t[2]);
+        const Eigen::Vector3d ab = b - a, bc = c - b, ca = a - c;
+        const double twice_area = ab.cross(-ca).norm();
+        const double ab_sq = ab.squaredNorm(), bc_sq = bc.squaredNorm(), ca_sq = ca.squaredNorm();
+        if (!(twice_area > kZeroAreaRelative * std::max({ab_sq, bc_sq, ca_sq}))) {
+          status[f] = kZeroArea;
+          continue;
+        }
+        // The smallest angle is opposite the shortest edge and is at most 60°, so its
+        // tangent 2A / (dot of the two edges at that corner) is positive and monotone in
+        // the angle: store it and take atan only for the reported quantiles (atan2 per
+        // face dominated the whole function).
+        double dot;
+        if (bc_sq <= ca_sq && bc_sq <= ab_sq)
+          dot = ab.dot(-ca);  // corner a
+        else if (ca_sq <= ab_sq)
+          dot = bc.dot(-ab);  // corner b
+        else
+          dot = ca.dot(-bc);  // corner c
+        status[f] = kGood;
+        min_angle_tan[f] = twice_area / dot;
+      }
+    });
+  });
+
+
+  if (!allow_fast_path || !topology_clean(mesh, status, options, stats)) topology_general(mesh, status, options, stats);
+
+  // ---- angle statistics over good faces (on tangents, which order like the angles) ----
+  // Positive doubles order like their bit patterns: the 1st percentile is found by a
+  // histogram of the top 16 bits (parallel, exact counts), then a selection inside its bin.
+  constexpr std::size_t kBins = std::size_t{1} << 16;
+  struct Partial {
+    std::vector<std::uint32_t> bins = std::vector<std::uint32_t>(kBins, 0);
+    std::size_t good = 0, under_10deg = 0;
+    double min_tan = std::numeric_limits<double>::infinity();
+  };
+  const double tan_10deg = std::tan(10.0 / kRadToDeg);
+  auto top_bits = [](double t) {
+    // Order-preserving key of a double (the tangents are positive; negatives kept in order anyway).
+    const std::uint64_t bits = std::bit_cast<std::uint64_t>(t);
+    const std::uint64_t key = (bits >> 63) != 0 ? ~bits : bits | (std::uint64_t{1} << 63);
+    return static_cast<std::size_t>(key >> 48);
+  };
+  tbb::combinable<Partial> partials;
+  detail::with_threads(options.threads, [&] {
+    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, nf, 1 << 14), [&](const auto& range) {
+      Partial& part = partials.local();
+      for (std::size_t f = range.begin(); f != range.end(); ++f) {
+        if (status[f] != kGood) continue;
+        const double t = min_angle_tan[f];
+        ++part.good;
+        part.under_10deg += t < tan_10deg ? 1 : 0;
+        part.min_tan = std::min(part.min_tan, t);
+        ++part.bins[top_bits(t)];
+      }
+    });
+  });
+  Partial all;
+  partials.combine_each([&](const Partial& part) {
+    all.good += part.good;
+    all.under_10deg += part.under_10deg;
+    all.min_tan = std::min(all.min_tan, part.min_tan);
+    for (std::size_t b = 0; b < kBins; ++b) all.bins[b] += part.bins[b];
+  });
+  if (all.good > 0) {
+    stats.min_angle_deg = std::atan(all.min_tan) * kRadToDeg;
+    stats.share_min_angle_under_10deg = static_cast<double>(all.under_10deg) / static_cast<double>(all.good);
+    std::size_t rank = static_cast<std::size_t>(0.01 * static_cast<double>(all.good - 1));
+    std::size_t bin = 0;
+    while (rank >= all.bins[bin]) rank -= all.bins[bin++];
+    std::vector<double> in_bin;
+    in_bin.reserve(all.bins[bin]);
+    for (std::size_t f = 0; f < nf; ++f) {
+      if (status[f] == kGood && top_bits(min_angle_tan[f]) == bin) in_bin.push_back(min_angle_tan[f]);
+    }
+    std::nth_element(in_bin.begin(), in_bin.begin() + static_cast<std::ptrdiff_t>(rank), in_bin.end());
+    stats.min_angle_p01_deg = std::atan(in_bin[rank]) * kRadToDeg;
   }
   return stats;
+}
+
+}  // namespace detail
+
+MeshStats mesh_stats(const TriangleMesh& mesh, const MeshStatsOptions& options) {
+  return detail::mesh_stats_impl(mesh, options, true);
 }
 
 }  // namespace tessera

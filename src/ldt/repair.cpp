@@ -39,8 +39,26 @@
 //      followed by one more D and E;
 //   H. (scale-space mode only) drop debris: components of ≤ 16 faces next to one at least 64×
 //      larger — flaps and tiny closed bubbles between the layers of overlapping scans.
-// Every step is serial and visits vertices in index order, so the result does not depend on
-// the thread count. Anything still open is reported as boundary.
+// Every step after A is serial and visits vertices in index order, so the result does not
+// depend on the thread count. Anything still open is reported as boundary.
+//
+// Step A in parallel. At 1M points step A adds ~2M triangles, of which a clean sample
+// leaves nearly all, so its serial loop was most of the repair's time. Its outcome is that
+// loop's, computed in parallel: a triangle is refused by (a) tests that do not depend on the
+// order (repeated vertex, zero area, an edge that is no candidate edge), (b) a directed edge
+// already used, (c) its reverse already added (a "pillow"), or (d) a vertex whose fan is
+// already closed. Each triangle claims its three directed edges (atomic compare-and-swap); an
+// edge claimed twice marks its two vertices. At an unmarked vertex x the claimed triangles'
+// link (w → u for triangle (x, w, u)) is then a set of paths and cycles; x is "good" when it
+// is paths only, or one cycle of three or more: no proper subset of its triangles then closes
+// its fan, so (d) never fires at x, whatever the order. A triangle with three good vertices
+// uses no contested edge and has no reverse, so the serial loop adds it: it is added. The
+// others (none on the 1M-point torus, a few hundred on overlapping scans) are replayed
+// serially in candidate order; their outcome depends only on each other, since every
+// triangle at a vertex that is not good is replayed. Face ids are candidate indices, which
+// order the faces as the serial loop numbers them. Face and open-edge counts and the
+// vertices with two fans (the only ones step E must visit) come from the same link walks.
+// RepairSettings::serial_step_a runs the serial loop, the oracle of the tests.
 
 #include "ldt/repair.hpp"
 
@@ -51,12 +69,18 @@
 
 #include <algorithm>
 #include <array>
+#include <atomic>
 #include <cassert>
 #include <cmath>
 #include <cstdint>
 #include <limits>
 #include <unordered_map>
+#include <unordered_set>
 #include <utility>
+#include <vector>
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
 
 namespace tessera::detail {
 namespace {
@@ -79,23 +103,154 @@ constexpr std::uint32_t kDebrisRatio = 64;
 /// angle defect; an ear that overlaps b's faces is off by far more).
 constexpr double kFanTurnToleranceRad = 30.0 * 3.14159265358979323846 / 180.0;
 
+/// Step A in parallel: a slot claimed by two or more triangles (never a face id or kNone).
+constexpr std::uint32_t kConflict = kNone - 1;
+constexpr std::size_t kGrain = 4096;
+
+/// Leaves new elements uninitialised, so that the slot array (tens of MB at 1M points) is
+/// filled, and its pages first touched, in parallel rather than by one serial memset.
+template <class T>
+struct UninitAllocator : std::allocator<T> {
+  template <class U>
+  struct rebind {
+    using other = UninitAllocator<U>;
+  };
+  UninitAllocator() = default;
+  template <class U>
+  UninitAllocator(const UninitAllocator<U>&) noexcept {}
+  template <class U>
+  void construct(U* p) noexcept {
+    ::new (static_cast<void*>(p)) U;
+  }
+  template <class U, class... Args>
+  void construct(U* p, Args&&... args) {
+    ::new (static_cast<void*>(p)) U(std::forward<Args>(args)...);
+  }
+};
+
+/// Indices i < n with pred(i), ascending; pred is evaluated in parallel.
+template <class Pred>
+std::vector<std::uint32_t> collect_if(std::size_t n, Pred&& pred) {
+  constexpr std::size_t kBlock = 1 << 14;
+  const std::size_t blocks = (n + kBlock - 1) / kBlock;
+  std::vector<std::vector<std::uint32_t>> parts(blocks);
+  tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t b) {
+    for (std::size_t i = b * kBlock, end = std::min(n, (b + 1) * kBlock); i < end; ++i) {
+      if (pred(i)) parts[b].push_back(static_cast<std::uint32_t>(i));
+    }
+  });
+  std::vector<std::uint32_t> all;
+  for (const auto& part : parts) all.insert(all.end(), part.begin(), part.end());
+  return all;
+}
+
+/// The link of a vertex x with faces (x, w_j, u_j) is the directed graph w_j → u_j. When every
+/// directed edge at x has at most one face (condition (1)), each link vertex has at most one
+/// out- and one in-edge, so the link is a set of disjoint paths and cycles: the faces at x form
+/// one fan exactly when there is one component, and the edges at x used in one direction only
+/// are the two ends of each path.
+struct LinkShape {
+  std::uint32_t faces = 0, paths = 0, cycles = 0;
+  bool two_cycle = false;  ///< a triangle and its reverse (a "pillow")
+  std::uint32_t components() const { return paths + cycles; }
+};
+
+/// Faces at a vertex and scratch for link_shape(), sized for the longest row.
+struct LinkScratch {
+  explicit LinkScratch(std::size_t max_faces) : w(max_faces + 4), u(max_faces), next(max_faces), mark(max_faces) {}
+  std::vector<std::uint32_t> w, u, next;
+  std::vector<std::uint8_t> mark;
+  std::uint32_t k = 0;
+};
+
+/// Shape of the link held in `scr`.
+LinkShape link_shape(LinkScratch& scr) {
+  const std::uint32_t k = scr.k;
+  const std::uint32_t* w = scr.w.data();
+  std::uint32_t* next = scr.next.data();
+  std::uint8_t* mark = scr.mark.data();  // bit 0: has a predecessor, bit 1: visited
+  // w[k..k+3] hold kNone (see gather_link), so w is scanned four entries at a time.
+  auto find = [&](std::uint32_t v) {
+#if defined(__SSE2__)
+    const __m128i key = _mm_set1_epi32(static_cast<int>(v));
+    for (std::uint32_t i = 0; i < k; i += 4) {
+      const __m128i row = _mm_loadu_si128(reinterpret_cast<const __m128i*>(w + i));
+      const int hit = _mm_movemask_ps(_mm_castsi128_ps(_mm_cmpeq_epi32(row, key)));
+      if (hit != 0) return i + static_cast<std::uint32_t>(__builtin_ctz(static_cast<unsigned>(hit)));
+    }
+    return kNone;
+#else
+    const std::uint32_t* it = std::find(w, w + k, v);
+    return it == w + k ? kNone : static_cast<std::uint32_t>(it - w);
+#endif
+  };
+  // Fast path, an interior vertex: one cycle through all k faces.
+  if (k >= 3) {
+    std::uint32_t j = 0, steps = 0;
+    do {
+      j = find(scr.u[j]);
+      ++steps;
+    } while (j != kNone && j != 0 && steps < k);
+    if (j == 0 && steps == k) return {.faces = k, .paths = 0, .cycles = 1, .two_cycle = false};
+  }
+  std::fill(mark, mark + k, std::uint8_t{0});
+  for (std::uint32_t j = 0; j < k; ++j) {
+    next[j] = find(scr.u[j]);
+    if (next[j] != kNone) mark[next[j]] |= 1;
+  }
+  LinkShape shape;
+  shape.faces = k;
+  auto walk = [&](std::uint32_t j) {
+    std::uint32_t length = 0;
+    for (std::uint32_t guard = 0; guard < k && j != kNone && !(mark[j] & 2); ++guard) {
+      mark[j] |= 2;
+      ++length;
+      j = next[j];
+    }
+    return length;
+  };
+  for (std::uint32_t j = 0; j < k; ++j) {
+    if (!(mark[j] & 1)) ++shape.paths, walk(j);
+  }
+  for (std::uint32_t j = 0; j < k; ++j) {
+    if (mark[j] & 2) continue;
+    ++shape.cycles;
+    if (walk(j) == 2) shape.two_cycle = true;
+  }
+  return shape;
+}
+
 class Repair {
  public:
   Repair(const CandidateGraph& graph, const Eigen::Matrix3Xd& positions, const Eigen::Matrix3Xd& normals,
          std::span<const std::uint8_t> open_cell)
       : g_(graph), pos_(positions), nrm_(normals), open_cell_(open_cell) {
     const std::size_t n = g_.size();
-    slot_face_.assign(g_.indices.size(), kNone);
+    slot_face_.resize(g_.indices.size());
+    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, slot_face_.size(), 1 << 16), [&](const auto& r) {
+      std::fill(slot_face_.begin() + static_cast<std::ptrdiff_t>(r.begin()),
+                slot_face_.begin() + static_cast<std::ptrdiff_t>(r.end()), kNone);
+    });
     vface_.assign(n, 0);
     vopen_.assign(n, 0);
     dirty_flag_.assign(n, 0);
+    for (std::size_t v = 0; v < n; ++v) max_row_ = std::max<std::size_t>(max_row_, g_.offsets[v + 1] - g_.offsets[v]);
   }
 
   std::uint64_t slot(std::uint32_t a, std::uint32_t b) const {
-    const auto begin = g_.indices.begin() + static_cast<std::ptrdiff_t>(g_.offsets[a]);
-    const auto end = g_.indices.begin() + static_cast<std::ptrdiff_t>(g_.offsets[a + 1]);
-    const auto it = std::lower_bound(begin, end, b);
-    if (it != end && *it == b) return static_cast<std::uint64_t>(it - g_.indices.begin());
+    // Branch-free binary search: the rows are short (a few dozen entries) and the searched
+    // vertex is unpredictable, so mispredicted branches were most of the cost.
+    const std::uint64_t lo = g_.offsets[a];
+    std::uint64_t len = g_.offsets[a + 1] - lo;
+    if (len > 0) {
+      const std::uint32_t* base = g_.indices.data() + lo;
+      while (len > 1) {
+        const std::uint64_t half = len / 2;
+        base = base[half] <= b ? base + half : base;
+        len -= half;
+      }
+      if (*base == b) return static_cast<std::uint64_t>(base - g_.indices.data());
+    }
     if (extra_slot_.empty()) return kNoSlot;
     const auto e = extra_slot_.find(key(a, b));
     return e == extra_slot_.end() ? kNoSlot : e->second;
@@ -182,24 +337,199 @@ class Repair {
     return true;
   }
 
-  /// Software prefetch for the serial pass of step A, which visits the triangles in id
-  /// order: with a shuffled input every vertex record is a cache (and TLB) miss, so the
-  /// records of a triangle a few steps ahead are requested while the current one is tested.
-  /// Stage 1 touches the per-vertex arrays, stage 2 (later, once offsets_ is cached) the rows.
-  void prefetch_vertex(std::uint32_t v) const {
-    __builtin_prefetch(&g_.offsets[v]);
-    __builtin_prefetch(&vface_[v]);
-    __builtin_prefetch(&vopen_[v]);
-    __builtin_prefetch(&dirty_flag_[v]);
+  /// Step A, the reference: try_add(strict = false) of every triangle seen by all three
+  /// vertices, one by one in candidate order. add_consistent() must give the same mesh.
+  void add_consistent_serial(std::span<const FanTriangle> cand) {
+    for (std::uint32_t i = 0; i < cand.size(); ++i) {
+      const FanTriangle& t = cand[i];
+      if (t.seen == 3) try_add(t.a, t.b, t.c, false);
+      else if (t.seen > 0) add_back_[t.seen - 1].push_back(i);
+    }
   }
-  void prefetch_row(std::uint32_t v) const {
-    const std::uint64_t o = g_.offsets[v];
-    const std::uint64_t last = g_.offsets[v + 1];
-    if (last == o) return;
-    __builtin_prefetch(g_.indices.data() + o);
-    __builtin_prefetch(slot_face_.data() + o);
-    __builtin_prefetch(g_.indices.data() + last - 1);
-    __builtin_prefetch(slot_face_.data() + last - 1);
+
+  /// Candidates seen by one (index 0) and by two vertices, in candidate order (steps B/C).
+  std::span<const std::uint32_t> add_back(int seen) const { return add_back_[seen - 1]; }
+
+  /// Step A in parallel (header comment, "Step A in parallel"); the result equals
+  /// add_consistent_serial(). Face ids are candidate indices (a rejected candidate is a dead
+  /// face), so they order the faces as the serial pass numbers them. Leaves in dirty_ the
+  /// vertices whose faces do not form one fan, the only ones the first step E must visit.
+  void add_consistent(std::span<const FanTriangle> cand) {
+    constexpr std::uint8_t kAddBack = 2;  // `valid` of a triangle seen by fewer than three
+    const std::size_t n = g_.size();
+    const std::size_t count = cand.size();
+    assert(faces_.empty() && count < (std::size_t{1} << 31));
+    // Room for the faces the later steps add, so that they do not copy the array (the
+    // reserved tail is not touched until used).
+    faces_.reserve(count + count / 16 + 4096);
+    alive_.reserve(faces_.capacity());
+    faces_.resize(count);
+    alive_.assign(count, 0);
+    std::vector<std::uint8_t> valid(count, 0), bad(n, 0), good(n, 0);
+    // A1: the tests of try_add that do not depend on the order, and a claim of each directed
+    // edge; an edge claimed twice, and its two vertices, are marked.
+    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, count, kGrain), [&](const auto& range) {
+      for (std::size_t i = range.begin(); i != range.end(); ++i) {
+        const FanTriangle& t = cand[i];
+        faces_[i] = {t.a, t.b, t.c};
+        if (t.seen != 3) {
+          valid[i] = kAddBack;
+          continue;
+        }
+        if (t.a == t.b || t.b == t.c || t.c == t.a || zero_area(t.a, t.b, t.c)) continue;
+        const std::uint32_t v[3] = {t.a, t.b, t.c};
+        std::uint64_t s[3];
+        bool slots = true;
+        for (int k = 0; k < 3 && slots; ++k) {
+          s[k] = slot(v[k], v[(k + 1) % 3]);
+          slots = s[k] != kNoSlot;
+          // try_add also needs the reverse slot: the graph is symmetric (CandidateGraph).
+          assert(!slots || slot(v[(k + 1) % 3], v[k]) != kNoSlot);
+        }
+        if (!slots) continue;
+        valid[i] = 1;
+        for (int k = 0; k < 3; ++k) {
+          std::atomic_ref<std::uint32_t> claim(slot_face_[s[k]]);
+          std::uint32_t expected = kNone;
+          if (claim.compare_exchange_strong(expected, static_cast<std::uint32_t>(i), std::memory_order_relaxed)) continue;
+          claim.store(kConflict, std::memory_order_relaxed);
+          std::atomic_ref<std::uint8_t>(bad[v[k]]).store(1, std::memory_order_relaxed);
+          std::atomic_ref<std::uint8_t>(bad[v[(k + 1) % 3]]).store(1, std::memory_order_relaxed);
+        }
+      }
+    });
+    // A2: a vertex is good when its claimed faces' link is paths only, or one cycle (not a
+    // pillow): then no proper subset of them closes its fan, so the fan test never refuses.
+    // Its counts are final unless one of its triangles is replayed (A5 then redoes them).
+    std::vector<std::uint8_t> split(n, 0);
+    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 1024), [&](const auto& range) {
+      LinkScratch scr(max_row_);
+      for (std::size_t x = range.begin(); x != range.end(); ++x) {
+        if (bad[x] || !gather_link(static_cast<std::uint32_t>(x), scr)) continue;
+        const LinkShape shape = link_shape(scr);
+        good[x] = shape.cycles == 0 || (shape.cycles == 1 && shape.paths == 0 && !shape.two_cycle);
+        if (good[x]) set_counts(x, shape, split);
+      }
+    });
+    // A3: a triangle whose three vertices are good is added whatever the order; the others
+    // give their claims back for the replay.
+    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, count, kGrain), [&](const auto& range) {
+      for (std::size_t i = range.begin(); i != range.end(); ++i) {
+        if (valid[i] != 1) continue;
+        const Triangle& t = faces_[i];
+        if (good[t[0]] && good[t[1]] && good[t[2]]) {
+          alive_[i] = 1;
+          continue;
+        }
+        for (int k = 0; k < 3; ++k) {
+          std::atomic_ref<std::uint32_t> claim(slot_face_[slot(t[k], t[(k + 1) % 3])]);
+          const std::uint32_t c = claim.load(std::memory_order_relaxed);
+          if (c == i || c == kConflict) claim.store(kNone, std::memory_order_relaxed);
+        }
+      }
+    });
+    // A4: the rest (none on a clean mesh, a few thousand on overlapping scans), serially.
+    std::vector<std::uint32_t> rest;
+    for (std::uint32_t i : collect_if(count, [&](std::size_t i) { return valid[i] != 0 && !alive_[i]; })) {
+      if (valid[i] == kAddBack) {
+        if (cand[i].seen > 0) add_back_[cand[i].seen - 1].push_back(i);
+      } else {
+        rest.push_back(i);
+      }
+    }
+    for (std::uint32_t f : rest) replay_add(f, good);
+    // A5: counts at the vertices of replayed triangles, from the final faces.
+    std::vector<std::uint32_t> redo;
+    redo.reserve(3 * rest.size());
+    for (std::uint32_t f : rest) redo.insert(redo.end(), faces_[f].begin(), faces_[f].end());
+    std::sort(redo.begin(), redo.end());
+    redo.erase(std::unique(redo.begin(), redo.end()), redo.end());
+    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, redo.size(), 256), [&](const auto& range) {
+      LinkScratch scr(max_row_);
+      for (std::size_t i = range.begin(); i != range.end(); ++i) {
+        gather_link(redo[i], scr);
+        set_counts(redo[i], link_shape(scr), split);
+      }
+    });
+    dirty_ = collect_if(n, [&](std::size_t x) { return split[x] != 0; });
+    for (std::uint32_t x : dirty_) dirty_flag_[x] = 1;
+  }
+
+  /// Faces at x from its slots in the candidate graph: face (x, w[j], u[j]) holds slot
+  /// x→w[j]. False when a slot is claimed twice.
+  bool gather_link(std::uint32_t x, LinkScratch& scr) const {
+    scr.k = 0;
+    if (faces_.empty()) {
+      std::fill(scr.w.begin(), scr.w.begin() + 4, kNone);
+      return true;
+    }
+    // About a quarter of the slots hold a face, in no predictable pattern: the free ones are
+    // skipped four at a time (both kNone and kConflict are -1/-2 as signed values).
+    const std::uint32_t* face = slot_face_.data();
+    std::uint32_t k = 0;
+    bool conflict = false;
+    auto take = [&](std::uint64_t s) {
+      const std::uint32_t f = face[s];
+      if (f >= kConflict) {
+        conflict |= f == kConflict;
+        return;
+      }
+      const Triangle& t = faces_[f];
+      scr.w[k] = g_.indices[s];
+      scr.u[k] = t[0] == x ? t[2] : (t[1] == x ? t[0] : t[1]);
+      ++k;
+    };
+    std::uint64_t s = g_.offsets[x];
+    const std::uint64_t end = g_.offsets[x + 1];
+#if defined(__SSE2__)
+    const __m128i low = _mm_set1_epi32(static_cast<int>(kConflict));  // -2: f ≥ kConflict ⇔ signed f > -3 and f < 0
+    for (; s + 4 <= end; s += 4) {
+      const __m128i v = _mm_loadu_si128(reinterpret_cast<const __m128i*>(face + s));
+      // Lanes holding a face id (ids < 2^31: non-negative as signed).
+      int used = _mm_movemask_ps(_mm_castsi128_ps(_mm_cmpgt_epi32(v, _mm_set1_epi32(-1))));
+      const int spare = _mm_movemask_ps(_mm_castsi128_ps(_mm_cmpeq_epi32(v, low)));
+      conflict |= spare != 0;
+      for (; used != 0; used &= used - 1) take(s + static_cast<std::uint64_t>(__builtin_ctz(static_cast<unsigned>(used))));
+    }
+#endif
+    for (; s < end; ++s) take(s);
+    scr.k = k;
+    std::fill(scr.w.begin() + k, scr.w.begin() + k + 4, kNone);  // padding for link_shape's scan
+    return !conflict;
+  }
+
+  /// vface_, vopen_ (the two ends of every path of the link) and whether x has more than one fan.
+  void set_counts(std::size_t x, const LinkShape& shape, std::vector<std::uint8_t>& split) {
+    vface_[x] = shape.faces;
+    vopen_[x] = 2 * shape.paths;
+    split[x] = shape.components() > 1 ? 1 : 0;
+  }
+
+  /// try_add(f's vertices, strict = false) as face f, for step A's replay. Only the counts
+  /// at vertices that are not good are kept: only there can the fan test refuse, and every
+  /// face there is replayed (a face with a good vertex among bad ones is too, so the counts
+  /// at the bad ones are exact). A5 then recounts every vertex.
+  void replay_add(std::uint32_t f, const std::vector<std::uint8_t>& good) {
+    const Triangle t = faces_[f];
+    std::uint64_t s[3], r[3];
+    for (int i = 0; i < 3; ++i) {
+      s[i] = slot(t[i], t[(i + 1) % 3]);
+      r[i] = slot(t[(i + 1) % 3], t[i]);
+      if (r[i] == kNoSlot || slot_face_[s[i]] != kNone) return;  // as try_add; (1)
+    }
+    if (slot_face_[r[0]] != kNone && slot_face_[r[0]] == slot_face_[r[1]] && slot_face_[r[1]] == slot_face_[r[2]]) return;
+    for (std::uint32_t x : t) {
+      if (!good[x] && vface_[x] > 0 && vopen_[x] == 0) return;
+    }
+    alive_[f] = 1;
+    for (int i = 0; i < 3; ++i) {
+      const bool had = slot_face_[r[i]] != kNone;
+      slot_face_[s[i]] = f;
+      for (std::uint32_t x : {t[i], t[(i + 1) % 3]}) {
+        if (!good[x]) vopen_[x] = had ? vopen_[x] - 1 : vopen_[x] + 1;
+      }
+      if (!good[t[i]]) ++vface_[t[i]];
+    }
   }
 
   void remove(std::uint32_t f) {
@@ -359,19 +689,24 @@ class Repair {
 
   /// Step D over all boundary loops.
   void fill_holes(std::size_t max_edges, RepairOutcome& out) {
-    const std::size_t n = g_.size();
-    std::vector<std::uint8_t> visited(slot_face_.size(), 0);
+    // Only boundary vertices start a loop, and no vertex becomes one during this pass (faces
+    // are added at loop vertices only, which are on the boundary already).
+    const std::vector<std::uint32_t> open = collect_if(g_.size(), [&](std::size_t v) { return vface_[v] > 0 && vopen_[v] > 0; });
+    // Hole half-edges walked; slots created during the pass (extra edges) count as walked.
+    const std::uint64_t slots_at_start = slot_face_.size();
+    std::unordered_set<std::uint64_t> walked;
+    auto visited = [&](std::uint64_t s) { return s >= slots_at_start || walked.count(s) != 0; };
     std::vector<std::uint32_t> loop;
     std::vector<std::pair<std::uint64_t, std::uint32_t>> starts;
-    for (std::uint32_t a = 0; a < n; ++a) {
+    for (std::uint32_t a : open) {
       if (vface_[a] == 0 || vopen_[a] == 0) continue;
       starts.clear();
       for_each_out(a, [&](std::uint64_t s, std::uint32_t b) { starts.emplace_back(s, b); });
       for (auto [s, b] : starts) {
         // Hole half-edge a→b: unused, while b→a has a face.
-        if (s >= visited.size() || slot_face_[s] != kNone || visited[s]) continue;
+        if (visited(s) || slot_face_[s] != kNone) continue;
         if (face_on(b, a) == kNone) continue;
-        visited[s] = 1;
+        walked.insert(s);
         loop.assign({a});
         std::uint32_t cur = b;
         bool ok = true;
@@ -390,11 +725,11 @@ class Repair {
             next_slot = t;
             next_vertex = w;
           });
-          if (count != 1 || next_slot >= visited.size() || visited[next_slot]) {
+          if (count != 1 || visited(next_slot)) {
             ok = false;  // pinched vertex or a walk into another loop: leave it
             break;
           }
-          visited[next_slot] = 1;
+          walked.insert(next_slot);
           cur = next_vertex;
         }
         if (!ok || loop.size() < 3 || loop.size() > max_edges) continue;
@@ -422,13 +757,10 @@ class Repair {
   /// Step F (see the header comment): close sharp concave boundary corners ("notches").
   /// Returns the triangles added.
   std::size_t fill_notches() {
-    const std::size_t n = g_.size();
     constexpr double kPi = 3.14159265358979323846;
     const double cos_max_ear = std::cos(kMaxEarAngleRad);
-    std::vector<std::uint32_t> work, next;
-    for (std::uint32_t v = 0; v < n; ++v) {
-      if (vface_[v] > 0 && vopen_[v] == 2) work.push_back(v);
-    }
+    std::vector<std::uint32_t> next;
+    std::vector<std::uint32_t> work = collect_if(g_.size(), [&](std::size_t v) { return vface_[v] > 0 && vopen_[v] == 2; });
     std::size_t added = 0;
     // Each pass only revisits the two neighbours of a filled corner; a deep notch or a slit
     // closes in a few passes. The bound keeps a pathological input linear.
@@ -525,13 +857,28 @@ class Repair {
     // Loop labels and components: a quad joins the loops of two different components (the
     // pieces a crack cut apart). Labels go stale after a bridge: the loops it touched are
     // skipped for the rest of this pass (the next round relabels).
-    std::vector<std::uint32_t> loop_id(n, kNone);
-    std::vector<std::uint32_t> succ(n, kNone);  // hole_next, valid while the loop is not stale
+    // loop_id_ and succ_ (hole_next, valid while the loop is not stale) are kNone except at
+    // the vertices in `walked_all`, and are reset on return.
+    // Walks start at boundary vertices with one hole (the mesh does not change here).
+    const std::vector<std::uint32_t> starts = collect_if(n, [&](std::size_t v) { return vface_[v] > 0 && vopen_[v] == 2; });
+    if (starts.empty()) return 0;
+    if (loop_id_.size() != n) loop_id_.assign(n, kNone), succ_.assign(n, kNone);
+    std::vector<std::uint32_t>& loop_id = loop_id_;
+    std::vector<std::uint32_t>& succ = succ_;
+    std::vector<std::uint32_t> walked_all;
+    struct Reset {
+      std::vector<std::uint32_t>& id;
+      std::vector<std::uint32_t>& next;
+      std::vector<std::uint32_t>& at;
+      ~Reset() {
+        for (std::uint32_t v : at) id[v] = kNone, next[v] = kNone;
+      }
+    } reset{loop_id, succ, walked_all};
     std::vector<std::uint32_t> loop_component;
     std::vector<std::uint8_t> loop_stale;
     std::vector<std::uint32_t> walk;
-    for (std::uint32_t v = 0; v < n; ++v) {
-      if (vface_[v] == 0 || vopen_[v] != 2 || loop_id[v] != kNone) continue;
+    for (std::uint32_t v : starts) {
+      if (loop_id[v] != kNone) continue;
       walk.clear();
       std::uint32_t cur = v;
       bool closed = false;
@@ -552,6 +899,7 @@ class Repair {
       loop_stale.push_back(closed ? 0 : 1);
       loop_component.push_back(v);
       for (std::uint32_t w : walk) loop_id[w] = id;
+      walked_all.insert(walked_all.end(), walk.begin(), walk.end());
     }
     // Components only matter with two loops or more (the common clean case has none), and
     // are computed on the first pair of loops that could be bridged (a union-find over all
@@ -565,7 +913,10 @@ class Repair {
       for (std::uint32_t& c : loop_component) c = comp[c];
     };
     std::size_t added = 0;
-    for (std::uint32_t a = 0; a < n; ++a) {
+    // Only labelled vertices pass the first test below: visit them in index order.
+    std::vector<std::uint32_t> order = walked_all;
+    std::sort(order.begin(), order.end());
+    for (std::uint32_t a : order) {
       if (vface_[a] == 0 || vopen_[a] != 2 || loop_id[a] >= loop_stale.size() || loop_stale[loop_id[a]]) continue;
       const std::uint32_t la = loop_id[a];
       const std::uint32_t b = succ[a];
@@ -729,27 +1080,42 @@ class Repair {
   }
 
   RepairOutcome finish(RepairOutcome out) {
-    for (std::size_t f = 0; f < faces_.size(); ++f) {
-      if (alive_[f]) out.triangles.push_back(faces_[f]);
-    }
-    out.vertex_faces = vface_;
-    out.vertex_open = vopen_;
+    // Live faces in id order: counted per block, then copied in parallel.
+    constexpr std::size_t kBlock = 1 << 16;
+    const std::size_t blocks = (faces_.size() + kBlock - 1) / kBlock;
+    std::vector<std::size_t> first(blocks + 1, 0);
+    tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t b) {
+      const auto begin = alive_.begin() + static_cast<std::ptrdiff_t>(b * kBlock);
+      const auto end = alive_.begin() + static_cast<std::ptrdiff_t>(std::min(faces_.size(), (b + 1) * kBlock));
+      first[b + 1] = static_cast<std::size_t>(std::count(begin, end, std::uint8_t{1}));
+    });
+    for (std::size_t b = 0; b < blocks; ++b) first[b + 1] += first[b];
+    out.triangles.resize(first[blocks]);
+    tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t b) {
+      std::size_t at = first[b];
+      for (std::size_t f = b * kBlock, end = std::min(faces_.size(), (b + 1) * kBlock); f < end; ++f) {
+        if (alive_[f]) out.triangles[at++] = faces_[f];
+      }
+    });
+    out.vertex_faces = std::move(vface_);
+    out.vertex_open = std::move(vopen_);
     return out;
   }
-
-  std::size_t faces_total() const { return faces_.size(); }
 
  private:
   const CandidateGraph& g_;
   const Eigen::Matrix3Xd& pos_;
   const Eigen::Matrix3Xd& nrm_;
   std::span<const std::uint8_t> open_cell_;
-  std::vector<std::uint32_t> slot_face_;
+  std::vector<std::uint32_t, UninitAllocator<std::uint32_t>> slot_face_;
   std::vector<Triangle> faces_;
   std::vector<std::uint8_t> alive_;
   std::vector<std::uint32_t> vface_, vopen_;
   std::vector<std::uint32_t> fan_faces_, fan_id_, fan_size_;
   std::vector<std::uint8_t> dirty_flag_;
+  std::vector<std::uint32_t> loop_id_, succ_;  ///< step G scratch, kNone between calls
+  std::size_t max_row_ = 0;                    ///< longest row of the candidate graph
+  std::vector<std::uint32_t> add_back_[2];     ///< see add_back()
   std::vector<std::uint32_t> dirty_;
   std::unordered_map<std::uint64_t, std::uint64_t> extra_slot_;       ///< key(a, b) → slot
   std::vector<std::uint32_t> slot_target_;                             ///< target of extra slots
@@ -763,27 +1129,19 @@ RepairOutcome repair_mesh(const CandidateGraph& graph, std::span<const FanTriang
                           std::span<const std::uint8_t> open_cell, const RepairSettings& settings) {
   Repair r(graph, positions, normals, open_cell);
   RepairOutcome out;
-  // Prefetch distances (in triangles) for the two stages; the order of the adds is unchanged.
-  constexpr std::size_t kFar = 16, kNear = 8;
-  const std::size_t count = candidates.size();
-  for (std::size_t i = 0; i < count; ++i) {
-    if (i + kFar < count) {
-      const FanTriangle& f = candidates[i + kFar];
-      r.prefetch_vertex(f.a), r.prefetch_vertex(f.b), r.prefetch_vertex(f.c);
-    }
-    if (i + kNear < count) {
-      const FanTriangle& f = candidates[i + kNear];
-      r.prefetch_row(f.a), r.prefetch_row(f.b), r.prefetch_row(f.c);
-    }
-    const FanTriangle& t = candidates[i];
-    if (t.seen == 3) r.try_add(t.a, t.b, t.c, false);
+  // Face ids are candidate indices; gather_link reads them as non-negative 32-bit integers.
+  if (settings.serial_step_a || candidates.size() >= (std::size_t{1} << 31)) {
+    r.add_consistent_serial(candidates);
+  } else {
+    r.add_consistent(candidates);
   }
   out.removed_nonmanifold += r.fix_dirty_vertices();
   if (settings.add_back) {
     for (int round = 0; round < 3; ++round) {
-      for (std::uint8_t want : {std::uint8_t{2}, std::uint8_t{1}}) {
-        for (const FanTriangle& t : candidates) {
-          if (t.seen == want && r.try_add(t.a, t.b, t.c, true)) ++out.added_back;
+      for (int want : {2, 1}) {
+        for (std::uint32_t i : r.add_back(want)) {
+          const FanTriangle& t = candidates[i];
+          if (r.try_add(t.a, t.b, t.c, true)) ++out.added_back;
         }
       }
       out.bridges += r.bridge_strips();

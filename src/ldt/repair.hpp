@@ -34,6 +34,9 @@ struct RepairSettings {
   /// scale-space mode), where they are flaps between layers; off for clean samples, where
   /// they sit in holes and dropping them only loses samples.
   bool remove_debris = false;
+  /// Test oracle: step A one triangle at a time, as the header comment of repair.cpp states
+  /// it. The default parallel step A gives the same outcome.
+  bool serial_step_a = false;
 };
 
 struct RepairOutcome {
