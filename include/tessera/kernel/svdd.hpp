@@ -25,9 +25,10 @@
 //
 // Float rows. When the stopping rule is loose enough, kkt_tolerance ≥ kFloatRowsMinTolerance
 // = 16·2⁻²⁴ ≈ 9.5e-7 (and kernel_tolerance ≥ 1e-30, so every kept entry is a normal float),
-// the cached rows hold each entry rounded to float: |k_f − k̃| ≤ 2⁻²⁴ k̃, still exactly
-// symmetric. SMO then runs exactly on that matrix, in double; since all terms are positive
-// and Σα = 1, this moves
+// the cached rows hold each entry rounded to float: |k_f − k̃| ≤ 2⁻²⁴ k̃ (plus the 1e-16
+// relative error of the solver's exp, which double rows have too), still exactly symmetric.
+// SMO then runs exactly on that matrix, in double; since all terms are positive and Σα = 1,
+// this moves
 //   - each gradient entry by at most 2⁻²⁴ Gᵢ ≤ 2⁻²⁴ (≤ 1/16 of the tolerance),
 //   - the KKT violation measured with K̃ by at most 2·2⁻²⁴ (≤ 1/8 of the tolerance),
 //   - the objective by at most 2⁻²⁴ ≈ 6e-8 relative.
