@@ -104,6 +104,7 @@ MethodOutput run_kernel_method(const KernelCliOptions& opts, const PointCloud& c
         {"kkt_violation", s.kkt_violation},
         {"objective", s.objective},
         {"kernel_rows", s.kernel_rows_computed},
+        {"float_rows", s.float_rows},
         {"mean_row_size", s.mean_row_size}}},
       {"support_vectors", s.support_vectors},
       {"free_support_vectors", s.free_support_vectors},
