@@ -2,7 +2,7 @@
 // NormalEstimationOMP (k = 15) and CGAL's pca_estimate_normals + mst_orient_normals on the
 // same inputs in the same run. Prints per-stage medians, ratios and orientation quality.
 //
-//   bench_normals [--reps N] [--threads T] [--big N] [--no-peers-big] [--no-peers] [--big-only]
+//   bench_normals [--reps N] [--threads T] [--big N] [--no-peers-big] [--no-peers] [--big-only] [--knn-k K]
 //
 // Each stage prints its wall-time median and, in brackets, the process CPU time median
 // (all threads; compare variants by CPU with --threads 1 on a loaded machine).
@@ -97,6 +97,8 @@ struct TesseraTimes {
   double total() const { return index + knn + pca + orient; }
 };
 
+std::size_t g_extra_knn_k = 0;  // --knn-k: also time knn_graph with this k (the LDT pipeline's 32)
+
 void run_one(const Input& in, int reps, int threads, bool peers) {
   const std::size_t n = in.cloud.size();
   std::printf("\n--- %s: %zu points, k = 15, %d repetitions (medians) ---\n", in.name.c_str(), n, reps);
@@ -131,6 +133,18 @@ void run_one(const Input& in, int reps, int threads, bool peers) {
     t_orient.push_back(seconds_since(t0));
     c_orient.push_back(cpu_seconds() - c0);
     ours = last_orient.normals;
+  }
+  if (g_extra_knn_k > 0) {
+    const tessera::KnnIndex index(positions.positions);
+    std::vector<double> t, c;
+    for (int r = 0; r < reps; ++r) {
+      const auto t0 = Clock::now();
+      const double c0 = cpu_seconds();
+      const auto graph = tessera::knn_graph(index, {.k = g_extra_knn_k, .threads = threads});
+      t.push_back(seconds_since(t0));
+      c.push_back(cpu_seconds() - c0);
+    }
+    std::printf("tessera   knn_graph k = %zu: %.3f s [cpu %.3f]\n", g_extra_knn_k, median(t), median(c));
   }
   // The public entry point on the cloud as given (it sorts an unsorted cloud internally):
   // this is the estimation time compared with the peers.
@@ -255,8 +269,9 @@ int main(int argc, char** argv) {
     else if (!std::strcmp(argv[a], "--no-peers-big")) peers_big = false;
     else if (!std::strcmp(argv[a], "--no-peers")) peers = peers_big = false;
     else if (!std::strcmp(argv[a], "--big-only")) small = false;
+    else if (!std::strcmp(argv[a], "--knn-k") && a + 1 < argc) g_extra_knn_k = std::strtoull(argv[++a], nullptr, 10);
     else {
-      std::fprintf(stderr, "usage: bench_normals [--reps N] [--threads T] [--big N] [--no-peers-big] [--no-peers] [--big-only]\n");
+      std::fprintf(stderr, "usage: bench_normals [--reps N] [--threads T] [--big N] [--no-peers-big] [--no-peers] [--big-only] [--knn-k K]\n");
       return 2;
     }
   }

@@ -73,9 +73,9 @@ void sort_edge_keys(std::vector<std::uint64_t>& keys, int threads);
 /// from a fixed sample, so it depends only on the keys); all ones when keys.size() ≤ wanted.
 std::uint64_t light_edge_pivot(const std::vector<std::uint64_t>& keys, std::size_t wanted);
 
-/// Splits `keys` in place into the keys < pivot (left in `keys`) and returns those ≥ pivot,
-/// dropping all-ones keys; both keep their input order.
-std::vector<std::uint64_t> split_heavy_edge_keys(std::vector<std::uint64_t>& keys, std::uint64_t pivot, int threads);
+/// Returns the keys < pivot and leaves in `keys` those ≥ pivot except all-ones ones; both
+/// keep their input order.
+std::vector<std::uint64_t> split_light_edge_keys(std::vector<std::uint64_t>& keys, std::uint64_t pivot, int threads);
 
 /// The cloud's normals scaled to unit length; throws Error(kInvalidArgument) naming the
 /// point when one is missing, zero or non-finite.

@@ -93,29 +93,30 @@ void repair_signs(const Eigen::Matrix3Xd& positions, const Eigen::Matrix3Xd& nor
   std::vector<std::uint32_t> adj(offset[n]);
   std::vector<float> dot(offset[n]);
   {
-    // Every graph edge votes, discounted by how far it leaves the tangent planes, so a
-    // point whose own edges were all dropped is still repaired by its neighbours. The
-    // votes are computed in parallel; only the scatter into the adjacency is sequential.
-    std::vector<float> edge_dot(edges.size());
-    detail::with_threads(threads, [&] {
-      tbb::parallel_for(tbb::blocked_range<std::size_t>(0, edges.size(), 4096), [&](const tbb::blocked_range<std::size_t>& r) {
-        for (std::size_t e = r.begin(); e != r.end(); ++e) {
-          const std::uint32_t u = edges.u[e], v = edges.v[e];
-          const Eigen::Vector3d nu = normals.col(u), nv = normals.col(v);
-          const double align = normal_alignment(positions.col(u), positions.col(v), nu, nv);
-          edge_dot[e] = static_cast<float>(nu.dot(nv) * (1.0 - align));
-        }
-      });
-    });
+    // Only the scatter into the adjacency is sequential; every graph edge then votes,
+    // discounted by how far it leaves the tangent planes (so a point whose own edges were
+    // all dropped is still repaired by its neighbours), computed in parallel per adjacency
+    // entry straight into place (no per-edge array: less memory at the orientation's peak).
     std::vector<std::uint32_t> fill(offset.begin(), offset.end() - 1);
     for (std::size_t e = 0; e < edges.size(); ++e) {
       const std::uint32_t u = edges.u[e], v = edges.v[e];
-      const float d = edge_dot[e];
-      dot[fill[u]] = d;
       adj[fill[u]++] = v;
-      dot[fill[v]] = d;
       adj[fill[v]++] = u;
     }
+    detail::with_threads(threads, [&] {
+      tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 2048), [&](const tbb::blocked_range<std::size_t>& r) {
+        for (std::size_t i = r.begin(); i != r.end(); ++i) {
+          for (std::uint32_t a = offset[i]; a < offset[i + 1]; ++a) {
+            // Evaluated as for the edge (u < v), so both entries get the same value.
+            const auto ii = static_cast<std::uint32_t>(i);
+            const std::uint32_t u = std::min(ii, adj[a]), v = std::max(ii, adj[a]);
+            const Eigen::Vector3d nu = normals.col(u), nv = normals.col(v);
+            const double align = normal_alignment(positions.col(u), positions.col(v), nu, nv);
+            dot[a] = static_cast<float>(nu.dot(nv) * (1.0 - align));
+          }
+        }
+      });
+    });
   }
   std::vector<std::int8_t> next(n);
   for (int sweep = 0; sweep < kRepairSweeps; ++sweep) {
@@ -360,44 +361,38 @@ std::uint64_t light_edge_pivot(const std::vector<std::uint64_t>& keys, std::size
   return sample[at];
 }
 
-std::vector<std::uint64_t> split_heavy_edge_keys(std::vector<std::uint64_t>& keys, std::uint64_t pivot, int threads) {
+std::vector<std::uint64_t> split_light_edge_keys(std::vector<std::uint64_t>& keys, std::uint64_t pivot, int threads) {
   constexpr std::uint64_t kDropped = std::numeric_limits<std::uint64_t>::max();
-  // Block-wise compaction in input order: both halves keep the ascending edge order that
-  // sort_edge_keys' stability relies on.
+  // Both halves keep the input (ascending edge) order that sort_edge_keys' stability relies
+  // on: the light ones by a block-wise parallel compaction into a new (small) array, the
+  // heavy ones compacted in place (no second full-size array at the orientation's peak).
   const std::size_t m = keys.size();
   constexpr std::size_t kBlock = 1 << 16;
   const std::size_t blocks = (m + kBlock - 1) / kBlock;
-  std::vector<std::size_t> light_at(blocks + 1, 0), heavy_at(blocks + 1, 0);
+  std::vector<std::size_t> light_at(blocks + 1, 0);
   with_threads(threads, [&] {
     tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t b) {
-      std::size_t l = 0, h = 0;
-      for (std::size_t t = b * kBlock; t < std::min(m, (b + 1) * kBlock); ++t) {
-        l += keys[t] < pivot ? 1 : 0;
-        h += keys[t] >= pivot && keys[t] != kDropped ? 1 : 0;
-      }
+      std::size_t l = 0;
+      for (std::size_t t = b * kBlock; t < std::min(m, (b + 1) * kBlock); ++t) l += keys[t] < pivot ? 1 : 0;
       light_at[b + 1] = l;
-      heavy_at[b + 1] = h;
     });
   });
-  for (std::size_t b = 0; b < blocks; ++b) {
-    light_at[b + 1] += light_at[b];
-    heavy_at[b + 1] += heavy_at[b];
-  }
-  std::vector<std::uint64_t> light(light_at[blocks]), heavy(heavy_at[blocks]);
+  for (std::size_t b = 0; b < blocks; ++b) light_at[b + 1] += light_at[b];
+  std::vector<std::uint64_t> light(light_at[blocks]);
   with_threads(threads, [&] {
     tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t b) {
-      std::size_t l = light_at[b], h = heavy_at[b];
+      std::size_t l = light_at[b];
       for (std::size_t t = b * kBlock; t < std::min(m, (b + 1) * kBlock); ++t) {
-        if (keys[t] < pivot) {
-          light[l++] = keys[t];
-        } else if (keys[t] != kDropped) {
-          heavy[h++] = keys[t];
-        }
+        if (keys[t] < pivot) light[l++] = keys[t];
       }
     });
   });
-  keys.swap(light);
-  return heavy;
+  std::size_t h = 0;
+  for (std::size_t t = 0; t < m; ++t) {
+    if (keys[t] >= pivot && keys[t] != kDropped) keys[h++] = keys[t];
+  }
+  keys.resize(h);
+  return light;
 }
 
 Eigen::Matrix3Xd normalized_normals(const PointCloud& cloud, const char* what) {
@@ -496,11 +491,12 @@ OrientResult orient_normals_with_graph(const PointCloud& cloud, const KnnGraph& 
   };
   {
     const std::uint64_t pivot = detail::light_edge_pivot(keys, kLightEdgesPerPoint * n);
-    std::vector<std::uint64_t> heavy = detail::split_heavy_edge_keys(keys, pivot, options.threads);
-    detail::sort_edge_keys(keys, options.threads);
+    std::vector<std::uint64_t> light = detail::split_light_edge_keys(keys, pivot, options.threads);
+    std::vector<std::uint64_t>& heavy = keys;
+    detail::sort_edge_keys(light, options.threads);
     report(options.progress, "orient", 0.3);
-    kruskal(keys);
-    std::vector<std::uint64_t>().swap(keys);
+    kruskal(light);
+    std::vector<std::uint64_t>().swap(light);
     if (tree_u.size() + 1 < n && !heavy.empty()) {
       std::vector<std::uint32_t> root(n);
       for (std::uint32_t i = 0; i < n; ++i) root[i] = sets.find(i);
@@ -515,6 +511,7 @@ OrientResult orient_normals_with_graph(const PointCloud& cloud, const KnnGraph& 
       detail::sort_edge_keys(heavy, options.threads);  // drops the kDropped ones
       kruskal(heavy);
     }
+    std::vector<std::uint64_t>().swap(keys);
   }
   report(options.progress, "orient", 0.5);
 

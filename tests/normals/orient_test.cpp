@@ -145,8 +145,8 @@ TEST(Orient, LightHeavySplitPartitionsTheKeysInOrder) {
     else if (key != kDropped) heavy_ref.push_back(key);
   }
   for (int threads : {1, 2}) {
-    std::vector<std::uint64_t> light = keys;
-    const auto heavy = detail::split_heavy_edge_keys(light, pivot, threads);
+    std::vector<std::uint64_t> heavy = keys;
+    const auto light = detail::split_light_edge_keys(heavy, pivot, threads);
     EXPECT_EQ(light, light_ref);
     EXPECT_EQ(heavy, heavy_ref);
   }
