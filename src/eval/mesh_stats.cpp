@@ -17,6 +17,7 @@
 #include <tbb/blocked_range.h>
 #include <tbb/combinable.h>
 #include <tbb/parallel_for.h>
+#include <tbb/parallel_invoke.h>
 #include <Eigen/Geometry>
 
 #include <algorithm>
@@ -407,17 +408,23 @@ void topology_general(const TriangleMesh& mesh, std::span<const std::uint8_t> st
 /// ever propagates). Vertex → corner lists are built and read in parallel; no count depends
 /// on the order within a list. Returns false, with `stats` untouched, when the mesh does not
 /// qualify (the general path then runs); the two paths give the same numbers.
-bool topology_clean(const TriangleMesh& mesh, std::span<const std::uint8_t> status, const MeshStatsOptions& options,
-                    MeshStats& stats) {
+/// Vertex ids renumbered by first use, as in the general path: the faces come in spatial
+/// order, so a vertex's faces are then close together in memory. The same serial pass counts
+/// the faces at each vertex. It runs while the angle pass runs on the other threads.
+struct Renumbered {
+  std::vector<std::uint32_t> old_id;
+  std::vector<Triangle> tris;
+  std::vector<std::uint32_t> first;  ///< first[v + 1] = faces at new vertex v
+};
+
+Renumbered renumber(const TriangleMesh& mesh) {
   const std::size_t nv = mesh.num_vertices();
   const std::size_t nf = mesh.num_triangles();
-  if (std::find(status.begin(), status.end(), kRepeatedIndex) != status.end()) return false;
-  // Vertex ids renumbered by first use, as in the general path: the faces come in spatial
-  // order, so a vertex's faces are then close together in memory. The same serial pass
-  // counts the faces at each vertex.
-  std::vector<std::uint32_t> old_id(nv);
-  std::vector<Triangle> tris(nf);
-  std::vector<std::uint32_t> first(nv + 1, 0);  // then: offsets of the corner lists
+  Renumbered r{.old_id = std::vector<std::uint32_t>(nv), .tris = std::vector<Triangle>(nf),
+               .first = std::vector<std::uint32_t>(nv + 1, 0)};
+  std::vector<std::uint32_t>& old_id = r.old_id;
+  std::vector<Triangle>& tris = r.tris;
+  std::vector<std::uint32_t>& first = r.first;
   {
     std::vector<std::uint32_t> new_id(nv, kNone);
     std::uint32_t next = 0;
@@ -439,6 +446,17 @@ bool topology_clean(const TriangleMesh& mesh, std::span<const std::uint8_t> stat
       if (new_id[v] == kNone) old_id[next++] = static_cast<std::uint32_t>(v);
     }
   }
+  return r;
+}
+
+bool topology_clean(const TriangleMesh& mesh, std::span<const std::uint8_t> status, Renumbered&& renumbered,
+                    const MeshStatsOptions& options, MeshStats& stats) {
+  const std::size_t nv = mesh.num_vertices();
+  const std::size_t nf = mesh.num_triangles();
+  if (std::find(status.begin(), status.end(), kRepeatedIndex) != status.end()) return false;
+  const std::vector<std::uint32_t> old_id = std::move(renumbered.old_id);
+  const std::vector<Triangle> tris = std::move(renumbered.tris);
+  std::vector<std::uint32_t> first = std::move(renumbered.first);  // then: offsets of the corner lists
   constexpr std::size_t kGrain = 1 << 14;
 
   // ---- vertex → corner (3f + k) lists, filled with atomic cursors ----
@@ -670,46 +688,54 @@ MeshStats mesh_stats_impl(const TriangleMesh& mesh, const MeshStatsOptions& opti
   // ---- per-face status and smallest angle (parallel, one slot per face) ----
   std::vector<std::uint8_t> status(nf);
   std::vector<double> min_angle_tan(nf, 0.0);  // tan of the face's smallest angle
+  Renumbered renumbered;
   detail::with_threads(options.threads, [&] {
-    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, nf, 4096), [&](const auto& range) {
-      for (std::size_t f = range.begin(); f != range.end(); ++f) {
-        // The vertices are often in shuffled input order: request those of a face a few
-        // steps ahead so that the loads overlap.
-        if (f + 16 < range.end()) {
-          for (VertexIndex v : mesh.triangles[f + 16]) __builtin_prefetch(pos.data() + 3 * static_cast<std::size_t>(v));
-        }
-        const Triangle& t = mesh.triangles[f];
-        if (t[0] == t[1] || t[1] == t[2] || t[2] == t[0]) {
-          status[f] = kRepeatedIndex;
-          continue;
-        }
-        const Eigen::Vector3d a = pos.col(t[0]), b = pos.col(t[1]), c = pos.col(t[2]);
-        const Eigen::Vector3d ab = b - a, bc = c - b, ca = a - c;
-        const double twice_area = ab.cross(-ca).norm();
-        const double ab_sq = ab.squaredNorm(), bc_sq = bc.squaredNorm(), ca_sq = ca.squaredNorm();
-        if (!(twice_area > kZeroAreaRelative * std::max({ab_sq, bc_sq, ca_sq}))) {
-          status[f] = kZeroArea;
-          continue;
-        }
-        // The smallest angle is opposite the shortest edge and is at most 60°, so its
-        // tangent 2A / (dot of the two edges at that corner) is positive and monotone in
-        // the angle: store it and take atan only for the reported quantiles (atan2 per
-        // face dominated the whole function).
-        double dot;
-        if (bc_sq <= ca_sq && bc_sq <= ab_sq)
-          dot = ab.dot(-ca);  // corner a
-        else if (ca_sq <= ab_sq)
-          dot = bc.dot(-ab);  // corner b
-        else
-          dot = ca.dot(-bc);  // corner c
-        status[f] = kGood;
-        min_angle_tan[f] = twice_area / dot;
-      }
-    });
+    tbb::parallel_invoke(
+        [&] {
+          if (allow_fast_path) renumbered = renumber(mesh);
+        },
+        [&] {
+          tbb::parallel_for(tbb::blocked_range<std::size_t>(0, nf, 4096), [&](const auto& range) {
+            for (std::size_t f = range.begin(); f != range.end(); ++f) {
+              // The vertices are often in shuffled input order: request those of a face a few
+              // steps ahead so that the loads overlap.
+              if (f + 16 < range.end()) {
+                for (VertexIndex v : mesh.triangles[f + 16]) __builtin_prefetch(pos.data() + 3 * static_cast<std::size_t>(v));
+              }
+              const Triangle& t = mesh.triangles[f];
+              if (t[0] == t[1] || t[1] == t[2] || t[2] == t[0]) {
+                status[f] = kRepeatedIndex;
+                continue;
+              }
+              const Eigen::Vector3d a = pos.col(t[0]), b = pos.col(t[1]), c = pos.col(t[2]);
+              const Eigen::Vector3d ab = b - a, bc = c - b, ca = a - c;
+              const double twice_area = ab.cross(-ca).norm();
+              const double ab_sq = ab.squaredNorm(), bc_sq = bc.squaredNorm(), ca_sq = ca.squaredNorm();
+              if (!(twice_area > kZeroAreaRelative * std::max({ab_sq, bc_sq, ca_sq}))) {
+                status[f] = kZeroArea;
+                continue;
+              }
+              // The smallest angle is opposite the shortest edge and is at most 60°, so its
+              // tangent 2A / (dot of the two edges at that corner) is positive and monotone in
+              // the angle: store it and take atan only for the reported quantiles (atan2 per
+              // face dominated the whole function).
+              double dot;
+              if (bc_sq <= ca_sq && bc_sq <= ab_sq)
+                dot = ab.dot(-ca);  // corner a
+              else if (ca_sq <= ab_sq)
+                dot = bc.dot(-ab);  // corner b
+              else
+                dot = ca.dot(-bc);  // corner c
+              status[f] = kGood;
+              min_angle_tan[f] = twice_area / dot;
+            }
+          });
+        });
   });
 
-
-  if (!allow_fast_path || !topology_clean(mesh, status, options, stats)) topology_general(mesh, status, options, stats);
+  if (!allow_fast_path || !topology_clean(mesh, status, std::move(renumbered), options, stats)) {
+    topology_general(mesh, status, options, stats);
+  }
 
   // ---- angle statistics over good faces (on tangents, which order like the angles) ----
   // Positive doubles order like their bit patterns: the 1st percentile is found by a
