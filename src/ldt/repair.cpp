@@ -53,7 +53,7 @@
 // is paths only, or one cycle of three or more: no proper subset of its triangles then closes
 // its fan, so (d) never fires at x, whatever the order. A triangle with three good vertices
 // uses no contested edge and has no reverse, so the serial loop adds it: it is added. The
-// others (none on the 1M-point torus, a few hundred on overlapping scans) are replayed
+// others (none on the 1M-point torus, more on noisy or overlapping scans) are replayed
 // serially in candidate order; their outcome depends only on each other, since every
 // triangle at a vertex that is not good is replayed. Face ids are candidate indices, which
 // order the faces as the serial loop numbers them. Face and open-edge counts and the
@@ -428,7 +428,7 @@ class Repair {
         }
       }
     });
-    // A4: the rest (none on a clean mesh, a few thousand on overlapping scans), serially.
+    // A4: the rest (none on the 1M-point torus), serially, in candidate order.
     std::vector<std::uint32_t> rest;
     for (std::uint32_t i : collect_if(count, [&](std::size_t i) { return valid[i] != 0 && !alive_[i]; })) {
       if (valid[i] == kAddBack) {
