@@ -114,6 +114,10 @@ struct FanEdge {
   std::uint32_t b, c;
 };
 
+/// Squared radius, in squared spacings L_p², of the near candidates the fan is first built
+/// from (steps 3–5); measured on blue-noise and uniform tori and the bunny.
+constexpr double kNearFanSpacings = 3.0;
+
 /// Deterministic tangent frame of a unit normal.
 inline void tangent_frame(const Eigen::Vector3d& n, Eigen::Vector3d& u, Eigen::Vector3d& v) {
   u = n.unitOrthogonal();
@@ -386,16 +390,26 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
     tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t blk) {
       std::vector<Eigen::Vector2d> pts;
       std::vector<std::uint32_t> ids;
+      struct Valid {
+        double x, y, t_sq, r_sq;
+        std::uint32_t q;
+      };
+      std::vector<Valid> valid;
       detail::LocalFanScratch scratch;
       detail::LocalFan fan;
       auto& fans_out = block_fans[blk];
+      // Rotation onto the tangent plane: keep the direction, restore the length (§4.3).
+      auto project = [&](const Valid& c) {
+        const double scale = std::sqrt(c.r_sq / c.t_sq);
+        pts.emplace_back(c.x * scale, c.y * scale);
+        ids.push_back(c.q);
+      };
       for (std::size_t p = blk * kBlock; p < std::min(n, (blk + 1) * kBlock); ++p) {
         if (flags[p] & (kFlagDuplicate | kFlagDegenerate)) continue;
         const Eigen::Vector3d pp = P.col(static_cast<Eigen::Index>(p));
         Eigen::Vector3d u, v;
         tangent_frame(N.col(static_cast<Eigen::Index>(p)), u, v);
-        pts.clear();
-        ids.clear();
+        valid.clear();
         for (std::uint64_t s = graph.offsets[p]; s < graph.offsets[p + 1]; ++s) {
           const std::uint32_t q = graph.indices[s];
           const Eigen::Vector3d d = P.col(q) - pp;
@@ -403,16 +417,53 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
           const double t_sq = x * x + y * y;
           const double r_sq = d.squaredNorm();
           if (!(t_sq > 1e-12 * r_sq) || r_sq == 0.0) continue;  // straight along the normal
-          // Rotation onto the tangent plane: keep the direction, restore the length (§4.3).
-          const double scale = std::sqrt(r_sq / t_sq);
-          pts.emplace_back(x * scale, y * scale);
-          ids.push_back(q);
+          valid.push_back({x, y, t_sq, r_sq, q});
         }
-        if (pts.size() < 2) {
+        if (valid.size() < 2) {
           flags[p] |= kFlagDegenerate;
           continue;
         }
-        detail::local_delaunay(pts, scratch, fan, ids, static_cast<std::uint32_t>(p));
+        // Nearest candidates first: when their cell is closed and its farthest vertex is
+        // nearer than half the distance to every other candidate, no other bisector reaches
+        // the cell, so the Delaunay neighbours of all candidates are those of the near ones.
+        // Most samples finish here with a third of the candidates; the rest take the full
+        // pass. One difference: the cocircular tie rule (local_delaunay.hpp) now sees the
+        // quad's own corners as A and C, not a far candidate the scan would pop later, so a
+        // scan grid's quads are decided more consistently (srb_anchor 92 → 85 loops).
+        const double near_sq = kNearFanSpacings * spacing_sq[p];
+        double far_min_sq = std::numeric_limits<double>::infinity();
+        pts.clear();
+        ids.clear();
+        for (const Valid& c : valid) {
+          if (c.r_sq <= near_sq) project(c);
+          else far_min_sq = std::min(far_min_sq, c.r_sq);
+        }
+        bool done = false;
+        if (pts.size() == valid.size()) {
+          detail::local_delaunay(pts, scratch, fan, ids, static_cast<std::uint32_t>(p));
+          done = true;
+        } else if (pts.size() >= 3) {
+          detail::local_delaunay(pts, scratch, fan, ids, static_cast<std::uint32_t>(p));
+          if (!fan.open && fan.neighbors.size() >= 3) {
+            double cell_sq = 0.0;  // farthest Voronoi vertex: circumcentre of (0, a, b)
+            const std::size_t kk = fan.neighbors.size();
+            for (std::size_t i = 0; i < kk; ++i) {
+              const Eigen::Vector2d& a = pts[fan.neighbors[i]];
+              const Eigen::Vector2d& b = pts[fan.neighbors[(i + 1) % kk]];
+              const double det = 2.0 * (a.x() * b.y() - a.y() * b.x());
+              const double cx = (a.squaredNorm() * b.y() - b.squaredNorm() * a.y()) / det;
+              const double cy = (b.squaredNorm() * a.x() - a.squaredNorm() * b.x()) / det;
+              cell_sq = std::max(cell_sq, cx * cx + cy * cy);
+            }
+            done = 4.0 * cell_sq * (1.0 + 1e-6) < far_min_sq;
+          }
+        }
+        if (!done) {
+          pts.clear();
+          ids.clear();
+          for (const Valid& c : valid) project(c);
+          detail::local_delaunay(pts, scratch, fan, ids, static_cast<std::uint32_t>(p));
+        }
         if (fan.open) flags[p] |= kFlagOpen;
         std::uint32_t c = 0;
         fan_local[p] = static_cast<std::uint32_t>(fans_out.size());
