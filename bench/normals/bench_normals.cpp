@@ -156,7 +156,7 @@ void run_one(const Input& in, int reps, int threads, bool peers) {
     t_public.push_back(seconds_since(t0));
     c_public.push_back(cpu_seconds() - c0);
   }
-  const double t_est = median(t_public);
+  const double t_est = median(t_public), c_est = median(c_public);
   TesseraTimes tt{median(t_index), median(t_knn), median(t_pca), median(t_orient),
                   median(c_index), median(c_knn), median(c_pca), median(c_orient)};
   std::printf("tessera   index %.3f s [cpu %.3f] | knn %.3f s [%.3f] | pca %.3f s [%.3f] | estimate (index+knn+pca) %.3f s | "
@@ -164,7 +164,7 @@ void run_one(const Input& in, int reps, int threads, bool peers) {
               tt.index, tt.cpu_index, tt.knn, tt.cpu_knn, tt.pca, tt.cpu_pca, tt.estimate(), tt.orient, tt.cpu_orient,
               tt.total());
   std::printf("tessera   estimate_normals(cloud) %.3f s [cpu %.3f] (the estimation compared below) | + orient = %.3f s\n",
-              t_est, median(c_public), t_est + tt.orient);
+              t_est, c_est, t_est + tt.orient);
   const double our_share = agree_share(ours, in.cloud.normals);
   if (our_share >= 0) {
     std::printf("tessera   orientation vs truth: %.5f correct; %zu components, orientable %d\n", our_share,
@@ -181,10 +181,11 @@ void run_one(const Input& in, int reps, int threads, bool peers) {
       (*pc)[i] = pcl::PointXYZ(static_cast<float>(in.cloud.positions(0, j)), static_cast<float>(in.cloud.positions(1, j)),
                                static_cast<float>(in.cloud.positions(2, j)));
     }
-    std::vector<double> t_pcl;
+    std::vector<double> t_pcl, c_pcl;
     for (int r = 0; r < reps; ++r) {
       pcl::PointCloud<pcl::Normal> out;
       const auto t0 = Clock::now();
+      const double c0 = cpu_seconds();
       pcl::NormalEstimationOMP<pcl::PointXYZ, pcl::Normal> ne(static_cast<unsigned>(threads));
       pcl::search::KdTree<pcl::PointXYZ>::Ptr tree(new pcl::search::KdTree<pcl::PointXYZ>);
       ne.setSearchMethod(tree);
@@ -192,11 +193,12 @@ void run_one(const Input& in, int reps, int threads, bool peers) {
       ne.setKSearch(15);
       ne.compute(out);
       t_pcl.push_back(seconds_since(t0));
+      c_pcl.push_back(cpu_seconds() - c0);
     }
-    const double tp = median(t_pcl);
-    std::printf("PCL       NormalEstimationOMP (k = 15, tree build included, no orientation) %.3f s  ->  "
-                "tessera estimation is %.2fx faster\n",
-                tp, tp / t_est);
+    const double tp = median(t_pcl), cp = median(c_pcl);
+    std::printf("PCL       NormalEstimationOMP (k = 15, tree build included, no orientation) %.3f s [cpu %.3f]  ->  "
+                "tessera estimation is %.2fx faster (%.2fx in CPU time)\n",
+                tp, cp, tp / t_est, cp / c_est);
   }
 #else
   std::printf("PCL       not built (install libpcl-dev: make bench)\n");
