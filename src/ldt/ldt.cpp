@@ -338,20 +338,40 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
     // Symmetrise: q ∈ P_p ⇒ p ∈ P_q. Most pairs are mutual already; the few one-sided ones
     // are collected per block of points, then appended in block order and only the rows that
     // received some are re-sorted — independent of the schedule, one search per pair.
-    auto has = [&](std::size_t q, std::uint32_t p) {
-      const std::uint32_t* row = cand.data() + row_start[q];
-      return std::binary_search(row, row + cand_count[q], p);
-    };
+    // Each pair is searched once, from its lower id: p looks for itself in the row of every
+    // q > p and marks both entries mutual; an entry q < p of p's row left unmarked is then
+    // one-sided without a search. (Each mark has one writer, and the marks are read only
+    // after all are written.)
+    std::vector<std::uint8_t> mutual(row_start[n], 0);
     std::vector<std::vector<std::pair<std::uint32_t, std::uint32_t>>> one_sided(blocks);  // (q, p): q needs p
     tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t blk) {
       auto& list = one_sided[blk];
       for (std::size_t p = blk * kBlock; p < std::min(n, (blk + 1) * kBlock); ++p) {
+        const auto pu = static_cast<std::uint32_t>(p);
         for (std::uint64_t s = row_start[p]; s < row_start[p + 1]; ++s) {
           const std::uint32_t q = cand[s];
-          if (!has(q, static_cast<std::uint32_t>(p))) list.emplace_back(q, static_cast<std::uint32_t>(p));
+          if (q < pu) continue;
+          const std::uint32_t* row = cand.data() + row_start[q];
+          const std::uint32_t* end = row + cand_count[q];
+          const std::uint32_t* at = std::lower_bound(row, end, pu);
+          if (at != end && *at == pu) {
+            mutual[s] = 1;
+            mutual[static_cast<std::size_t>(at - cand.data())] = 1;
+          } else {
+            list.emplace_back(q, pu);
+          }
         }
       }
     });
+    tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t blk) {
+      auto& list = one_sided[blk];
+      for (std::size_t p = blk * kBlock; p < std::min(n, (blk + 1) * kBlock); ++p) {
+        for (std::uint64_t s = row_start[p]; s < row_start[p + 1]; ++s) {
+          if (cand[s] < p && !mutual[s]) list.emplace_back(cand[s], static_cast<std::uint32_t>(p));
+        }
+      }
+    });
+    std::vector<std::uint8_t>().swap(mutual);
     std::vector<std::uint32_t> extra(n, 0);
     for (const auto& list : one_sided) {
       for (const auto& [q, p] : list) ++extra[q];
