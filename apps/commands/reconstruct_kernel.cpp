@@ -22,6 +22,9 @@ struct KernelCliOptions {
   double kernel_tolerance = 1e-12;
   double level_offset = kDefaultLevelOffset;
   bool keep_cavities = false;
+  double pocket_radius = kDefaultPocketRadius;
+  double close_radius = kDefaultCloseRadius;
+  bool fill_holes = false;
   std::string start = "uniform";
   std::string save_weights;
 };
@@ -46,6 +49,18 @@ std::shared_ptr<KernelCliOptions> add_kernel_options(CLI::App& sub) {
   sub.add_option("--level-offset", o->level_offset, "Kernel: mesh the kernel sum at (1 - E) of its value on the sphere; 0 = the paper's level set (default 0.05)")
       ->check(CLI::Range(0.0, 0.99));
   sub.add_flag("--keep-cavities", o->keep_cavities, "Kernel: keep inner sheets around enclosed pockets");
+  sub.add_option("--close-radius", o->close_radius,
+                 "Kernel: close gaps and tunnels of the outside narrower than 2 R sigma before meshing; 0 = off (default " +
+                     std::to_string(kDefaultCloseRadius).substr(0, 3) + ")")
+      ->check(CLI::Range(0.0, 1000.0));
+  sub.add_option("--pocket-radius", o->pocket_radius,
+                 "Kernel: fill pockets of the outside reached only through mouths narrower than 2 R sigma (the scan's holes), capping the mouths; 0 = off (default " +
+                     std::to_string(kDefaultPocketRadius).substr(0, 3) + ")")
+      ->check(CLI::Range(0.0, 1000.0));
+  sub.add_flag("--fill-holes", o->fill_holes,
+               "Kernel: cap the scan's holes so the surface gets the topology of a closed object (--close-radius " +
+                   std::to_string(kHoleFillCloseRadius).substr(0, 3) + " --pocket-radius " + std::to_string(kHoleFillPocketRadius).substr(0, 3) +
+                   " unless given); the caps lie up to a hole's half-width from the samples");
   sub.add_option("--start", o->start, "Kernel: solver start, uniform (alpha = 1/n, default; libsvm when over half the points are duplicates) or libsvm (mass C on 1/C points)")
       ->check(CLI::IsMember({"uniform", "libsvm"}));
   sub.add_option("--save-weights", o->save_weights, "Kernel: write the points with 'alpha' and 'status' (0 inside, 1 free SV, 2 outlier) to this PLY");
@@ -64,6 +79,8 @@ MethodOutput run_kernel_method(const KernelCliOptions& opts, const PointCloud& c
   ko.kernel_tolerance = opts.kernel_tolerance;
   ko.level_offset = opts.level_offset;
   ko.fill_cavities = !opts.keep_cavities;
+  ko.pocket_radius = opts.fill_holes && opts.pocket_radius == 0.0 ? kHoleFillPocketRadius : opts.pocket_radius;
+  ko.close_radius = opts.fill_holes && opts.close_radius == 0.0 ? kHoleFillCloseRadius : opts.close_radius;
   ko.uniform_start = opts.start == "uniform";
   ko.threads = global.threads;
   ko.progress = progress.callback();
@@ -97,6 +114,8 @@ MethodOutput run_kernel_method(const KernelCliOptions& opts, const PointCloud& c
         {"resolution", r.resolution},
         {"cell_size", r.grid.cell_size},
         {"fill_cavities", !opts.keep_cavities},
+        {"pocket_radius", r.pocket_radius},
+        {"close_radius", r.close_radius},
         {"start", r.uniform_start ? "uniform" : "libsvm"}}},
       {"solver",
        {{"iterations", s.iterations},
@@ -115,7 +134,8 @@ MethodOutput run_kernel_method(const KernelCliOptions& opts, const PointCloud& c
       {"iso_radius_sq", r.iso_r_sq},
       {"active_blocks", r.active_blocks},
       {"band_growth_rounds", r.band_growth_rounds},
-      {"cavity_components_removed", r.cavity_components_removed}};
+      {"cavity_components_removed", r.cavity_components_removed},
+      {"pockets", {{"cores", r.pocket_cores}, {"lattice_points", r.pocket_points}, {"blocks_added", r.pocket_blocks_added}, {"closed_points", r.closed_points}, {"skipped", r.pocket_search_skipped}}}};
   if (!opts.save_weights.empty()) summary["weights"] = opts.save_weights;
   // A surface in hundreds of pieces means the kernel is narrower than the gaps of an unevenly
   // sampled cloud (the median spacing is set by its dense parts): say so and what to try.

@@ -122,6 +122,7 @@ void poisson_comparison(bool skip_peer) {
               "the truth's bounding-box diagonal, 100k samples each way\n");
   std::printf("%-28s %8s | %8s %9s %5s %5s %8s %8s | %8s %9s %5s %5s %8s %8s\n", "cloud", "n", "kernel s", "faces", "comp", "genus", "Hausd.",
               "mean", "CGAL s", "faces", "comp", "genus", "Hausd.", "mean");
+  std::vector<std::string> fill_rows;
   for (const Case& c : cases) {
     const auto pp = data_dir() / c.points, tp = data_dir() / c.truth;
     if (!std::filesystem::exists(pp) || !std::filesystem::exists(tp)) continue;
@@ -134,6 +135,21 @@ void poisson_comparison(bool skip_peer) {
     const tessera::DistanceStats dk = tessera::surface_distance(r.mesh, truth, {.samples = 100000});
     std::printf("%-28s %8zu | %8.2f %9zu %5zu %5ld %8.4f %8.5f |", c.points, cloud.size(), t_k, sk.faces, sk.components, sk.genus, dk.hausdorff_relative,
                 dk.mean_relative);
+    {
+      // The same cloud with --fill-holes (docs/kernel.md, "Handles from the scan's holes"), printed
+      // after the Poisson columns so the table keeps its shape.
+      tessera::KernelOptions fo;
+      fo.close_radius = tessera::kHoleFillCloseRadius;
+      fo.pocket_radius = tessera::kHoleFillPocketRadius;
+      const auto tf = Clock::now();
+      const tessera::KernelResult rf = tessera::reconstruct_kernel(cloud, fo);
+      const double t_f = seconds_since(tf);
+      const tessera::MeshStats sf = tessera::mesh_stats(rf.mesh);
+      const tessera::DistanceStats df = tessera::surface_distance(rf.mesh, truth, {.samples = 100000});
+      fill_rows.push_back(std::string(c.points) + ": kernel --fill-holes " + std::to_string(t_f).substr(0, 5) + " s, " + std::to_string(sf.faces) +
+                          " faces, " + std::to_string(sf.components) + " comp, genus " + std::to_string(sf.genus) + ", Hausdorff " +
+                          std::to_string(df.hausdorff_relative).substr(0, 6) + ", mean " + std::to_string(df.mean_relative).substr(0, 7));
+    }
 #ifdef TESSERA_BENCH_CGAL
     if (!skip_peer) {
       const tessera::PointCloud oriented = tessera::with_oriented_normals(cloud);
@@ -155,6 +171,7 @@ void poisson_comparison(bool skip_peer) {
     std::printf(" (CGAL not found at build time)\n");
 #endif
   }
+  for (const std::string& row : fill_rows) std::printf("  %s\n", row.c_str());
 }
 
 // The whole kernel pipeline on a large sampled torus, stage by stage.

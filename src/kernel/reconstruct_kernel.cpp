@@ -21,6 +21,7 @@
 #include <tbb/parallel_for.h>
 
 #include "core/parallel.hpp"
+#include "kernel/pocket_detail.hpp"
 #include "tessera/core/error.hpp"
 #include "tessera/neighbors/knn_index.hpp"
 
@@ -37,6 +38,9 @@ constexpr double kCellSigmas = 0.5;
 // Automatic KKT tolerance × n (see KernelOptions::kkt_tolerance): 1e-6 up to 100k points;
 // 1e-7 at 1M kept the torus in one genus-1 piece (fixed 1e-6 did not), at half the time of 3.6e-8.
 constexpr double kKktPerPoint = 0.1;
+// Largest lattice (points) on which pockets are looked for: the dense distance transform
+// holds 8 bytes per point (2^25 points ≈ 270 MB). Larger grids skip the step (reported).
+constexpr std::size_t kPocketMaxLattice = std::size_t{1} << 25;
 
 std::string fmt_g(double v) {
   char buf[64];
@@ -301,6 +305,10 @@ KernelResult reconstruct_kernel(const PointCloud& cloud, const KernelOptions& op
     throw Error(ErrorCode::kInvalidArgument, "resolution must be in 8..4096 cells (0 = automatic), got " + std::to_string(options.resolution));
   if (!(options.level_offset >= 0.0 && options.level_offset < 1.0))
     throw Error(ErrorCode::kInvalidArgument, "level offset must be in [0, 1), got " + fmt_g(options.level_offset));
+  if (!(options.close_radius >= 0.0) || !std::isfinite(options.close_radius))
+    throw Error(ErrorCode::kInvalidArgument, "closing radius must be >= 0 (0 = off), got " + fmt_g(options.close_radius));
+  if (!(options.pocket_radius >= 0.0) || !std::isfinite(options.pocket_radius))
+    throw Error(ErrorCode::kInvalidArgument, "pocket radius must be >= 0 (0 = off), got " + fmt_g(options.pocket_radius));
   if (!(options.kkt_tolerance >= 0.0) || !std::isfinite(options.kkt_tolerance))
     throw Error(ErrorCode::kInvalidArgument, "KKT tolerance must be >= 0 (0 = automatic), got " + fmt_g(options.kkt_tolerance));
   if (!(options.outlier_fraction >= 0.0 && options.outlier_fraction <= 1.0))
@@ -471,6 +479,118 @@ KernelResult reconstruct_kernel(const PointCloud& cloud, const KernelOptions& op
   res.active_blocks = active.size();
   report(options.progress, "evaluate", 1.0);
 
+  // --- pockets behind narrow mouths (docs/kernel.md, "Handles from the scan's holes") ---
+  // Where the scan has holes the pocket inside the shell joins the exterior, and each mouth
+  // beyond the first adds a handle. Pockets found on the dense lattice become inside: their
+  // lattice values are negated (a mouth's cap then interpolates between −f and f), and every
+  // block where the new inside/outside boundary passes is evaluated and meshed.
+  std::vector<std::uint8_t> pocket;
+  const std::array<std::size_t, 3> ldims{static_cast<std::size_t>(grid.cells[0]) + 1, static_cast<std::size_t>(grid.cells[1]) + 1,
+                                         static_cast<std::size_t>(grid.cells[2]) + 1};
+  auto lattice_id = [&](const LatticeIndex& l) {
+    return static_cast<std::size_t>(l[0]) + ldims[0] * (static_cast<std::size_t>(l[1]) + ldims[1] * static_cast<std::size_t>(l[2]));
+  };
+  auto apply_pocket = [&](const LatticeIndex& first, const LatticeIndex& count, std::span<double> v) {
+    if (pocket.empty()) return;
+    for (int c = 0; c < count[2]; ++c)
+      for (int b = 0; b < count[1]; ++b)
+        for (int a = 0; a < count[0]; ++a) {
+          double& x = v[static_cast<std::size_t>(a + count[0] * (b + count[1] * c))];
+          if (pocket[lattice_id({first[0] + a, first[1] + b, first[2] + c})] && x >= 0.0) x = -std::max(x, 1e-300);
+        }
+  };
+  res.close_radius = options.close_radius;
+  res.pocket_radius = options.pocket_radius;
+  if (options.pocket_radius > 0.0 || options.close_radius > 0.0) {
+    const std::size_t total = ldims[0] * ldims[1] * ldims[2];
+    if (total > kPocketMaxLattice) {
+      res.pocket_search_skipped = true;
+    } else {
+      std::vector<std::uint8_t> inside(total, 0);
+      for (const auto& [key, v] : values) {
+        const LatticeIndex b{static_cast<int>(key >> 42), static_cast<int>((key >> 21) & 0x1fffff), static_cast<int>(key & 0x1fffff)};
+        LatticeIndex first, count;
+        block_range(b, first, count);
+        for (int c = 0; c < count[2]; ++c)
+          for (int bb = 0; bb < count[1]; ++bb)
+            for (int a = 0; a < count[0]; ++a)
+              if (v[static_cast<std::size_t>(a + count[0] * (bb + count[1] * c))] < 0.0) inside[lattice_id({first[0] + a, first[1] + bb, first[2] + c})] = 1;
+      }
+      const std::array<int, 3> dims{static_cast<int>(ldims[0]), static_cast<int>(ldims[1]), static_cast<int>(ldims[2])};
+      // Closing first (gaps and tunnels narrower than 2 close_radius), then the pockets of
+      // what is left outside.
+      std::vector<std::uint8_t> fill;
+      if (options.close_radius > 0.0) {
+        fill = detail::close_inside(dims, inside, options.close_radius * res.sigma / grid.cell_size, res.closed_points);
+      }
+      if (options.pocket_radius > 0.0) {
+        std::vector<std::uint8_t> closed = inside;
+        if (!fill.empty())
+          for (std::size_t i = 0; i < total; ++i) closed[i] |= fill[i];
+        detail::PocketLabels labels = detail::find_pockets(dims, closed, options.pocket_radius * res.sigma / grid.cell_size);
+        res.pocket_cores = labels.pocket_cores;
+        res.pocket_points = labels.pocket_points;
+        if (!labels.pocket.empty()) {
+          if (fill.empty()) fill.assign(total, 0);
+          for (std::size_t i = 0; i < total; ++i) fill[i] |= labels.pocket[i];
+        }
+      }
+      if (!fill.empty()) {
+        pocket = std::move(fill);
+        // Blocks holding a lattice edge whose ends now differ in sign.
+        std::vector<std::uint64_t> need;
+        for (std::size_t k = 0; k < ldims[2]; ++k)
+          for (std::size_t j = 0; j < ldims[1]; ++j)
+            for (std::size_t i = 0; i < ldims[0]; ++i) {
+              const std::size_t id = i + ldims[0] * (j + ldims[1] * k);
+              const bool s0 = inside[id] || pocket[id];
+              const std::size_t l[3] = {i, j, k};
+              for (int d = 0; d < 3; ++d) {
+                if (l[d] + 1 >= ldims[d]) continue;
+                const std::size_t id2 = id + (d == 0 ? 1 : d == 1 ? ldims[0] : ldims[0] * ldims[1]);
+                if ((inside[id2] || pocket[id2]) == s0) continue;
+                // the up to 4 cells around this edge
+                const int e = (d + 1) % 3, f = (d + 2) % 3;
+                for (int de = -1; de <= 0; ++de)
+                  for (int df = -1; df <= 0; ++df) {
+                    LatticeIndex cell;
+                    cell[d] = static_cast<int>(l[d]);
+                    cell[e] = static_cast<int>(l[e]) + de;
+                    cell[f] = static_cast<int>(l[f]) + df;
+                    if (cell[e] < 0 || cell[f] < 0 || cell[e] >= grid.cells[e] || cell[f] >= grid.cells[f]) continue;
+                    need.push_back(block_key({cell[0] / kBlockCells, cell[1] / kBlockCells, cell[2] / kBlockCells}));
+                  }
+              }
+            }
+        std::sort(need.begin(), need.end());
+        need.erase(std::unique(need.begin(), need.end()), need.end());
+        std::vector<LatticeIndex> extra;
+        for (std::uint64_t k : need)
+          if (!values.count(k)) extra.push_back({static_cast<int>(k >> 42), static_cast<int>((k >> 21) & 0x1fffff), static_cast<int>(k & 0x1fffff)});
+        std::vector<std::vector<double>> vals(extra.size());
+        detail::with_threads(options.threads, [&] {
+          tbb::parallel_for(std::size_t{0}, extra.size(), [&](std::size_t q) {
+            LatticeIndex first, count;
+            block_range(extra[q], first, count);
+            vals[q].resize(static_cast<std::size_t>(count[0]) * count[1] * count[2]);
+            eval(first, count, vals[q]);
+          });
+        });
+        for (std::size_t q = 0; q < extra.size(); ++q) values.emplace(block_key(extra[q]), std::move(vals[q]));
+        active.insert(active.end(), extra.begin(), extra.end());
+        std::sort(active.begin(), active.end());
+        res.pocket_blocks_added = extra.size();
+        for (auto& [key, v] : values) {
+          const LatticeIndex b{static_cast<int>(key >> 42), static_cast<int>((key >> 21) & 0x1fffff), static_cast<int>(key & 0x1fffff)};
+          LatticeIndex first, count;
+          block_range(b, first, count);
+          apply_pocket(first, count, v);
+        }
+        res.active_blocks = active.size();
+      }
+    }
+  }
+
   // --- marching cubes on the cached values ---
   const LatticeField field = [&](const LatticeIndex& first, const LatticeIndex& count, std::span<double> out) {
     const bool aligned = first[0] % kBlockCells == 0 && first[1] % kBlockCells == 0 && first[2] % kBlockCells == 0;
@@ -485,6 +605,7 @@ KernelResult reconstruct_kernel(const PointCloud& cloud, const KernelOptions& op
       }
     }
     eval(first, count, out);
+    apply_pocket(first, count, out);
   };
   McOptions mo;
   mo.iso = 0.0;

@@ -17,6 +17,12 @@
 //     of f > 0. Those inner sheets are the components of negative signed volume; with
 //     fill_cavities (default) they are dropped, leaving the outer surface. (The paper renders
 //     only the outside and does not discuss this.)
+//  6. Optional (off by default; `--fill-holes`): where the scan has holes the pocket of step 5
+//     joins the outside through them and every hole beyond the first adds a handle. On the dense
+//     lattice (up to 2^25 points, else skipped and reported) the inside is first closed by a
+//     ball of close_radius·σ, then the outside's points deeper than pocket_radius·σ that are cut
+//     off from the grid boundary seed pockets, which take every outside point nearer to them
+//     than to the exterior; those become inside (values negated), capping each mouth halfway.
 
 #include <cstddef>
 
@@ -34,6 +40,13 @@ inline constexpr double kDefaultSpacingFactor = 1.75;
 inline constexpr double kDefaultOutlierFraction = 0.02;
 /// Default relative level offset ε (docs/kernel.md).
 inline constexpr double kDefaultLevelOffset = 0.05;
+/// Default pocket radius in σ (KernelOptions::pocket_radius, docs/kernel.md).
+inline constexpr double kDefaultPocketRadius = 0.0;
+/// Default closing radius in σ (KernelOptions::close_radius, docs/kernel.md).
+inline constexpr double kDefaultCloseRadius = 0.0;
+/// `--fill-holes`: the pair of radii (σ) that made the bunny one genus-0 piece (docs/kernel.md).
+inline constexpr double kHoleFillCloseRadius = 1.5;
+inline constexpr double kHoleFillPocketRadius = 5.0;
 
 struct KernelOptions {
   double gamma = 0.0;                                ///< > 0: use it; 0: from spacing_factor
@@ -55,6 +68,13 @@ struct KernelOptions {
   /// kernel sum at (1 − ε) of its value on the sphere. 0 is the paper's surface; see step 4b.
   double level_offset = kDefaultLevelOffset;
   bool fill_cavities = true;    ///< drop inner sheets (negative signed volume), see step 5
+  /// Pockets behind narrow mouths (step 6), in σ: the outside region's points at least this far
+  /// from the inside form its deep part; parts of it cut off from the grid boundary are pockets
+  /// and become inside, capped halfway along their mouths. 0 disables.
+  double pocket_radius = kDefaultPocketRadius;
+  /// Closing of the inside region by a ball of this radius in σ (step 6), before the pockets:
+  /// outside gaps and tunnels narrower than 2·close_radius·σ become inside. 0 disables.
+  double close_radius = kDefaultCloseRadius;
   int threads = 0;              ///< 0 = all cores; the mesh does not depend on it
   ProgressCallback progress;    ///< stages "solve", "evaluate", "mesh"
 };
@@ -81,6 +101,13 @@ struct KernelResult {
   std::size_t band_growth_rounds = 0;  ///< times the band was grown because f < 0 reached it
   std::size_t cavity_components_removed = 0;
   std::size_t components_before_fill = 0;
+  double close_radius = 0.0;            ///< step 6 radii used (σ)
+  double pocket_radius = 0.0;
+  std::size_t pocket_cores = 0;         ///< pockets found (step 6)
+  std::size_t pocket_points = 0;        ///< lattice points made inside
+  std::size_t closed_points = 0;        ///< lattice points made inside by the closing
+  std::size_t pocket_blocks_added = 0;  ///< blocks evaluated for the caps
+  bool pocket_search_skipped = false;   ///< lattice over 2^25 points: step 6 not run
 };
 
 /// Throws Error(kInvalidArgument) for invalid options, with a suggested value when γ is so
