@@ -56,6 +56,26 @@ TEST(KernelCli, BothStartsGiveTheSameTopology) {
   EXPECT_EQ(bad.exit_code, 2);
 }
 
+// --fill-holes sets both radii of the hole-fill step and reports them and the pockets found;
+// the torus keeps its genus (its hole is far wider than the mouths the step caps).
+TEST(KernelCli, FillHolesReportsItsRadii) {
+  if (std::string(TESSERA_CLI_PATH).empty()) GTEST_SKIP() << "tessera CLI not built";
+  tessera::test::ScratchDir dir("tessera-kernel-cli");
+  tessera::write_point_cloud(tessera::sample_shape(tessera::Shape::kTorus, {.n = 1500, .seed = 4}), dir / "in.ply");
+  const tessera::test::CommandResult r =
+      tessera::test::run_cli("--json reconstruct " + (dir / "in.ply").string() + " -o " + (dir / "out.ply").string() + " --method kernel --fill-holes");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const nlohmann::json j = nlohmann::json::parse(r.out);
+  EXPECT_EQ(j["kernel"]["parameters"]["close_radius"].get<double>(), 1.5);
+  EXPECT_EQ(j["kernel"]["parameters"]["pocket_radius"].get<double>(), 5.0);
+  EXPECT_EQ(j["kernel"]["pockets"]["skipped"].get<bool>(), false);
+  EXPECT_EQ(j["components"].get<int>(), 1);
+  EXPECT_EQ(j["genus"].get<int>(), 1);
+  const tessera::test::CommandResult bad = tessera::test::run_cli("--quiet reconstruct " + (dir / "in.ply").string() + " -o " +
+                                                                  (dir / "out.ply").string() + " --method kernel --pocket-radius -1");
+  EXPECT_EQ(bad.exit_code, 2);
+}
+
 TEST(KernelCli, HugeGammaIsAClearError) {
   if (std::string(TESSERA_CLI_PATH).empty()) GTEST_SKIP() << "tessera CLI not built";
   tessera::test::ScratchDir dir("tessera-kernel-cli");
