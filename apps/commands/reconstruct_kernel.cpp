@@ -137,6 +137,8 @@ MethodOutput run_kernel_method(const KernelCliOptions& opts, const PointCloud& c
       {"cavity_components_removed", r.cavity_components_removed},
       {"pockets", {{"cores", r.pocket_cores}, {"lattice_points", r.pocket_points}, {"blocks_added", r.pocket_blocks_added}, {"closed_points", r.closed_points}, {"skipped", r.pocket_search_skipped}}}};
   if (!opts.save_weights.empty()) summary["weights"] = opts.save_weights;
+  if (r.pocket_search_skipped && !global.quiet)
+    std::fprintf(stderr, "tessera: note: the lattice is over 2^25 points, so --fill-holes/--close-radius/--pocket-radius were not applied; try a lower --resolution\n");
   // A surface in hundreds of pieces means the kernel is narrower than the gaps of an unevenly
   // sampled cloud (the median spacing is set by its dense parts): say so and what to try.
   const std::size_t pieces = r.components_before_fill - r.cavity_components_removed;
