@@ -151,9 +151,16 @@ int run_reconstruct(const ReconstructOptions& opts, const GlobalOptions& global)
     if (!global.quiet) std::fprintf(stderr, "tessera: note: %s\n", hint.c_str());
   }
   summary["faces"] = ms.faces;
-  summary["vertices_used"] = ms.vertices - ms.isolated_vertices;
-  summary["points_used_fraction"] =
-      input.size() == 0 ? 0.0 : static_cast<double>(ms.vertices - ms.isolated_vertices) / static_cast<double>(input.size());
+  // LDT interpolates: its vertices are the samples, and the share used means something. The
+  // kernel surface is a level set whose vertices are new points: report them as vertices.
+  const bool interpolating = opts.method != "kernel";
+  if (interpolating) {
+    summary["vertices_used"] = ms.vertices - ms.isolated_vertices;
+    summary["points_used_fraction"] =
+        input.size() == 0 ? 0.0 : static_cast<double>(ms.vertices - ms.isolated_vertices) / static_cast<double>(input.size());
+  } else {
+    summary["vertices"] = ms.vertices;
+  }
   summary["components"] = ms.components;
   summary["boundary_loops"] = ms.boundary_loops;
   summary["genus"] = ms.genus;
@@ -165,10 +172,12 @@ int run_reconstruct(const ReconstructOptions& opts, const GlobalOptions& global)
   summary["stage_times"] = progress.stage_times();
   summary["peak_memory_bytes"] = peak_memory_bytes();
   if (!global.quiet && !global.json) {
-    std::printf("%s -> %s (%s): %zu points, %zu faces, %zu of the points used, %zu component%s, genus %ld, "
+    const std::string used = interpolating ? std::to_string(ms.vertices - ms.isolated_vertices) + " of the points used"
+                                           : std::to_string(ms.vertices) + " vertices";
+    std::printf("%s -> %s (%s): %zu points, %zu faces, %s, %zu component%s, genus %ld, "
                 "%zu boundary loop%s, %s, %s\n",
                 opts.input.c_str(), opts.output.c_str(), opts.method.c_str(), input.size(), ms.faces,
-                ms.vertices - ms.isolated_vertices, ms.components, ms.components == 1 ? "" : "s", ms.genus,
+                used.c_str(), ms.components, ms.components == 1 ? "" : "s", ms.genus,
                 ms.boundary_loops, ms.boundary_loops == 1 ? "" : "s", ms.manifold ? "manifold" : "NOT manifold",
                 ms.consistently_oriented ? "oriented" : (ms.orientable ? "NOT oriented" : "non-orientable"));
   }

@@ -27,6 +27,9 @@ TEST(KernelCli, ReconstructWritesMeshWeightsAndSummary) {
   EXPECT_EQ(j["kernel"]["solver"]["converged"].get<bool>(), true);
   EXPECT_EQ(j["components"].get<int>(), 1);
   EXPECT_EQ(j["genus"].get<int>(), 1);
+  // A level set's vertices are new points, not the samples: counted as vertices, no "used" share.
+  EXPECT_EQ(j["vertices"].get<Eigen::Index>(), tessera::read_mesh(dir / "out.ply").vertices.cols());
+  EXPECT_FALSE(j.contains("points_used_fraction"));
   const tessera::PointCloud w = tessera::read_point_cloud(dir / "w.ply");
   ASSERT_EQ(w.size(), cloud.size());
   ASSERT_TRUE(w.attributes.count("alpha") && w.attributes.count("status"));
