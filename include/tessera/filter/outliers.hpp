@@ -60,7 +60,8 @@ struct OutlierResult {
 
 /// Classifies every point of `positions` (3 × n, n ≥ 2, finite). Exact duplicates count as
 /// neighbours at distance 0. Throws Error(kInvalidArgument) for bad options or fewer than two
-/// points or non-finite coordinates, Error(kDegenerate) when all points coincide.
+/// points or non-finite coordinates, Error(kDegenerate) when the median mean distance is 0
+/// (more than half of the points coincide with all their neighbours).
 OutlierResult find_statistical_outliers(const Eigen::Matrix3Xd& positions, const OutlierOptions& options = {});
 
 /// The cloud without the points `result` marks (positions, normals and attributes, in order).
