@@ -82,8 +82,12 @@ int run_reconstruct(const ReconstructOptions& opts, const GlobalOptions& global)
                             {"method", opts.method}, {"points", input.size()}};
   if (opts.remove_outliers) {
     progress.stage("outliers", 0.0);
-    const OutlierResult found =
-        find_statistical_outliers(input.positions, {.ratio = opts.outlier_ratio, .threads = global.threads});
+    OutlierResult found;
+    try {
+      found = find_statistical_outliers(input.positions, {.ratio = opts.outlier_ratio, .threads = global.threads});
+    } catch (const Error& e) {
+      throw Error(e.code(), opts.input + ": " + e.what());  // say which file
+    }
     progress.stage("outliers", 1.0);
     summary["outliers"] = {{"removed", found.removed}, {"candidates", found.candidates},
                            {"median_mean_distance", found.median}, {"threshold", found.threshold}};

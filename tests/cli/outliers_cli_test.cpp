@@ -65,5 +65,16 @@ TEST(CliOutliers, AbsurdRatioIsRefused) {
   EXPECT_FALSE(std::filesystem::exists(dir / "out.ply"));
 }
 
+TEST(CliOutliers, CoincidentPointsAreOneLineNamingTheFile) {
+  ScratchDir dir("tessera-outliers-same");
+  write_file(dir / "same.xyz", "1 2 3\n1 2 3\n1 2 3\n1 2 3\n");
+  const CommandResult r = run_cli("reconstruct '" + (dir / "same.xyz").string() + "' -o '" + (dir / "out.ply").string() +
+                                  "' --remove-outliers");
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_NE(r.err.find("same.xyz: outlier removal"), std::string::npos) << r.err;
+  EXPECT_EQ(r.err.find('\n'), r.err.size() - 1) << "one line expected: " << r.err;
+  EXPECT_FALSE(std::filesystem::exists(dir / "out.ply"));
+}
+
 }  // namespace
 }  // namespace tessera::test
