@@ -99,14 +99,7 @@ void check_options(const LdtOptions& o) {
 /// Squared distance from sample p to its neighbour q, evaluated as the kNN search does (the
 /// rows are read without their stored distances, which a graph need not keep).
 inline double row_dist_sq(const Eigen::Matrix3Xd& P, std::size_t p, std::uint32_t q) {
-  const double* a = P.col(static_cast<Eigen::Index>(p)).data();
-  const double* b = P.col(q).data();
-  const double dx = a[0] - b[0], dy = a[1] - b[1], dz = a[2] - b[2];
-  double r = 0.0;
-  r += dx * dx;
-  r += dy * dy;
-  r += dz * dz;
-  return r;
+  return knn_dist_sq(P.col(static_cast<Eigen::Index>(p)).data(), P.col(q).data());
 }
 
 /// The far corners (b, c) of a fan triangle (p, b, c), counter-clockwise at p.

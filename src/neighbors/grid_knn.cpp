@@ -30,16 +30,6 @@ constexpr double kMaxCellsPerPoint = 8.0;
 // unbalanced (outliers stretched the box): the kd-tree is used instead.
 constexpr double kMaxMeanOccupancy = 16.0;
 
-// Squared distance exactly as nanoflann's L2_Simple_Adaptor evaluates it (query − point,
-// summed x, y, z from 0), so both paths give bit-identical distances.
-inline double dist_sq(const double* q, const double* p) {
-  const double dx = q[0] - p[0], dy = q[1] - p[1], dz = q[2] - p[2];
-  double r = 0.0;
-  r += dx * dx;
-  r += dy * dy;
-  r += dz * dz;
-  return r;
-}
 
 // Typical k-th-neighbour distance, estimated cheaply from neighbours in Morton order
 // (close in space, a superset-ish of the true neighbourhood): an overestimate at worst.
@@ -56,7 +46,7 @@ double typical_radius(const Eigen::Matrix3Xd& points, const std::vector<std::uin
     d.clear();
     const double* q = points.col(order[s]).data();
     for (std::size_t u = lo; u < hi; ++u) {
-      if (u != s) d.push_back(dist_sq(q, points.col(order[u]).data()));
+      if (u != s) d.push_back(knn_dist_sq(q, points.col(order[u]).data()));
     }
     if (d.size() < k) continue;
     std::nth_element(d.begin(), d.begin() + static_cast<std::ptrdiff_t>(k - 1), d.end());
@@ -238,7 +228,7 @@ bool grid_knn_graph(const Eigen::Matrix3Xd& points, const std::vector<std::uint3
             const double* py = g.y.data();
             const double* pz = g.z.data();
             for (std::uint32_t t = b; t < e; ++t) {
-              // Exactly dist_sq(q, p): ((0 + dx²) + dy²) + dz², and 0 + dx² = dx².
+              // Exactly knn_dist_sq(q, p): ((0 + dx²) + dy²) + dz², and 0 + dx² = dx².
               const double dx = q[0] - px[t], dy = q[1] - py[t], dz = q[2] - pz[t];
               out[t - b] = (dx * dx + dy * dy) + dz * dz;
               slot[t - b] = t;

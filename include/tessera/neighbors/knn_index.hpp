@@ -61,6 +61,19 @@ class KnnIndex {
 /// so a row's dist_sq is non-decreasing, but equal floats may stand for unequal doubles:
 /// decide membership by the indices (or by comparing unequal floats), never by equal ones.
 /// Values below ~1e-45 round to 0, above ~3e38 to +inf.
+/// Squared distance between two 3D points exactly as every kNN search here evaluates it
+/// (a − b, summed x, y, z from 0, as nanoflann's L2_Simple_Adaptor does): a caller that
+/// re-evaluates a graph's distances from the positions gets the very values its rows were
+/// decided on, bit for bit.
+inline double knn_dist_sq(const double* a, const double* b) {
+  const double dx = a[0] - b[0], dy = a[1] - b[1], dz = a[2] - b[2];
+  double r = 0.0;
+  r += dx * dx;
+  r += dy * dy;
+  r += dz * dz;
+  return r;
+}
+
 struct KnnGraph {
   std::size_t k = 0;
   std::vector<std::uint32_t> indices;
