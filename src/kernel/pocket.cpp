@@ -110,7 +110,20 @@ PocketLabels find_pockets(const std::array<int, 3>& dims, const std::vector<std:
   auto is_core = [&](std::size_t i, std::size_t a, std::size_t b, std::size_t c) {
     return !inside[i] && (dist_sq[i] >= r_sq || on_boundary(a, b, c));
   };
-    for (std::size_t c = 0; c < nz; ++c)
+  // visit(q, qa, qb, qc) for each of the ≤ 6 face neighbours q of lattice point p, in a fixed
+  // order (x−, x+, y−, y+, z−, z+), so both floods below are deterministic.
+  auto for_each_face_neighbour = [&](std::size_t p, auto&& visit) {
+    const std::size_t coord[3] = {p % nx, (p / nx) % ny, p / (nx * ny)};
+    const std::size_t lim[3] = {nx, ny, nz};
+    for (int d = 0; d < 3; ++d)
+      for (int sgn = -1; sgn <= 1; sgn += 2) {
+        if ((sgn < 0 && coord[d] == 0) || (sgn > 0 && coord[d] + 1 == lim[d])) continue;
+        std::size_t qc[3] = {coord[0], coord[1], coord[2]};
+        qc[d] += static_cast<std::size_t>(sgn);
+        visit(static_cast<std::size_t>(static_cast<std::ptrdiff_t>(p) + sgn * step[d]), qc[0], qc[1], qc[2]);
+      }
+  };
+  for (std::size_t c = 0; c < nz; ++c)
     for (std::size_t b = 0; b < ny; ++b)
       for (std::size_t a = 0; a < nx; ++a) {
         const std::size_t i = a + nx * (b + ny * c);
@@ -123,20 +136,12 @@ PocketLabels find_pockets(const std::array<int, 3>& dims, const std::vector<std:
           const std::size_t p = stack.back();
           stack.pop_back();
           members.push_back(p);
-          const std::size_t pa = p % nx, pb = (p / nx) % ny, pc = p / (nx * ny);
-          touches = touches || on_boundary(pa, pb, pc);
-          const std::size_t coord[3] = {pa, pb, pc};
-          const std::size_t lim[3] = {nx, ny, nz};
-          for (int d = 0; d < 3; ++d)
-            for (int sgn = -1; sgn <= 1; sgn += 2) {
-              if ((sgn < 0 && coord[d] == 0) || (sgn > 0 && coord[d] + 1 == lim[d])) continue;
-              const std::size_t q = static_cast<std::size_t>(static_cast<std::ptrdiff_t>(p) + sgn * step[d]);
-              std::size_t qa = pa, qb = pb, qc = pc;
-              (d == 0 ? qa : d == 1 ? qb : qc) += static_cast<std::size_t>(sgn);
-              if (comp[q] || !is_core(q, qa, qb, qc)) continue;
-              comp[q] = 1;
-              stack.push_back(q);
-            }
+          touches = touches || on_boundary(p % nx, (p / nx) % ny, p / (nx * ny));
+          for_each_face_neighbour(p, [&](std::size_t q, std::size_t qa, std::size_t qb, std::size_t qc) {
+            if (comp[q] || !is_core(q, qa, qb, qc)) return;
+            comp[q] = 1;
+            stack.push_back(q);
+          });
         }
         if (!touches) ++out.pocket_cores;
         for (std::size_t p : members) label[p] = touches ? 1 : 2;
@@ -148,17 +153,11 @@ PocketLabels find_pockets(const std::array<int, 3>& dims, const std::vector<std:
     if (label[i]) queue.push_back(i);
   for (std::size_t h = 0; h < queue.size(); ++h) {
     const std::size_t p = queue[h];
-    const std::size_t pa = p % nx, pb = (p / nx) % ny, pc = p / (nx * ny);
-    const std::size_t coord[3] = {pa, pb, pc};
-    const std::size_t lim[3] = {nx, ny, nz};
-    for (int d = 0; d < 3; ++d)
-      for (int sgn = -1; sgn <= 1; sgn += 2) {
-        if ((sgn < 0 && coord[d] == 0) || (sgn > 0 && coord[d] + 1 == lim[d])) continue;
-        const std::size_t q = static_cast<std::size_t>(static_cast<std::ptrdiff_t>(p) + sgn * step[d]);
-        if (label[q] || inside[q]) continue;
-        label[q] = label[p];
-        queue.push_back(q);
-      }
+    for_each_face_neighbour(p, [&](std::size_t q, std::size_t, std::size_t, std::size_t) {
+      if (label[q] || inside[q]) return;
+      label[q] = label[p];
+      queue.push_back(q);
+    });
   }
   out.pocket.assign(total, 0);
   for (std::size_t i = 0; i < total; ++i)
