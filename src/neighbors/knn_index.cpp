@@ -145,7 +145,7 @@ std::vector<std::uint32_t> spatial_order(const Eigen::Matrix3Xd& points, int thr
 
 struct KnnIndex::Impl {
   Eigen::Matrix3Xd points;            // caller order
-  Eigen::Matrix3Xd sorted;            // Morton order: sorted.col(s) = points.col(order[s])
+  Eigen::Matrix3Xd sorted;            // Morton order: sorted.col(s) = points.col(order[s]); empty if that is points
   std::vector<std::uint32_t> order;   // sorted position → caller index
   MatrixAdaptor adaptor;
   // Built on the first knn()/radius() call: knn_graph() mostly runs on the grid and never
@@ -167,14 +167,20 @@ KnnIndex::KnnIndex(const Eigen::Matrix3Xd& points) : impl_(std::make_unique<Impl
   }
   impl_->points = points;
   const auto n = static_cast<std::size_t>(points.cols());
+  bool identity = true;
   if (n > 0) {
     impl_->order = tessera::spatial_order(points, 1);
+    for (std::size_t s = 0; s < n && identity; ++s) identity = impl_->order[s] == s;
+  }
+  // Already in Morton order (the pipelines sort before they index): the tree reads the
+  // caller's copy, rather than a second identical one.
+  if (!identity) {
     impl_->sorted.resize(3, points.cols());
     for (std::size_t s = 0; s < n; ++s) {
       impl_->sorted.col(static_cast<Eigen::Index>(s)) = points.col(static_cast<Eigen::Index>(impl_->order[s]));
     }
   }
-  impl_->adaptor.points = &impl_->sorted;
+  impl_->adaptor.points = identity ? &impl_->points : &impl_->sorted;
 }
 
 KnnIndex::~KnnIndex() = default;
