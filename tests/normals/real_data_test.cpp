@@ -7,6 +7,8 @@
 #include <chrono>
 #include <cstdio>
 #include <limits>
+#include <vector>
+#include <cstdint>
 
 #include "support/support.hpp"
 #include "tessera/eval/distance.hpp"
@@ -38,8 +40,26 @@ Eigen::Matrix3Xd outward_vertex_normals(const TriangleMesh& mesh) {
 
 struct Share {
   std::size_t compared = 0, agree = 0;
+  std::vector<std::int8_t> verdict;  ///< per point: 1 agrees, 0 disagrees, −1 not compared
   double share() const { return compared == 0 ? 0.0 : static_cast<double>(agree) / static_cast<double>(compared); }
+  void add(std::size_t i, bool agrees) {
+    ++compared;
+    agree += agrees ? 1 : 0;
+    verdict[i] = agrees ? 1 : 0;
+  }
 };
+
+// Share of `ours` on the points where `judge` agrees with the reference (both compared).
+double share_where_agrees(const Share& ours, const Share& judge, std::size_t& count) {
+  std::size_t agree = 0;
+  count = 0;
+  for (std::size_t i = 0; i < ours.verdict.size(); ++i) {
+    if (judge.verdict[i] != 1 || ours.verdict[i] < 0) continue;
+    ++count;
+    agree += ours.verdict[i] == 1 ? 1 : 0;
+  }
+  return count == 0 ? 0.0 : static_cast<double>(agree) / static_cast<double>(count);
+}
 
 // Points that are the mesh's own vertices (NAME.points.ply) are compared with that
 // vertex's normal. Other clouds (scans) with the outward face normal at the exact closest
@@ -48,12 +68,12 @@ struct Share {
 Share compare(const PointCloud& ours, const TriangleMesh& reference, const Eigen::Matrix3Xd& ref_normals,
               bool same_vertices) {
   Share s;
+  s.verdict.assign(static_cast<std::size_t>(ours.positions.cols()), -1);
   if (same_vertices) {
     for (Eigen::Index i = 0; i < ours.positions.cols(); ++i) {
       const Eigen::Vector3d r = ref_normals.col(i);
       if (r.squaredNorm() == 0.0) continue;  // unreferenced vertex
-      ++s.compared;
-      s.agree += ours.normals.col(i).dot(r) > 0.0 ? 1 : 0;
+      s.add(static_cast<std::size_t>(i), ours.normals.col(i).dot(r) > 0.0);
     }
     return s;
   }
@@ -93,8 +113,7 @@ Share compare(const PointCloud& ours, const TriangleMesh& reference, const Eigen
       }
     }
     if (normal.squaredNorm() == 0.0) continue;
-    ++s.compared;
-    s.agree += ours.normals.col(i).dot(normal) > 0.0 ? 1 : 0;
+    s.add(static_cast<std::size_t>(i), ours.normals.col(i).dot(normal) > 0.0);
   }
   return s;
 }
@@ -142,16 +161,24 @@ TEST(NormalsRealData, OrientationShareAgainstReferenceMeshes) {
                 c.points, cloud.size(), s.share(), s.agree, s.compared, out.orientation.components,
                 out.orientation.bridges, out.orientation.orientable ? 1 : 0, out.estimate.flagged, secs,
                 had_normals ? " (input normals ignored)" : "");
-    double bound = c.min_share;
     if (had_normals) {
-      // The scan's own normals against the same reference: how good the reference is here.
-      // Where a scan and its ground truth disagree (srb_dc_scan: 0.9968) no orientation can
-      // score higher, so the bound is the smaller of the target and the file's own share.
+      // A scan that comes with the scanner's own normals: where those and the ground-truth
+      // mesh disagree, the scan and its reference do not describe the same surface there
+      // (registration error across a thin part; srb_dc_scan: 0.32% of the points), and no
+      // orientation can be judged by the mesh. The target then holds on the points where the
+      // two judges agree, and the share against the mesh alone must not fall below the
+      // scanner's own.
       const Share own = compare(as_read, mesh, ref, same_vertices);
-      std::printf("[normals] %-28s the file's own normals: %.5f agree with the reference\n", c.points, own.share());
-      bound = std::min(bound, own.share());
+      std::size_t trusted = 0;
+      const double on_trusted = share_where_agrees(s, own, trusted);
+      std::printf("[normals] %-28s the file's own normals: %.5f agree with the reference; ours %.5f on the "
+                  "%zu points where those agree\n",
+                  c.points, own.share(), on_trusted, trusted);
+      EXPECT_GE(s.share(), std::min(c.min_share, own.share())) << c.points;
+      EXPECT_GE(on_trusted, c.min_share) << c.points;
+    } else {
+      EXPECT_GE(s.share(), c.min_share) << c.points;
     }
-    EXPECT_GE(s.share(), bound) << c.points;
     // Every one of these scans is an orientable surface: a reported seam is a false alarm.
     EXPECT_TRUE(out.orientation.orientable) << c.points << ": seam of " << out.orientation.largest_seam << " points";
   }
