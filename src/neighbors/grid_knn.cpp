@@ -11,25 +11,56 @@
 #include "core/parallel.hpp"
 #include "neighbors/grid_knn_detail.hpp"
 
+// The query kernel is compiled twice, for AVX2 and for baseline x86-64, and the loader picks
+// one (GCC function multiversioning): the binary still runs on any x86-64. No FMA target on
+// purpose: a fused multiply-add would round the squared distances differently from
+// knn_dist_sq(), and GCC contracts a*b + c whenever FMA is available.
+#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && !defined(__SANITIZE_ADDRESS__)
+#define TESSERA_KNN_CLONES __attribute__((target_clones("avx2", "default")))
+#else
+#define TESSERA_KNN_CLONES
+#endif
+
 namespace tessera::detail {
 
 namespace {
 
 // Cell edge = this × the typical k-th-neighbour distance: the 3 × 3 × 3 block around a
-// point then holds its k nearest for ~95% of points on a uniform torus (the time was flat
-// within ±10% for 0.3–1.0; the result does not depend on it).
+// cell then holds the k nearest of most of its points (the result does not depend on it).
 constexpr double kCellPerRadius = 1.0;
-// A query first keeps the candidates within this × the previous query's k-th distance
-// (squared here): about 1.4 k of them on a surface, so the sort that picks the k best is short.
+// A query first keeps the block's points within this × the previous query's k-th distance
+// (squared here): about 1.4 k of them on a surface, so the ranking that orders them is short.
 constexpr double kGuessFactorSq = 1.2 * 1.2;
+// When fewer than k pass, the guess is widened by this (squared), then by its square, its
+// fourth power, then to everything.
+constexpr double kRetryFactorSq = 1.5;
 // Up to this many, the filtered candidates are ranked by counting instead of sorted.
-constexpr std::size_t kMaxRanked = 64;
+constexpr std::size_t kMaxRanked = 96;
 // At most this many cells per point (the dense offset array stays O(n)).
 constexpr double kMaxCellsPerPoint = 8.0;
 // A grid whose points see on average more than this × k others in their own cell is too
 // unbalanced (outliers stretched the box): the kd-tree is used instead.
 constexpr double kMaxMeanOccupancy = 16.0;
+// Lanes of the vector loops (4 doubles = one AVX2 register, two SSE2 registers).
+constexpr std::size_t kLanes = 4;
 
+typedef double V4d __attribute__((vector_size(32)));
+typedef std::int64_t V4l __attribute__((vector_size(32)));
+typedef std::uint32_t V4u __attribute__((vector_size(16)));
+
+// Compaction tables: for each 4-bit lane mask, the passing lanes' positions packed to the
+// front, and how many there are.
+constexpr std::array<std::array<std::uint32_t, 4>, 16> kPack = [] {
+  std::array<std::array<std::uint32_t, 4>, 16> pack{};
+  for (std::uint32_t mask = 0; mask < 16; ++mask) {
+    std::uint32_t at = 0;
+    for (std::uint32_t lane = 0; lane < 4; ++lane) {
+      if ((mask >> lane) & 1u) pack[mask][at++] = lane;
+    }
+  }
+  return pack;
+}();
+constexpr std::array<std::uint8_t, 16> kPackCount = {0, 1, 1, 2, 1, 2, 2, 3, 1, 2, 2, 3, 2, 3, 3, 4};
 
 // Typical k-th-neighbour distance, estimated cheaply from neighbours in Morton order
 // (close in space, a superset-ish of the true neighbourhood): an overestimate at worst.
@@ -66,11 +97,46 @@ struct Candidate {
 };
 inline bool before(const Candidate& a, const Candidate& b) { return a.d_sq < b.d_sq || (a.d_sq == b.d_sq && a.id < b.id); }
 
-// Per-thread buffers of one query. A pass gathers the squared distances of all points in
-// its new cells in one branch-free loop, then keeps the k best of (previous best ∪ new)
-// by one selection of the k-th distance and a sort of the few at or below it; offering
-// candidates one by one to an insertion-sorted list was dominated by mispredicted
-// branches (half the kNN time at k = 15).
+struct Grid {
+  Eigen::Vector3d lo;
+  double h = 0.0, inv_h = 0.0;
+  std::array<std::int64_t, 3> dims{};
+  std::vector<std::uint32_t> start;  // cell c holds sorted points [start[c], start[c+1])
+  std::vector<double> x, y, z;       // cell-sorted coordinates (one array per axis: the
+                                     // distance loop over a run vectorises)
+  std::vector<std::uint32_t> id;     // cell-sorted point → caller index
+  double slack = 0.0;                // see the stopping bound
+
+  std::int64_t axis_cell(double v, int a) const {
+    const auto c = static_cast<std::int64_t>(std::floor((v - lo(a)) * inv_h));
+    return std::clamp<std::int64_t>(c, 0, dims[static_cast<std::size_t>(a)] - 1);
+  }
+  std::size_t cell(std::int64_t x, std::int64_t y, std::int64_t z) const {
+    return static_cast<std::size_t>((z * dims[1] + y) * dims[0] + x);
+  }
+  // How far every point outside the cell block [c0, c1] is from q at least (shrunk by the
+  // slack); +inf when the block is the whole grid, ≤ 0 when nothing is guaranteed.
+  double outside_bound(const double* q, const std::array<std::int64_t, 3>& c0, const std::array<std::int64_t, 3>& c1) const {
+    double bound = std::numeric_limits<double>::infinity();
+    bool whole = true;
+    for (std::size_t a = 0; a < 3; ++a) {
+      if (c0[a] > 0) {
+        bound = std::min(bound, q[a] - (lo(static_cast<Eigen::Index>(a)) + static_cast<double>(c0[a]) * h));
+        whole = false;
+      }
+      if (c1[a] < dims[a] - 1) {
+        bound = std::min(bound, lo(static_cast<Eigen::Index>(a)) + static_cast<double>(c1[a] + 1) * h - q[a]);
+        whole = false;
+      }
+    }
+    return whole ? bound : bound - slack;
+  }
+};
+
+// Per-thread buffers of the general search (the growing block, for the few points whose k
+// nearest are not all in their cell's 3 × 3 × 3 block). A pass gathers the squared distances
+// of all points in its new cells in one branch-free loop, then keeps the k best of (previous
+// best ∪ new) by one selection of the k-th distance and a sort of the few at or below it.
 struct Scratch {
   std::vector<double> d_sq;         // gathered distances
   std::vector<std::uint32_t> slot;  // their cell-sorted slots
@@ -117,23 +183,276 @@ void merge_best(Scratch& sc, std::size_t gathered, std::size_t k, const std::uin
   best.swap(merged);
 }
 
-struct Grid {
-  Eigen::Vector3d lo;
-  double h = 0.0, inv_h = 0.0;
-  std::array<std::int64_t, 3> dims{};
-  std::vector<std::uint32_t> start;  // cell c holds sorted points [start[c], start[c+1])
-  std::vector<double> x, y, z;       // cell-sorted coordinates (one array per axis: the
-                                     // distance loop over a run vectorises)
-  std::vector<std::uint32_t> id;     // cell-sorted point → caller index
+// The k nearest of sorted point s by a block grown until the k-th distance is below the
+// distance to every unscanned cell (any spread of points): sc.best, sorted by before().
+// `seeded`: sc.best already holds the k best of s's 3 × 3 × 3 block (what the first pass
+// would find), so the search starts by growing it.
+void general_query(const Grid& g, std::size_t s, std::size_t k, Scratch& sc, bool seeded) {
+  const double q[3] = {g.x[s], g.y[s], g.z[s]};
+  std::array<std::int64_t, 3> c0{}, c1{};
+  for (int a = 0; a < 3; ++a) {
+    const std::int64_t c = g.axis_cell(q[a], a);
+    c0[static_cast<std::size_t>(a)] = std::max<std::int64_t>(0, c - 1);
+    c1[static_cast<std::size_t>(a)] = std::min<std::int64_t>(g.dims[static_cast<std::size_t>(a)] - 1, c + 1);
+  }
+  // The block scanned so far (empty before the first pass): a grown block only gathers the
+  // points of its new cells.
+  std::array<std::int64_t, 3> s0{0, 0, 0}, s1{-1, -1, -1};
+  if (!seeded) sc.best.clear();
+  for (bool scan = !seeded;; scan = true) {
+   if (scan) {
+    std::size_t gathered = 0;
+    std::size_t self_pos = std::numeric_limits<std::size_t>::max();
+    auto scan_run = [&](std::int64_t x0, std::int64_t x1, std::int64_t y, std::int64_t z) {
+      if (x0 > x1) return;
+      const std::uint32_t b = g.start[g.cell(x0, y, z)], e = g.start[g.cell(x1, y, z) + 1];
+      if (sc.d_sq.size() < gathered + (e - b)) {
+        sc.d_sq.resize(2 * (gathered + (e - b)));
+        sc.slot.resize(sc.d_sq.size());
+      }
+      double* out = sc.d_sq.data() + gathered;
+      std::uint32_t* slot = sc.slot.data() + gathered;
+      for (std::uint32_t t = b; t < e; ++t) {
+        // Exactly knn_dist_sq(q, p): ((0 + dx²) + dy²) + dz², and 0 + dx² = dx².
+        const double dx = q[0] - g.x[t], dy = q[1] - g.y[t], dz = q[2] - g.z[t];
+        out[t - b] = (dx * dx + dy * dy) + dz * dz;
+        slot[t - b] = t;
+      }
+      if (s >= b && s < e) self_pos = gathered + (s - b);
+      gathered += e - b;
+    };
+    // One grid row of the block is one contiguous run of sorted points; a row already
+    // partly scanned only gets its new ends.
+    for (std::int64_t z = c0[2]; z <= c1[2]; ++z) {
+      for (std::int64_t y = c0[1]; y <= c1[1]; ++y) {
+        if (y >= s0[1] && y <= s1[1] && z >= s0[2] && z <= s1[2]) {
+          scan_run(c0[0], s0[0] - 1, y, z);
+          scan_run(s1[0] + 1, c1[0], y, z);
+        } else {
+          scan_run(c0[0], c1[0], y, z);
+        }
+      }
+    }
+    // The query itself is excluded by its slot (the order of the gathered ones is free).
+    if (self_pos < gathered) {
+      --gathered;
+      sc.d_sq[self_pos] = sc.d_sq[gathered];
+      sc.slot[self_pos] = sc.slot[gathered];
+    }
+    merge_best(sc, gathered, k, g.id.data());
+   }
+    s0 = c0;
+    s1 = c1;
+    const double bound = g.outside_bound(q, c0, c1);
+    const bool full = sc.best.size() == k;
+    if (bound == std::numeric_limits<double>::infinity()) break;
+    if (full && bound > 0.0 && sc.best.back().d_sq < bound * bound) break;
+    // Grow the block to cover the ball of the current k-th distance (or by one ring when
+    // that is not yet known or gives nothing new); at most the whole grid.
+    bool grew = false;
+    const double reach = full ? std::sqrt(sc.best.back().d_sq) + 2.0 * g.slack : -1.0;
+    for (std::size_t a = 0; a < 3; ++a) {
+      const auto ai = static_cast<int>(a);
+      std::int64_t lo = c0[a] - 1, hi = c1[a] + 1;
+      if (reach >= 0.0) {
+        lo = std::min(c0[a], g.axis_cell(q[a] - reach, ai));
+        hi = std::max(c1[a], g.axis_cell(q[a] + reach, ai));
+      }
+      lo = std::max<std::int64_t>(0, lo);
+      hi = std::min<std::int64_t>(g.dims[a] - 1, hi);
+      grew = grew || lo != c0[a] || hi != c1[a];
+      c0[a] = lo;
+      c1[a] = hi;
+    }
+    if (!grew) {
+      for (std::size_t a = 0; a < 3; ++a) {
+        c0[a] = std::max<std::int64_t>(0, c0[a] - 1);
+        c1[a] = std::min<std::int64_t>(g.dims[a] - 1, c1[a] + 1);
+      }
+    }
+  }
+}
 
-  std::int64_t axis_cell(double v, int a) const {
-    const auto c = static_cast<std::int64_t>(std::floor((v - lo(a)) * inv_h));
-    return std::clamp<std::int64_t>(c, 0, dims[static_cast<std::size_t>(a)] - 1);
-  }
-  std::size_t cell(std::int64_t x, std::int64_t y, std::int64_t z) const {
-    return static_cast<std::size_t>((z * dims[1] + y) * dims[0] + x);
-  }
+// Per-thread buffers of the cell-block search.
+struct BlockScratch {
+  std::vector<double> bx, by, bz;   // the block's points, contiguous (padded to kLanes)
+  std::vector<std::uint32_t> bid;   // their caller indices
+  std::vector<double> d_sq;         // one query's distances to them
+  std::vector<std::uint32_t> cand;  // positions of the distances within the guess
+  std::array<double, kMaxRanked + kLanes> pd{}, pid{};  // their distances and caller indices
+  std::array<std::uint32_t, kMaxRanked> rank{};
+  std::vector<Candidate> sorted;    // more than kMaxRanked of them
+  std::vector<Candidate> best;      // the k best of the block, sorted by before()
+  Scratch general;
 };
+
+// Rows of the sorted points [begin, end). Points of one cell share their 3 × 3 × 3 block,
+// so it is gathered once into contiguous arrays; each query then evaluates all its
+// distances in one vector loop, keeps those within a guess of its k-th distance, and orders
+// them by counting. When the block does not provably hold a query's k nearest (the k-th
+// distance reaches past its faces), that query takes the general search.
+TESSERA_KNN_CLONES
+void query_range(const Grid& g, std::size_t begin, std::size_t end, std::size_t k, KnnGraph& graph,
+                 const std::uint32_t* label, BlockScratch& sc) {
+  const double far = std::numeric_limits<double>::infinity();
+  const double cap = std::numeric_limits<double>::max();  // excludes the padding and self (+inf)
+  double guess_sq = 0.0;  // squared k-th distance of the previous query × kGuessFactorSq
+  sc.best.resize(k);
+  for (std::size_t s = begin; s < end;) {
+    std::array<std::int64_t, 3> c{}, c0{}, c1{};
+    {
+      const double q[3] = {g.x[s], g.y[s], g.z[s]};
+      for (int a = 0; a < 3; ++a) {
+        const auto au = static_cast<std::size_t>(a);
+        c[au] = g.axis_cell(q[a], a);
+        c0[au] = std::max<std::int64_t>(0, c[au] - 1);
+        c1[au] = std::min<std::int64_t>(g.dims[au] - 1, c[au] + 1);
+      }
+    }
+    const std::size_t cell_end = std::min<std::size_t>(end, g.start[g.cell(c[0], c[1], c[2]) + 1]);
+    // Gather the block, row by row (each row a contiguous run of sorted points); remember
+    // where the cell's own run landed, to exclude each query by its position.
+    std::size_t m = 0, own_at = 0, own_from = 0;
+    for (std::int64_t z = c0[2]; z <= c1[2]; ++z) {
+      for (std::int64_t y = c0[1]; y <= c1[1]; ++y) {
+        const std::uint32_t b = g.start[g.cell(c0[0], y, z)], e = g.start[g.cell(c1[0], y, z) + 1];
+        if (sc.bx.size() < m + (e - b) + kLanes) {
+          const std::size_t size = 2 * (m + (e - b) + kLanes);
+          sc.bx.resize(size);
+          sc.by.resize(size);
+          sc.bz.resize(size);
+          sc.bid.resize(size);
+          sc.d_sq.resize(size);
+          sc.cand.resize(size);
+        }
+        if (y == c[1] && z == c[2]) {
+          own_at = m;
+          own_from = b;
+        }
+        std::copy(g.x.begin() + b, g.x.begin() + e, sc.bx.begin() + static_cast<std::ptrdiff_t>(m));
+        std::copy(g.y.begin() + b, g.y.begin() + e, sc.by.begin() + static_cast<std::ptrdiff_t>(m));
+        std::copy(g.z.begin() + b, g.z.begin() + e, sc.bz.begin() + static_cast<std::ptrdiff_t>(m));
+        std::copy(g.id.begin() + b, g.id.begin() + e, sc.bid.begin() + static_cast<std::ptrdiff_t>(m));
+        m += e - b;
+      }
+    }
+    // Padding at +inf: its distances are +inf, never kept.
+    const std::size_t m_pad = (m + kLanes - 1) / kLanes * kLanes;
+    for (std::size_t t = m; t < m_pad; ++t) {
+      sc.bx[t] = sc.by[t] = sc.bz[t] = far;
+      sc.bid[t] = 0;
+    }
+    for (; s < cell_end; ++s) {
+      const double q[3] = {g.x[s], g.y[s], g.z[s]};
+      double* __restrict d = sc.d_sq.data();
+      const double* __restrict px = sc.bx.data();
+      const double* __restrict py = sc.by.data();
+      const double* __restrict pz = sc.bz.data();
+      for (std::size_t t = 0; t < m_pad; ++t) {
+        // Exactly knn_dist_sq(q, p): ((0 + dx²) + dy²) + dz², and 0 + dx² = dx².
+        const double dx = q[0] - px[t], dy = q[1] - py[t], dz = q[2] - pz[t];
+        d[t] = (dx * dx + dy * dy) + dz * dz;
+      }
+      d[own_at + (s - own_from)] = far;
+      // Keep the candidates within the guess (retried wider when fewer than k pass): the k
+      // best of the block are among them. Without a guess, or when too many pass, all are
+      // sorted.
+      std::size_t passed = 0;
+      double limit = guess_sq > 0.0 ? guess_sq : cap;
+      double retry_factor_sq = kRetryFactorSq;
+      int retries = 0;
+      std::uint32_t* __restrict cand = sc.cand.data();
+      for (;;) {
+        // Branch-free compaction, four lanes at a time: the lanes' pass bits pick a
+        // precomputed packing of their positions.
+        passed = 0;
+        const V4d lim = {limit, limit, limit, limit};
+        for (std::size_t t = 0; t < m_pad; t += kLanes) {
+          V4d dt;
+          __builtin_memcpy(&dt, d + t, sizeof dt);
+          const V4l bits = (dt <= lim) & V4l{1, 2, 4, 8};
+          const auto mask = static_cast<std::size_t>(bits[0] | bits[1] | bits[2] | bits[3]);
+          V4u at;
+          __builtin_memcpy(&at, kPack[mask].data(), sizeof at);
+          at += static_cast<std::uint32_t>(t);
+          __builtin_memcpy(cand + passed, &at, sizeof at);
+          passed += kPackCount[mask];
+        }
+        if (passed >= k || limit == cap) break;
+        limit = ++retries < 4 ? limit * retry_factor_sq : cap;
+        retry_factor_sq *= retry_factor_sq;
+      }
+      bool ok = passed >= k;
+      if (ok && passed <= kMaxRanked) {
+        for (std::size_t t = 0; t < passed; ++t) {
+          sc.pd[t] = d[cand[t]];
+          sc.pid[t] = static_cast<double>(sc.bid[cand[t]]);
+        }
+        // Rank of each = how many precede it, counted in vector lanes (the padding lanes
+        // hold +inf, preceding nothing). First by distance alone: when no two distances tie
+        // the ranks are 0 .. passed − 1, which their sum tells; else again by (distance, index),
+        // a strict order, so the ranks are distinct.
+        const std::size_t p_pad = (passed + kLanes - 1) / kLanes * kLanes;
+        for (std::size_t t = passed; t < p_pad; ++t) sc.pd[t] = far;
+        std::size_t rank_sum = 0;
+        for (std::size_t i = 0; i < passed; ++i) {
+          const double di = sc.pd[i];
+          const V4d dv = {di, di, di, di};
+          V4l count = {0, 0, 0, 0};
+          for (std::size_t j = 0; j < p_pad; j += kLanes) {
+            V4d dj;
+            __builtin_memcpy(&dj, &sc.pd[j], sizeof dj);
+            count -= dj < dv;
+          }
+          const auto rank = static_cast<std::size_t>(count[0] + count[1] + count[2] + count[3]);
+          sc.rank[i] = static_cast<std::uint32_t>(rank);
+          rank_sum += rank;
+        }
+        if (rank_sum != passed * (passed - 1) / 2) {
+          for (std::size_t i = 0; i < passed; ++i) {
+            const double di = sc.pd[i], ii = sc.pid[i];
+            const V4d dv = {di, di, di, di}, iv = {ii, ii, ii, ii};
+            V4l count = {0, 0, 0, 0};
+            for (std::size_t j = 0; j < p_pad; j += kLanes) {
+              V4d dj, ij;
+              __builtin_memcpy(&dj, &sc.pd[j], sizeof dj);
+              __builtin_memcpy(&ij, &sc.pid[j], sizeof ij);
+              count -= (dj < dv) | ((dj == dv) & (ij < iv));
+            }
+            sc.rank[i] = static_cast<std::uint32_t>(count[0] + count[1] + count[2] + count[3]);
+          }
+        }
+        for (std::size_t i = 0; i < passed; ++i) {
+          if (sc.rank[i] < k) sc.best[sc.rank[i]] = {sc.pd[i], static_cast<std::uint32_t>(sc.pid[i])};
+        }
+      } else if (ok) {
+        sc.sorted.clear();
+        for (std::size_t t = 0; t < passed; ++t) sc.sorted.push_back({d[cand[t]], sc.bid[cand[t]]});
+        std::partial_sort(sc.sorted.begin(), sc.sorted.begin() + static_cast<std::ptrdiff_t>(k), sc.sorted.end(), before);
+        std::copy(sc.sorted.begin(), sc.sorted.begin() + static_cast<std::ptrdiff_t>(k), sc.best.begin());
+      }
+      const Candidate* best = sc.best.data();
+      if (ok) {
+        const double bound = g.outside_bound(q, c0, c1);
+        ok = bound == far || (bound > 0.0 && sc.best[k - 1].d_sq < bound * bound);
+      }
+      if (!ok) {
+        const bool seeded = passed >= k;
+        if (seeded) sc.general.best.assign(sc.best.begin(), sc.best.end());
+        general_query(g, s, k, sc.general, seeded);
+        best = sc.general.best.data();
+      }
+      guess_sq = kGuessFactorSq * best[k - 1].d_sq;
+      const std::size_t row = label != nullptr ? label[g.id[s]] : g.id[s];
+      std::uint32_t* out_idx = graph.indices.data() + row * k;
+      float* out_d = graph.dist_sq.data() + row * k;
+      for (std::size_t t = 0; t < k; ++t) {
+        out_idx[t] = label != nullptr ? label[best[t].id] : best[t].id;
+        out_d[t] = static_cast<float>(best[t].d_sq);
+      }
+    }
+  }
+}
 
 }  // namespace
 
@@ -192,159 +511,12 @@ bool grid_knn_graph(const Eigen::Matrix3Xd& points, const std::vector<std::uint3
   }
   // Rounding in the cell assignment can put a point up to a few ulps on the wrong side of a
   // cell face; the stopping bound is shrunk by far more than that.
-  const double slack = 1e-9 * (extent.maxCoeff() + g.lo.cwiseAbs().maxCoeff() + 1e-300);
+  g.slack = 1e-9 * (extent.maxCoeff() + g.lo.cwiseAbs().maxCoeff() + 1e-300);
 
   detail::with_threads(threads, [&] {
     tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 1024), [&](const tbb::blocked_range<std::size_t>& r) {
-      Scratch sc;
-      sc.best.reserve(k);
-      double guess_sq = 0.0;  // squared k-th distance of the previous query × kGuessFactorSq
-      for (std::size_t s = r.begin(); s != r.end(); ++s) {
-        const std::uint32_t self = g.id[s];
-        const double q[3] = {g.x[s], g.y[s], g.z[s]};
-        std::array<std::int64_t, 3> c0{}, c1{};
-        for (int a = 0; a < 3; ++a) {
-          const std::int64_t c = g.axis_cell(q[a], a);
-          c0[static_cast<std::size_t>(a)] = std::max<std::int64_t>(0, c - 1);
-          c1[static_cast<std::size_t>(a)] = std::min<std::int64_t>(g.dims[static_cast<std::size_t>(a)] - 1, c + 1);
-        }
-        // The block scanned so far (empty before the first pass): a grown block only
-        // gathers the points of its new cells.
-        std::array<std::int64_t, 3> s0{0, 0, 0}, s1{-1, -1, -1};
-        sc.best.clear();
-        for (;;) {
-          std::size_t gathered = 0;
-          std::size_t self_pos = std::numeric_limits<std::size_t>::max();
-          auto scan_run = [&](std::int64_t x0, std::int64_t x1, std::int64_t y, std::int64_t z) {
-            if (x0 > x1) return;
-            const std::uint32_t b = g.start[g.cell(x0, y, z)], e = g.start[g.cell(x1, y, z) + 1];
-            if (sc.d_sq.size() < 2 * (gathered + (e - b))) {  // twice: room for the filtered copy
-              sc.d_sq.resize(4 * (gathered + (e - b)));
-              sc.slot.resize(sc.d_sq.size());
-            }
-            double* out = sc.d_sq.data() + gathered;
-            std::uint32_t* slot = sc.slot.data() + gathered;
-            const double* px = g.x.data();
-            const double* py = g.y.data();
-            const double* pz = g.z.data();
-            for (std::uint32_t t = b; t < e; ++t) {
-              // Exactly knn_dist_sq(q, p): ((0 + dx²) + dy²) + dz², and 0 + dx² = dx².
-              const double dx = q[0] - px[t], dy = q[1] - py[t], dz = q[2] - pz[t];
-              out[t - b] = (dx * dx + dy * dy) + dz * dz;
-              slot[t - b] = t;
-            }
-            if (s >= b && s < e) self_pos = gathered + (s - b);
-            gathered += e - b;
-          };
-          // One grid row of the block is one contiguous run of sorted points; a row already
-          // partly scanned only gets its new ends.
-          auto scan_row = [&](std::int64_t y, std::int64_t z) {
-            if (y >= s0[1] && y <= s1[1] && z >= s0[2] && z <= s1[2]) {
-              scan_run(c0[0], s0[0] - 1, y, z);
-              scan_run(s1[0] + 1, c1[0], y, z);
-            } else {
-              scan_run(c0[0], c1[0], y, z);
-            }
-          };
-          for (std::int64_t z = c0[2]; z <= c1[2]; ++z) {
-            for (std::int64_t y = c0[1]; y <= c1[1]; ++y) scan_row(y, z);
-          }
-          // The query itself is excluded by its slot (the order of the gathered ones is free).
-          if (self_pos < gathered) {
-            --gathered;
-            sc.d_sq[self_pos] = sc.d_sq[gathered];
-            sc.slot[self_pos] = sc.slot[gathered];
-          }
-          if (sc.best.empty() && guess_sq > 0.0 && gathered >= k) {
-            // Neighbouring queries have similar k-th distances: keep only candidates within
-            // a little more than the previous query's. When at least k pass, the k best are
-            // among them (exact); else fall back to the whole set.
-            std::size_t passed = 0;
-            for (std::size_t t = 0; t < gathered; ++t) {
-              sc.d_sq[gathered + passed] = sc.d_sq[t];
-              sc.slot[gathered + passed] = sc.slot[t];
-              passed += sc.d_sq[t] <= guess_sq ? 1 : 0;
-            }
-            if (passed >= k && passed <= kMaxRanked) {
-              // Rank of each = how many precede it by (distance, index): branch-free, and
-              // the ranks are distinct because the order is strict.
-              const double* dd = sc.d_sq.data() + gathered;
-              std::array<std::uint32_t, kMaxRanked> ids;
-              for (std::size_t t = 0; t < passed; ++t) ids[t] = g.id[sc.slot[gathered + t]];
-              sc.best.resize(k);
-              for (std::size_t i = 0; i < passed; ++i) {
-                const double di = dd[i];
-                const std::uint32_t ii = ids[i];
-                std::uint32_t rank = 0;
-                for (std::size_t j = 0; j < passed; ++j) {
-                  rank += static_cast<std::uint32_t>((dd[j] < di) | ((dd[j] == di) & (ids[j] < ii)));
-                }
-                if (rank < k) sc.best[rank] = {di, ii};
-              }
-              gathered = 0;
-            } else if (passed >= k) {
-              auto& m = sc.merged;
-              m.resize(passed);
-              for (std::size_t t = 0; t < passed; ++t) m[t] = {sc.d_sq[gathered + t], g.id[sc.slot[gathered + t]]};
-              std::sort(m.begin(), m.end(), before);
-              m.resize(k);
-              sc.best.swap(m);
-              gathered = 0;
-            }
-          }
-          merge_best(sc, gathered, k, g.id.data());
-          s0 = c0;
-          s1 = c1;
-          // Every unseen point lies outside the block: at least `bound` away.
-          double bound = std::numeric_limits<double>::infinity();
-          bool whole = true;
-          for (std::size_t a = 0; a < 3; ++a) {
-            if (c0[a] > 0) {
-              bound = std::min(bound, q[a] - (g.lo(static_cast<Eigen::Index>(a)) + static_cast<double>(c0[a]) * g.h));
-              whole = false;
-            }
-            if (c1[a] < g.dims[a] - 1) {
-              bound = std::min(bound, g.lo(static_cast<Eigen::Index>(a)) + static_cast<double>(c1[a] + 1) * g.h - q[a]);
-              whole = false;
-            }
-          }
-          const bool full = sc.best.size() == k;
-          if (whole) break;
-          bound -= slack;
-          if (full && bound > 0.0 && sc.best.back().d_sq < bound * bound) break;
-          // Grow the block to cover the ball of the current k-th distance (or by one ring
-          // when that is not yet known or gives nothing new); at most the whole grid.
-          bool grew = false;
-          const double reach = full ? std::sqrt(sc.best.back().d_sq) + 2.0 * slack : -1.0;
-          for (std::size_t a = 0; a < 3; ++a) {
-            const auto ai = static_cast<int>(a);
-            std::int64_t lo = c0[a] - 1, hi = c1[a] + 1;
-            if (reach >= 0.0) {
-              lo = std::min(c0[a], g.axis_cell(q[a] - reach, ai));
-              hi = std::max(c1[a], g.axis_cell(q[a] + reach, ai));
-            }
-            lo = std::max<std::int64_t>(0, lo);
-            hi = std::min<std::int64_t>(g.dims[a] - 1, hi);
-            grew = grew || lo != c0[a] || hi != c1[a];
-            c0[a] = lo;
-            c1[a] = hi;
-          }
-          if (!grew) {
-            for (std::size_t a = 0; a < 3; ++a) {
-              c0[a] = std::max<std::int64_t>(0, c0[a] - 1);
-              c1[a] = std::min<std::int64_t>(g.dims[a] - 1, c1[a] + 1);
-            }
-          }
-        }
-        guess_sq = sc.best.size() == k ? kGuessFactorSq * sc.best.back().d_sq : 0.0;
-        const std::size_t row = label != nullptr ? label[self] : self;
-        std::uint32_t* out_idx = graph.indices.data() + row * k;
-        float* out_d = graph.dist_sq.data() + row * k;
-        for (std::size_t t = 0; t < k; ++t) {
-          out_idx[t] = label != nullptr ? label[sc.best[t].id] : sc.best[t].id;
-          out_d[t] = static_cast<float>(sc.best[t].d_sq);
-        }
-      }
+      BlockScratch sc;
+      query_range(g, r.begin(), r.end(), k, graph, label, sc);
     });
   });
   return true;
