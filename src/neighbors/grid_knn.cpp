@@ -30,7 +30,7 @@ namespace {
 constexpr double kCellPerRadius = 1.0;
 // A query first keeps the block's points within this × the previous query's k-th distance
 // (squared here): about 1.4 k of them on a surface, so the ranking that orders them is short.
-constexpr double kGuessFactorSq = 1.2 * 1.2;
+constexpr double kGuessFactorSq = 1.25;
 // When fewer than k pass, the guess is widened by this (squared), then by its square, its
 // fourth power, then to everything.
 constexpr double kRetryFactorSq = 1.5;
@@ -47,6 +47,8 @@ constexpr std::size_t kLanes = 4;
 typedef double V4d __attribute__((vector_size(32)));
 typedef std::int64_t V4l __attribute__((vector_size(32)));
 typedef std::uint32_t V4u __attribute__((vector_size(16)));
+typedef float V8f __attribute__((vector_size(32)));
+typedef std::int32_t V8i __attribute__((vector_size(32)));
 
 // Compaction tables: for each 4-bit lane mask, the passing lanes' positions packed to the
 // front, and how many there are.
@@ -107,8 +109,10 @@ struct Grid {
   std::vector<std::uint32_t> id;     // cell-sorted point → caller index
   double slack = 0.0;                // see the stopping bound
 
+  // Truncation instead of floor (a libm call on baseline x86-64): they differ only below
+  // 0, which the clamp maps to cell 0 either way.
   std::int64_t axis_cell(double v, int a) const {
-    const auto c = static_cast<std::int64_t>(std::floor((v - lo(a)) * inv_h));
+    const auto c = static_cast<std::int64_t>((v - lo(a)) * inv_h);
     return std::clamp<std::int64_t>(c, 0, dims[static_cast<std::size_t>(a)] - 1);
   }
   std::size_t cell(std::int64_t x, std::int64_t y, std::int64_t z) const {
@@ -280,7 +284,8 @@ struct BlockScratch {
   std::vector<double> d_sq;         // one query's distances to them
   std::vector<std::uint32_t> cand;  // positions of the distances within the guess
   std::array<double, kMaxRanked + kLanes> pd{}, pid{};  // their distances and caller indices
-  std::array<std::uint32_t, kMaxRanked> rank{};
+  std::array<float, kMaxRanked + 2 * kLanes> pf{};  // the distances rounded to float
+  std::array<std::uint32_t, kMaxRanked + 2 * kLanes> rank{};
   std::vector<Candidate> sorted;    // more than kMaxRanked of them
   std::vector<Candidate> best;      // the k best of the block, sorted by before()
   Scratch general;
@@ -297,7 +302,7 @@ void query_range(const Grid& g, std::size_t begin, std::size_t end, std::size_t 
   const double far = std::numeric_limits<double>::infinity();
   const double cap = std::numeric_limits<double>::max();  // excludes the padding and self (+inf)
   double guess_sq = 0.0;  // squared k-th distance of the previous query × kGuessFactorSq
-  sc.best.resize(k);
+  sc.best.resize(k + 1);
   for (std::size_t s = begin; s < end;) {
     std::array<std::int64_t, 3> c{}, c0{}, c1{};
     {
@@ -329,11 +334,12 @@ void query_range(const Grid& g, std::size_t begin, std::size_t end, std::size_t 
           own_at = m;
           own_from = b;
         }
-        std::copy(g.x.begin() + b, g.x.begin() + e, sc.bx.begin() + static_cast<std::ptrdiff_t>(m));
-        std::copy(g.y.begin() + b, g.y.begin() + e, sc.by.begin() + static_cast<std::ptrdiff_t>(m));
-        std::copy(g.z.begin() + b, g.z.begin() + e, sc.bz.begin() + static_cast<std::ptrdiff_t>(m));
-        std::copy(g.id.begin() + b, g.id.begin() + e, sc.bid.begin() + static_cast<std::ptrdiff_t>(m));
-        m += e - b;
+        for (std::uint32_t t = b; t < e; ++t, ++m) {  // short runs: a plain loop beats four memmove calls
+          sc.bx[m] = g.x[t];
+          sc.by[m] = g.y[t];
+          sc.bz[m] = g.z[t];
+          sc.bid[m] = g.id[t];
+        }
       }
     }
     // Padding at +inf: its distances are +inf, never kept.
@@ -345,42 +351,57 @@ void query_range(const Grid& g, std::size_t begin, std::size_t end, std::size_t 
     for (; s < cell_end; ++s) {
       const double q[3] = {g.x[s], g.y[s], g.z[s]};
       double* __restrict d = sc.d_sq.data();
-      const double* __restrict px = sc.bx.data();
+      double* __restrict px = sc.bx.data();
       const double* __restrict py = sc.by.data();
       const double* __restrict pz = sc.bz.data();
-      for (std::size_t t = 0; t < m_pad; ++t) {
-        // Exactly knn_dist_sq(q, p): ((0 + dx²) + dy²) + dz², and 0 + dx² = dx².
-        const double dx = q[0] - px[t], dy = q[1] - py[t], dz = q[2] - pz[t];
-        d[t] = (dx * dx + dy * dy) + dz * dz;
-      }
-      d[own_at + (s - own_from)] = far;
+      std::uint32_t* __restrict cand = sc.cand.data();
+      // The query itself is excluded by its position: moved to +inf for its own pass.
+      const std::size_t own = own_at + (s - own_from);
+      px[own] = far;
       // Keep the candidates within the guess (retried wider when fewer than k pass): the k
       // best of the block are among them. Without a guess, or when too many pass, all are
-      // sorted.
-      std::size_t passed = 0;
+      // sorted. The first try runs with the distance loop: branch-free compaction, four
+      // lanes at a time, the lanes' pass bits picking a precomputed packing of positions.
       double limit = guess_sq > 0.0 ? guess_sq : cap;
+      std::size_t passed = 0;
+      const V4d qx = {q[0], q[0], q[0], q[0]}, qy = {q[1], q[1], q[1], q[1]}, qz = {q[2], q[2], q[2], q[2]};
+      auto compact = [&](const V4d& dt, const V4d& lim, std::size_t t) {
+        const V4l bits = (dt <= lim) & V4l{1, 2, 4, 8};
+        const auto mask = static_cast<std::size_t>(bits[0] | bits[1] | bits[2] | bits[3]);
+        V4u at;
+        __builtin_memcpy(&at, kPack[mask].data(), sizeof at);
+        at += static_cast<std::uint32_t>(t);
+        __builtin_memcpy(cand + passed, &at, sizeof at);
+        passed += kPackCount[mask];
+      };
+      {
+        const V4d lim = {limit, limit, limit, limit};
+        for (std::size_t t = 0; t < m_pad; t += kLanes) {
+          V4d x, y, z;
+          __builtin_memcpy(&x, px + t, sizeof x);
+          __builtin_memcpy(&y, py + t, sizeof y);
+          __builtin_memcpy(&z, pz + t, sizeof z);
+          // Exactly knn_dist_sq(q, p) per lane: ((0 + dx²) + dy²) + dz², and 0 + dx² = dx².
+          const V4d dx = qx - x, dy = qy - y, dz = qz - z;
+          const V4d dt = (dx * dx + dy * dy) + dz * dz;
+          __builtin_memcpy(d + t, &dt, sizeof dt);
+          compact(dt, lim, t);
+        }
+      }
+      px[own] = q[0];
       double retry_factor_sq = kRetryFactorSq;
       int retries = 0;
-      std::uint32_t* __restrict cand = sc.cand.data();
       for (;;) {
-        // Branch-free compaction, four lanes at a time: the lanes' pass bits pick a
-        // precomputed packing of their positions.
+        if (passed >= k || limit == cap) break;
+        limit = ++retries < 4 ? limit * retry_factor_sq : cap;
+        retry_factor_sq *= retry_factor_sq;
         passed = 0;
         const V4d lim = {limit, limit, limit, limit};
         for (std::size_t t = 0; t < m_pad; t += kLanes) {
           V4d dt;
           __builtin_memcpy(&dt, d + t, sizeof dt);
-          const V4l bits = (dt <= lim) & V4l{1, 2, 4, 8};
-          const auto mask = static_cast<std::size_t>(bits[0] | bits[1] | bits[2] | bits[3]);
-          V4u at;
-          __builtin_memcpy(&at, kPack[mask].data(), sizeof at);
-          at += static_cast<std::uint32_t>(t);
-          __builtin_memcpy(cand + passed, &at, sizeof at);
-          passed += kPackCount[mask];
+          compact(dt, lim, t);
         }
-        if (passed >= k || limit == cap) break;
-        limit = ++retries < 4 ? limit * retry_factor_sq : cap;
-        retry_factor_sq *= retry_factor_sq;
       }
       bool ok = passed >= k;
       if (ok && passed <= kMaxRanked) {
@@ -388,26 +409,30 @@ void query_range(const Grid& g, std::size_t begin, std::size_t end, std::size_t 
           sc.pd[t] = d[cand[t]];
           sc.pid[t] = static_cast<double>(sc.bid[cand[t]]);
         }
-        // Rank of each = how many precede it, counted in vector lanes (the padding lanes
-        // hold +inf, preceding nothing). First by distance alone: when no two distances tie
-        // the ranks are 0 .. passed − 1, which their sum tells; else again by (distance, index),
-        // a strict order, so the ranks are distinct.
+        // Rank of each = how many precede it, counted in vector lanes (padding lanes hold
+        // +inf, preceding nothing). First on the distances rounded to float, 8 lanes at a
+        // time: rounding is monotone, so when no two floats tie (the ranks are then
+        // 0 .. passed − 1, which their sum tells) the float order is the exact order. Else
+        // again by (distance, index) in double, a strict order, so the ranks are distinct.
         const std::size_t p_pad = (passed + kLanes - 1) / kLanes * kLanes;
+        const std::size_t p_pad8 = (passed + 2 * kLanes - 1) / (2 * kLanes) * (2 * kLanes);
         for (std::size_t t = passed; t < p_pad; ++t) sc.pd[t] = far;
-        std::size_t rank_sum = 0;
-        for (std::size_t i = 0; i < passed; ++i) {
-          const double di = sc.pd[i];
-          const V4d dv = {di, di, di, di};
-          V4l count = {0, 0, 0, 0};
-          for (std::size_t j = 0; j < p_pad; j += kLanes) {
-            V4d dj;
-            __builtin_memcpy(&dj, &sc.pd[j], sizeof dj);
-            count -= dj < dv;
+        for (std::size_t t = 0; t < passed; ++t) sc.pf[t] = static_cast<float>(sc.pd[t]);
+        for (std::size_t t = passed; t < p_pad8; ++t) sc.pf[t] = std::numeric_limits<float>::infinity();
+        // Eight ranks at a time: each candidate j, broadcast, is compared with eight i's.
+        for (std::size_t i = 0; i < p_pad8; i += 2 * kLanes) {
+          V8f fi;
+          __builtin_memcpy(&fi, &sc.pf[i], sizeof fi);
+          V8i count = {0, 0, 0, 0, 0, 0, 0, 0};
+          for (std::size_t j = 0; j < passed; ++j) {
+            const float fj = sc.pf[j];
+            const V8f fv = {fj, fj, fj, fj, fj, fj, fj, fj};
+            count -= fv < fi;
           }
-          const auto rank = static_cast<std::size_t>(count[0] + count[1] + count[2] + count[3]);
-          sc.rank[i] = static_cast<std::uint32_t>(rank);
-          rank_sum += rank;
+          __builtin_memcpy(&sc.rank[i], &count, sizeof count);
         }
+        std::size_t rank_sum = 0;
+        for (std::size_t i = 0; i < passed; ++i) rank_sum += sc.rank[i];
         if (rank_sum != passed * (passed - 1) / 2) {
           for (std::size_t i = 0; i < passed; ++i) {
             const double di = sc.pd[i], ii = sc.pid[i];
@@ -422,8 +447,9 @@ void query_range(const Grid& g, std::size_t begin, std::size_t end, std::size_t 
             sc.rank[i] = static_cast<std::uint32_t>(count[0] + count[1] + count[2] + count[3]);
           }
         }
+        // Branch-free placement: ranks from k on all land in the spare entry best[k].
         for (std::size_t i = 0; i < passed; ++i) {
-          if (sc.rank[i] < k) sc.best[sc.rank[i]] = {sc.pd[i], static_cast<std::uint32_t>(sc.pid[i])};
+          sc.best[std::min<std::size_t>(sc.rank[i], k)] = {sc.pd[i], static_cast<std::uint32_t>(sc.pid[i])};
         }
       } else if (ok) {
         sc.sorted.clear();
@@ -438,7 +464,7 @@ void query_range(const Grid& g, std::size_t begin, std::size_t end, std::size_t 
       }
       if (!ok) {
         const bool seeded = passed >= k;
-        if (seeded) sc.general.best.assign(sc.best.begin(), sc.best.end());
+        if (seeded) sc.general.best.assign(sc.best.begin(), sc.best.begin() + static_cast<std::ptrdiff_t>(k));
         general_query(g, s, k, sc.general, seeded);
         best = sc.general.best.data();
       }
