@@ -48,6 +48,7 @@ typedef double V4d __attribute__((vector_size(32)));
 typedef std::int64_t V4l __attribute__((vector_size(32)));
 typedef std::uint32_t V4u __attribute__((vector_size(16)));
 typedef float V8f __attribute__((vector_size(32)));
+typedef float V4f __attribute__((vector_size(16)));
 typedef std::int32_t V8i __attribute__((vector_size(32)));
 
 // Compaction tables: for each 4-bit lane mask, the passing lanes' positions packed to the
@@ -68,7 +69,7 @@ constexpr std::array<std::uint8_t, 16> kPackCount = {0, 1, 1, 2, 1, 2, 2, 3, 1, 
 // (close in space, a superset-ish of the true neighbourhood): an overestimate at worst.
 double typical_radius(const Eigen::Matrix3Xd& points, const std::vector<std::uint32_t>& order, std::size_t k) {
   const std::size_t n = order.size();
-  const std::size_t samples = std::min<std::size_t>(n, 1024);
+  const std::size_t samples = std::min<std::size_t>(n, 512);
   const std::size_t window = 4 * k;
   std::vector<double> radii;
   radii.reserve(samples);
@@ -283,7 +284,9 @@ struct BlockScratch {
   std::vector<std::uint32_t> bid;   // their caller indices
   std::vector<double> d_sq;         // one query's distances to them
   std::vector<std::uint32_t> cand;  // positions of the distances within the guess
-  std::array<double, kMaxRanked + kLanes> pd{}, pid{};  // their distances and caller indices
+  std::array<double, kMaxRanked + 2 * kLanes> pd{};       // their distances
+  std::array<std::uint32_t, kMaxRanked + 2 * kLanes> pu{};  // their caller indices
+  std::array<double, kMaxRanked + 2 * kLanes> pid{};      // the same as doubles, when ties need them
   std::array<float, kMaxRanked + 2 * kLanes> pf{};  // the distances rounded to float
   std::array<std::uint32_t, kMaxRanked + 2 * kLanes> rank{};
   std::vector<Candidate> sorted;    // more than kMaxRanked of them
@@ -321,8 +324,9 @@ void query_range(const Grid& g, std::size_t begin, std::size_t end, std::size_t 
     for (std::int64_t z = c0[2]; z <= c1[2]; ++z) {
       for (std::int64_t y = c0[1]; y <= c1[1]; ++y) {
         const std::uint32_t b = g.start[g.cell(c0[0], y, z)], e = g.start[g.cell(c1[0], y, z) + 1];
-        if (sc.bx.size() < m + (e - b) + kLanes) {
-          const std::size_t size = 2 * (m + (e - b) + kLanes);
+        // Room for the padding to whole lanes, and for the candidates' padding to 8.
+        if (sc.bx.size() < m + (e - b) + 2 * kLanes) {
+          const std::size_t size = 2 * (m + (e - b) + 2 * kLanes);
           sc.bx.resize(size);
           sc.by.resize(size);
           sc.bz.resize(size);
@@ -351,13 +355,14 @@ void query_range(const Grid& g, std::size_t begin, std::size_t end, std::size_t 
     for (; s < cell_end; ++s) {
       const double q[3] = {g.x[s], g.y[s], g.z[s]};
       double* __restrict d = sc.d_sq.data();
-      double* __restrict px = sc.bx.data();
+      const double* __restrict px = sc.bx.data();
       const double* __restrict py = sc.by.data();
       const double* __restrict pz = sc.bz.data();
       std::uint32_t* __restrict cand = sc.cand.data();
-      // The query itself is excluded by its position: moved to +inf for its own pass.
+      // The query itself is excluded by its position: its lane's pass bit is cleared (and
+      // its distance set to +inf for the retries).
       const std::size_t own = own_at + (s - own_from);
-      px[own] = far;
+      const std::size_t own_block = own & ~(kLanes - 1), own_bit = std::size_t{1} << (own & (kLanes - 1));
       // Keep the candidates within the guess (retried wider when fewer than k pass): the k
       // best of the block are among them. Without a guess, or when too many pass, all are
       // sorted. The first try runs with the distance loop: branch-free compaction, four
@@ -367,7 +372,8 @@ void query_range(const Grid& g, std::size_t begin, std::size_t end, std::size_t 
       const V4d qx = {q[0], q[0], q[0], q[0]}, qy = {q[1], q[1], q[1], q[1]}, qz = {q[2], q[2], q[2], q[2]};
       auto compact = [&](const V4d& dt, const V4d& lim, std::size_t t) {
         const V4l bits = (dt <= lim) & V4l{1, 2, 4, 8};
-        const auto mask = static_cast<std::size_t>(bits[0] | bits[1] | bits[2] | bits[3]);
+        const std::size_t mask =
+            static_cast<std::size_t>(bits[0] | bits[1] | bits[2] | bits[3]) & ~(t == own_block ? own_bit : 0);
         V4u at;
         __builtin_memcpy(&at, kPack[mask].data(), sizeof at);
         at += static_cast<std::uint32_t>(t);
@@ -388,7 +394,7 @@ void query_range(const Grid& g, std::size_t begin, std::size_t end, std::size_t 
           compact(dt, lim, t);
         }
       }
-      px[own] = q[0];
+      d[own] = far;
       double retry_factor_sq = kRetryFactorSq;
       int retries = 0;
       for (;;) {
@@ -405,20 +411,26 @@ void query_range(const Grid& g, std::size_t begin, std::size_t end, std::size_t 
       }
       bool ok = passed >= k;
       if (ok && passed <= kMaxRanked) {
-        for (std::size_t t = 0; t < passed; ++t) {
-          sc.pd[t] = d[cand[t]];
-          sc.pid[t] = static_cast<double>(sc.bid[cand[t]]);
-        }
-        // Rank of each = how many precede it, counted in vector lanes (padding lanes hold
-        // +inf, preceding nothing). First on the distances rounded to float, 8 lanes at a
-        // time: rounding is monotone, so when no two floats tie (the ranks are then
-        // 0 .. passed − 1, which their sum tells) the float order is the exact order. Else
-        // again by (distance, index) in double, a strict order, so the ranks are distinct.
+        // Rank of each = how many precede it, counted in vector lanes. First on the
+        // distances rounded to float, 8 lanes at a time: rounding is monotone, so when no
+        // two floats tie (the ranks are then 0 .. passed − 1, which their sum tells) the
+        // float order is the exact order. Else again by (distance, index) in double, a
+        // strict order, so the ranks are distinct. The candidates are gathered straight into
+        // vector registers (wide loads of narrow stores would stall), padded with the query's
+        // own +inf distance, which precedes nothing.
         const std::size_t p_pad = (passed + kLanes - 1) / kLanes * kLanes;
         const std::size_t p_pad8 = (passed + 2 * kLanes - 1) / (2 * kLanes) * (2 * kLanes);
-        for (std::size_t t = passed; t < p_pad; ++t) sc.pd[t] = far;
-        for (std::size_t t = 0; t < passed; ++t) sc.pf[t] = static_cast<float>(sc.pd[t]);
-        for (std::size_t t = passed; t < p_pad8; ++t) sc.pf[t] = std::numeric_limits<float>::infinity();
+        for (std::size_t t = passed; t < p_pad8; ++t) cand[t] = static_cast<std::uint32_t>(own);
+        for (std::size_t t = 0; t < p_pad8; t += 2 * kLanes) {
+          const std::uint32_t* c = cand + t;
+          const V4d lo = {d[c[0]], d[c[1]], d[c[2]], d[c[3]]}, hi = {d[c[4]], d[c[5]], d[c[6]], d[c[7]]};
+          __builtin_memcpy(&sc.pd[t], &lo, sizeof lo);
+          __builtin_memcpy(&sc.pd[t + kLanes], &hi, sizeof hi);
+          const V4f flo = __builtin_convertvector(lo, V4f), fhi = __builtin_convertvector(hi, V4f);
+          const V8f f = {flo[0], flo[1], flo[2], flo[3], fhi[0], fhi[1], fhi[2], fhi[3]};
+          __builtin_memcpy(&sc.pf[t], &f, sizeof f);
+        }
+        for (std::size_t t = 0; t < passed; ++t) sc.pu[t] = sc.bid[cand[t]];
         // Eight ranks at a time: each candidate j, broadcast, is compared with eight i's.
         for (std::size_t i = 0; i < p_pad8; i += 2 * kLanes) {
           V8f fi;
@@ -434,6 +446,7 @@ void query_range(const Grid& g, std::size_t begin, std::size_t end, std::size_t 
         std::size_t rank_sum = 0;
         for (std::size_t i = 0; i < passed; ++i) rank_sum += sc.rank[i];
         if (rank_sum != passed * (passed - 1) / 2) {
+          for (std::size_t t = 0; t < p_pad; ++t) sc.pid[t] = static_cast<double>(sc.pu[t]);
           for (std::size_t i = 0; i < passed; ++i) {
             const double di = sc.pd[i], ii = sc.pid[i];
             const V4d dv = {di, di, di, di}, iv = {ii, ii, ii, ii};
@@ -449,7 +462,7 @@ void query_range(const Grid& g, std::size_t begin, std::size_t end, std::size_t 
         }
         // Branch-free placement: ranks from k on all land in the spare entry best[k].
         for (std::size_t i = 0; i < passed; ++i) {
-          sc.best[std::min<std::size_t>(sc.rank[i], k)] = {sc.pd[i], static_cast<std::uint32_t>(sc.pid[i])};
+          sc.best[std::min<std::size_t>(sc.rank[i], k)] = {sc.pd[i], sc.pu[i]};
         }
       } else if (ok) {
         sc.sorted.clear();
@@ -502,8 +515,9 @@ bool grid_knn_graph(const Eigen::Matrix3Xd& points, const std::vector<std::uint3
   for (int a = 0; a < 3; ++a) g.dims[static_cast<std::size_t>(a)] = static_cast<std::int64_t>(std::floor(extent(a) / g.h)) + 1;
   const std::size_t cells = static_cast<std::size_t>(g.dims[0] * g.dims[1] * g.dims[2]);
 
-  // Counting sort by cell; within a cell by index (stable), so the layout is deterministic.
-  std::vector<std::uint32_t> cell_of(n);
+  // Counting sort by cell; within a cell by index, so the layout is deterministic.
+  std::vector<std::uint32_t> cell_of;
+  resize_fresh(cell_of, n);
   detail::with_threads(threads, [&] {
     tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 8192), [&](const tbb::blocked_range<std::size_t>& r) {
       for (std::size_t i = r.begin(); i != r.end(); ++i) {
@@ -512,29 +526,38 @@ bool grid_knn_graph(const Eigen::Matrix3Xd& points, const std::vector<std::uint3
       }
     });
   });
-  g.start.assign(cells + 1, 0);
-  for (std::size_t i = 0; i < n; ++i) ++g.start[cell_of[i] + 1];
-  double occupancy = 0.0;  // mean number of points sharing a point's cell
-  for (std::size_t c = 0; c < cells; ++c) {
-    occupancy += static_cast<double>(g.start[c + 1]) * static_cast<double>(g.start[c + 1]);
-    g.start[c + 1] += g.start[c];
-  }
-  if (occupancy / static_cast<double>(n) > kMaxMeanOccupancy * static_cast<double>(k)) return false;
-  g.x.resize(n);
-  g.y.resize(n);
-  g.z.resize(n);
-  g.id.resize(n);
+  // Counts, then each cell's end (inclusive prefix sums); filling the cells from their ends
+  // with the points in descending index leaves start[c] at the cell's beginning, no copy of
+  // the offsets needed.
+  resize_fresh(g.start, cells + 1);
+  for (std::size_t i = 0; i < n; ++i) ++g.start[cell_of[i]];
+  std::uint64_t occupancy = 0;  // Σ over points of how many share their cell
   {
-    std::vector<std::uint32_t> fill(g.start.begin(), g.start.end() - 1);
-    for (std::size_t i = 0; i < n; ++i) {
-      const std::uint32_t s = fill[cell_of[i]]++;
-      g.id[s] = static_cast<std::uint32_t>(i);
-      const auto p = points.col(static_cast<Eigen::Index>(i));
-      g.x[s] = p.x();
-      g.y[s] = p.y();
-      g.z[s] = p.z();
+    std::uint32_t total = 0;
+    for (std::size_t c = 0; c < cells; ++c) {
+      const std::uint64_t count = g.start[c];
+      occupancy += count * count;
+      total += g.start[c];
+      g.start[c] = total;
     }
+    g.start[cells] = total;
   }
+  if (static_cast<double>(occupancy) / static_cast<double>(n) > kMaxMeanOccupancy * static_cast<double>(k)) return false;
+  resize_fresh(g.id, n);
+  for (std::size_t i = n; i-- > 0;) g.id[--g.start[cell_of[i]]] = static_cast<std::uint32_t>(i);
+  resize_fresh(g.x, n);
+  resize_fresh(g.y, n);
+  resize_fresh(g.z, n);
+  detail::with_threads(threads, [&] {
+    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 8192), [&](const tbb::blocked_range<std::size_t>& r) {
+      for (std::size_t s = r.begin(); s != r.end(); ++s) {
+        const double* p = points.col(static_cast<Eigen::Index>(g.id[s])).data();
+        g.x[s] = p[0];
+        g.y[s] = p[1];
+        g.z[s] = p[2];
+      }
+    });
+  });
   // Rounding in the cell assignment can put a point up to a few ulps on the wrong side of a
   // cell face; the stopping bound is shrunk by far more than that.
   g.slack = 1e-9 * (extent.maxCoeff() + g.lo.cwiseAbs().maxCoeff() + 1e-300);

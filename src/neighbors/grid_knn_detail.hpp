@@ -10,9 +10,32 @@
 #include <cstdint>
 #include <vector>
 
+#if defined(__linux__)
+#include <sys/mman.h>
+#endif
+
 #include "tessera/neighbors/knn_index.hpp"
 
 namespace tessera::detail {
+
+/// v.resize(n) of an empty vector, first asking the kernel to back the new block with huge
+/// pages where it is large: the kNN graph's arrays are hundreds of MB at 1M points, and
+/// faulting them in 4 KiB pages cost more than the zeroing itself. Only a hint (Linux,
+/// transparent huge pages in madvise mode); the contents are the same either way.
+template <class T>
+void resize_fresh(std::vector<T>& v, std::size_t n) {
+  v.reserve(n);
+#if defined(__linux__) && defined(MADV_HUGEPAGE)
+  constexpr std::uintptr_t kHuge = std::uintptr_t{2} << 20;
+  const std::size_t bytes = n * sizeof(T);
+  if (bytes >= 2 * kHuge) {
+    const auto at = reinterpret_cast<std::uintptr_t>(v.data());
+    const std::uintptr_t begin = (at + kHuge - 1) & ~(kHuge - 1), end = (at + bytes) & ~(kHuge - 1);
+    if (end > begin) madvise(reinterpret_cast<void*>(begin), end - begin, MADV_HUGEPAGE);
+  }
+#endif
+  v.resize(n);
+}
 
 /// Fills graph.indices / graph.dist_sq (n × k, k ≤ n − 1 already clamped by the caller)
 /// with the k nearest other points of every point: ascending by squared distance

@@ -233,8 +233,8 @@ KnnGraph knn_graph_relabelled(const KnnIndex& index, const std::vector<std::uint
   if (n < 2) return graph;
   const std::size_t k = std::min(options.k, n - 1);
   graph.k = k;
-  graph.indices.resize(n * k);
-  graph.dist_sq.resize(n * k);
+  detail::resize_fresh(graph.indices, n * k);
+  detail::resize_fresh(graph.dist_sq, n * k);
   if (options.use_grid && grid_knn_graph(index.points(), index.spatial_order(), k, options.threads, graph, rank.data())) {
     return graph;
   }
@@ -262,8 +262,8 @@ KnnGraph knn_graph(const KnnIndex& index, const KnnGraphOptions& options) {
   if (n < 2) return graph;
   const std::size_t k = std::min(options.k, n - 1);
   graph.k = k;
-  graph.indices.resize(n * k);
-  graph.dist_sq.resize(n * k);
+  detail::resize_fresh(graph.indices, n * k);
+  detail::resize_fresh(graph.dist_sq, n * k);
   const Eigen::Matrix3Xd& pts = index.points();
   const std::vector<std::uint32_t>& order = index.spatial_order();
   graph.order = order;

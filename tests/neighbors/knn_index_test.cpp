@@ -5,6 +5,9 @@
 #include <algorithm>
 #include <random>
 
+#include "support/support.hpp"
+#include "tessera/io/io.hpp"
+
 namespace tessera {
 namespace {
 
@@ -141,6 +144,94 @@ TEST(SpatialOrder, FreeFunctionMatchesTheIndexForAnyThreadCount) {
   EXPECT_EQ(spatial_order(pts, 2), index.spatial_order());
   EXPECT_EQ(spatial_order(pts), index.spatial_order());
   EXPECT_TRUE(spatial_order(Eigen::Matrix3Xd(3, 0)).empty());
+}
+
+// The same points in Morton order (the order the CLI pipelines hand to the graph).
+Eigen::Matrix3Xd morton_sorted(const Eigen::Matrix3Xd& pts) {
+  const auto order = spatial_order(pts, 1);
+  Eigen::Matrix3Xd out(3, pts.cols());
+  for (std::size_t s = 0; s < order.size(); ++s) out.col(static_cast<Eigen::Index>(s)) = pts.col(order[s]);
+  return out;
+}
+
+// Every row, re-evaluated from the positions with knn_dist_sq(): strictly ascending by
+// (double distance, index), self excluded, stored floats the rounded doubles, and nothing
+// outside the row nearer than its last entry (brute force over all points).
+void expect_rows_match_brute_force(const Eigen::Matrix3Xd& pts, const KnnGraph& g, std::size_t stride) {
+  const auto n = static_cast<std::size_t>(pts.cols());
+  for (std::size_t i = 0; i < n; i += stride) {
+    std::vector<std::pair<double, std::uint32_t>> all;
+    for (std::size_t j = 0; j < n; ++j) {
+      if (j != i) all.emplace_back(knn_dist_sq(pts.col(static_cast<Eigen::Index>(i)).data(), pts.col(static_cast<Eigen::Index>(j)).data()),
+                                   static_cast<std::uint32_t>(j));
+    }
+    std::partial_sort(all.begin(), all.begin() + static_cast<std::ptrdiff_t>(g.k), all.end());
+    for (std::size_t t = 0; t < g.k; ++t) {
+      ASSERT_EQ(g.indices[i * g.k + t], all[t].second) << "row " << i << " rank " << t;
+      ASSERT_EQ(g.dist_sq[i * g.k + t], static_cast<float>(all[t].first)) << "row " << i << " rank " << t;
+    }
+  }
+}
+
+// Distances that are distinct in double but equal once rounded to float (a unit lattice
+// moved by ~1e-9): the grid's float ranking must notice the ties and decide in double.
+TEST(KnnGraph, GridDecidesFloatTiesInDouble) {
+  std::mt19937_64 rng(61);  // seed 61
+  std::uniform_real_distribution<double> jitter(-1e-9, 1e-9);
+  Eigen::Matrix3Xd pts(3, 10 * 10 * 10);
+  Eigen::Index j = 0;
+  for (int x = 0; x < 10; ++x)
+    for (int y = 0; y < 10; ++y)
+      for (int z = 0; z < 10; ++z, ++j) pts.col(j) = Eigen::Vector3d(x + jitter(rng), y + jitter(rng), z + jitter(rng));
+  const KnnIndex index(pts);
+  for (std::size_t k : {std::size_t{6}, std::size_t{18}, std::size_t{26}}) {
+    const auto grid = knn_graph(index, {.k = k, .threads = 2, .use_grid = true});
+    const auto tree = knn_graph(index, {.k = k, .threads = 1, .use_grid = false});
+    EXPECT_EQ(grid.indices, tree.indices) << "k " << k;
+    EXPECT_EQ(grid.dist_sq, tree.dist_sq) << "k " << k;
+    expect_rows_match_brute_force(pts, grid, 37);
+  }
+}
+
+// Sparse and clustered clouds: tiny blocks (a few points per cell block, so the k nearest
+// often lie beyond it) and clusters far apart, for small and large k.
+TEST(KnnGraph, GridPathEqualsBruteForceOnClusters) {
+  std::mt19937_64 rng(62);  // seed 62
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  Eigen::Matrix3Xd pts(3, 3000);
+  for (Eigen::Index c = 0; c < 1000; ++c) {  // 1,000 clusters of 3 points, 1e-3 wide
+    const Eigen::Vector3d centre(u(rng), u(rng), u(rng));
+    for (Eigen::Index t = 0; t < 3; ++t) pts.col(3 * c + t) = centre + 1e-3 * Eigen::Vector3d(u(rng), u(rng), u(rng));
+  }
+  const KnnIndex index(pts);
+  for (std::size_t k : {std::size_t{1}, std::size_t{2}, std::size_t{3}, std::size_t{7}, std::size_t{33}}) {
+    const auto grid = knn_graph(index, {.k = k, .threads = 2});
+    expect_rows_match_brute_force(pts, grid, 7);
+    const auto one = knn_graph(index, {.k = k, .threads = 1});
+    EXPECT_EQ(grid.indices, one.indices) << "k " << k;
+    EXPECT_EQ(grid.dist_sq, one.dist_sq) << "k " << k;
+  }
+}
+
+// Real range scans (uneven density, holes, duplicates): grid = kd-tree, raw and Morton
+// order, k from 1 to the LDT pipeline's 32, any thread count.
+TEST(KnnGraph, GridPathEqualsKdTreePathOnRealScans) {
+  for (const char* name : {"bunny_scan000.points.ply", "srb_anchor_scan.points.ply"}) {
+    TESSERA_REQUIRE_DATA(path, name);
+    const Eigen::Matrix3Xd raw = read_point_cloud(path).positions;
+    for (const Eigen::Matrix3Xd& pts : {raw, morton_sorted(raw)}) {
+      const KnnIndex index(pts);
+      for (std::size_t k : {std::size_t{1}, std::size_t{6}, std::size_t{15}, std::size_t{32}}) {
+        const auto grid = knn_graph(index, {.k = k, .threads = 1, .use_grid = true});
+        const auto grid2 = knn_graph(index, {.k = k, .threads = 2, .use_grid = true});
+        const auto tree = knn_graph(index, {.k = k, .threads = 2, .use_grid = false});
+        EXPECT_EQ(grid.indices, tree.indices) << name << " k " << k;
+        EXPECT_EQ(grid.dist_sq, tree.dist_sq) << name << " k " << k;
+        EXPECT_EQ(grid2.indices, grid.indices) << name << " k " << k;
+        EXPECT_EQ(grid2.dist_sq, grid.dist_sq) << name << " k " << k;
+      }
+    }
+  }
 }
 
 // The grid path of knn_graph must give exactly the kd-tree's graph: on a surface (its
