@@ -9,6 +9,9 @@
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
 #include <tbb/parallel_sort.h>
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
 
 #include <algorithm>
 #include <atomic>
@@ -25,6 +28,7 @@
 #include "ldt/order.hpp"
 #include "ldt/repair.hpp"
 #include "ldt/scale_space.hpp"
+#include "ldt/small_sort.hpp"
 #include "tessera/core/error.hpp"
 #include "tessera/neighbors/knn_index.hpp"
 
@@ -166,10 +170,14 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
   std::vector<std::uint32_t> cand_count(n, 0);
   std::vector<std::uint8_t> truncated(n, 0);
   detail::CandidateGraph graph;
-  // Fan triangles (p, b, c): per block of points, p's at fan_local[p] in its block's list.
+  // Fan triangles (p, b, c): per block of points, p's at fan_ref[p] in its block's list.
   std::vector<std::vector<FanEdge>> block_fans;
-  std::vector<std::uint32_t> fan_local(n, 0);
-  std::vector<std::uint32_t> fan_count(n, 0);
+  // Where p's fan triangles are in its block's list, and how many (one load for both: the
+  // consistency rule looks up two or three other samples' fans per triangle).
+  struct FanRef {
+    std::uint32_t local = 0, count = 0;
+  };
+  std::vector<FanRef> fan_ref(n);
   std::vector<detail::FanTriangle> tris;
   std::vector<std::uint32_t> conflict(n, 0);
 
@@ -247,41 +255,55 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
     // 128 bytes per point, most of it zeros), then joined in block order: the layout does
     // not depend on the schedule.
     clock.begin("ldt.candidates");
+    // The candidate test of q for p (§6.7): Q_p(q) = ‖q−p‖² + (n_p·(q−p))² ≤ m²·L_p², and
+    // eq. 6.23 when asked; d_sq = ‖q−p‖² as row_dist_sq(P, p, q) gives it. One function for
+    // building P_p and for the symmetrisation's "p ∈ P_q?", so both decide bit for bit alike.
+    auto passes = [&](std::size_t p, std::uint32_t q, double d_sq) {
+      const double lp_sq = spacing_sq[p];
+      const double limit = m_sq * lp_sq;
+      const Eigen::Vector3d pp = P.col(static_cast<Eigen::Index>(p));
+      const Eigen::Vector3d np = N.col(static_cast<Eigen::Index>(p));
+      double v = d_sq;
+      const Eigen::Vector3d dq = P.col(q) - pp;
+      if (anisotropic) {
+        const double h = np.dot(dq);
+        v += h * h;
+      }
+      if (v > limit) return false;
+      if (anisotropic && options.normal_angle_pruning) {
+        // Eq. 6.23 with θ the angle between the normals.
+        const double c = std::clamp(np.dot(N.col(q)), -1.0, 1.0);
+        const double sn = std::sqrt(std::max(0.0, 1.0 - c * c));
+        const double lq_sq = spacing_sq[q];
+        const double lp = std::sqrt(lp_sq), lq = std::sqrt(lq_sq);
+        const double bound = lq_sq + lq_sq * sn * sn + 1.5 * lp_sq + 2.0 * lp * lq * (sn + c);
+        if (v > bound) return false;
+      }
+      return true;
+    };
+    // exact_row[p]: P_p is every sample that passes p's test (no cap hit, no radius query,
+    // whose ball boundary rounds its own way), so "p ∈ P_q?" is passes(q, p) without a search.
+    std::vector<std::uint8_t> exact_row(n, 0);
     constexpr std::size_t kBlock = 4096;
     const std::size_t blocks = (n + kBlock - 1) / kBlock;
     std::vector<std::vector<std::uint32_t>> block_rows(blocks);
     tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t blk) {
       std::vector<std::uint32_t> ridx;
       std::vector<double> rd;
-      std::vector<std::uint32_t> out(maxc);
+      std::vector<std::uint32_t> out(maxc), sort_tmp(std::min(maxc, detail::kRankSortMax));
       auto& rows_out = block_rows[blk];
-      rows_out.reserve(std::min(n, (blk + 1) * kBlock) - blk * kBlock);
+      // The most it can hold, so that it never moves (growing by copies was a tenth of the
+      // stage); pages it does not fill are never touched.
+      rows_out.reserve((std::min(n, (blk + 1) * kBlock) - blk * kBlock) * maxc);
       for (std::size_t p = blk * kBlock; p < std::min(n, (blk + 1) * kBlock); ++p) {
         if (flags[p] & (kFlagDuplicate | kFlagDegenerate)) continue;
         const Eigen::Vector3d pp = P.col(static_cast<Eigen::Index>(p));
-        const Eigen::Vector3d np = N.col(static_cast<Eigen::Index>(p));
-        const double lp_sq = spacing_sq[p];
-        const double limit = m_sq * lp_sq;
+        const double limit = m_sq * spacing_sq[p];
         std::uint32_t count = 0;
         bool reached_limit = false;  // saw a neighbour beyond the Euclidean bound
         auto consider = [&](std::uint32_t q, double d_sq) {
           if (q == p || (flags[q] & (kFlagDuplicate | kFlagDegenerate))) return;
-          double v = d_sq;
-          const Eigen::Vector3d dq = P.col(q) - pp;
-          if (anisotropic) {
-            const double h = np.dot(dq);
-            v += h * h;
-          }
-          if (v > limit) return;
-          if (anisotropic && options.normal_angle_pruning) {
-            // Eq. 6.23 with θ the angle between the normals.
-            const double c = std::clamp(np.dot(N.col(q)), -1.0, 1.0);
-            const double sn = std::sqrt(std::max(0.0, 1.0 - c * c));
-            const double lq_sq = spacing_sq[q];
-            const double lp = std::sqrt(lp_sq), lq = std::sqrt(lq_sq);
-            const double bound = lq_sq + lq_sq * sn * sn + 1.5 * lp_sq + 2.0 * lp * lq * (sn + c);
-            if (v > bound) return;
-          }
+          if (!passes(p, q, d_sq)) return;
           if (count < maxc) {
             out[count++] = q;
           } else {
@@ -307,9 +329,13 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
           count = 0;
           radius_query(pp, std::sqrt(limit), ridx, rd);
           for (std::size_t j = 0; j < ridx.size(); ++j) consider(ridx[j], rd[j]);
+        } else if (!truncated[p]) {
+          // The row was cut at the first neighbour beyond the Euclidean bound (or holds all
+          // samples), and Q_p ≥ ‖q−p‖²: every sample that passes is in it.
+          exact_row[p] = 1;
         }
         cand_count[p] = count;
-        std::sort(out.begin(), out.begin() + count);
+        detail::sort_distinct_ids(out.data(), count, sort_tmp.data());
         rows_out.insert(rows_out.end(), out.begin(), out.begin() + count);
       }
     });
@@ -330,12 +356,9 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
     });
     // Symmetrise: q ∈ P_p ⇒ p ∈ P_q. Most pairs are mutual already; the few one-sided ones
     // are collected per block of points, then appended in block order and only the rows that
-    // received some are re-sorted — independent of the schedule, one search per pair.
-    // Each pair is searched once, from its lower id: p looks for itself in the row of every
-    // q > p and marks both entries mutual; an entry q < p of p's row left unmarked is then
-    // one-sided without a search. (Each mark has one writer, and the marks are read only
-    // after all are written.)
-    std::vector<std::uint8_t> mutual(row_start[n], 0);
+    // received some are re-sorted — independent of the schedule. "p ∈ P_q?" is decided by
+    // q's own test where q's row is exact (arithmetic on data already near in memory), else
+    // by a search of q's row.
     std::vector<std::vector<std::pair<std::uint32_t, std::uint32_t>>> one_sided(blocks);  // (q, p): q needs p
     tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t blk) {
       auto& list = one_sided[blk];
@@ -343,28 +366,19 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
         const auto pu = static_cast<std::uint32_t>(p);
         for (std::uint64_t s = row_start[p]; s < row_start[p + 1]; ++s) {
           const std::uint32_t q = cand[s];
-          if (q < pu) continue;
-          const std::uint32_t* row = cand.data() + row_start[q];
-          const std::uint32_t* end = row + cand_count[q];
-          const std::uint32_t* at = std::lower_bound(row, end, pu);
-          if (at != end && *at == pu) {
-            mutual[s] = 1;
-            mutual[static_cast<std::size_t>(at - cand.data())] = 1;
+          bool mutual;
+          if (exact_row[q]) {
+            mutual = passes(q, pu, row_dist_sq(P, q, pu));
           } else {
-            list.emplace_back(q, pu);
+            const std::uint32_t* row = cand.data() + row_start[q];
+            const std::size_t at = detail::count_less(row, cand_count[q], pu);  // lower_bound
+            mutual = at < cand_count[q] && row[at] == pu;
           }
+          if (!mutual) list.emplace_back(q, pu);
         }
       }
     });
-    tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t blk) {
-      auto& list = one_sided[blk];
-      for (std::size_t p = blk * kBlock; p < std::min(n, (blk + 1) * kBlock); ++p) {
-        for (std::uint64_t s = row_start[p]; s < row_start[p + 1]; ++s) {
-          if (cand[s] < p && !mutual[s]) list.emplace_back(cand[s], static_cast<std::uint32_t>(p));
-        }
-      }
-    });
-    std::vector<std::uint8_t>().swap(mutual);
+    std::vector<std::uint8_t>().swap(exact_row);
     std::vector<std::uint32_t> extra(n, 0);
     for (const auto& list : one_sided) {
       for (const auto& [q, p] : list) ++extra[q];
@@ -386,10 +400,10 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
     }
     graph.indices = std::move(cand);
     parallel_points(n, [&](std::size_t lo, std::size_t hi) {
+      std::uint32_t sort_tmp[detail::kRankSortMax];
       for (std::size_t p = lo; p < hi; ++p) {
         if (graph.offsets[p + 1] - graph.offsets[p] == cand_count[p]) continue;  // already sorted
-        std::sort(graph.indices.begin() + static_cast<std::ptrdiff_t>(graph.offsets[p]),
-                  graph.indices.begin() + static_cast<std::ptrdiff_t>(graph.offsets[p + 1]));
+        detail::sort_distinct_ids(graph.indices.data() + graph.offsets[p], graph.offsets[p + 1] - graph.offsets[p], sort_tmp);
       }
     });
     clock.end();
@@ -410,12 +424,33 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
       std::vector<Valid> valid;
       detail::LocalFanScratch scratch;
       detail::LocalFan fan;
+      std::vector<double> num, den;
       auto& fans_out = block_fans[blk];
       // Rotation onto the tangent plane: keep the direction, restore the length (§4.3).
+      // project() queues a candidate, finish_projection() scales the queue two at a time
+      // (the divisions and roots were a tenth of the stage; divpd/sqrtpd round exactly as
+      // their scalar forms, so the points are the same).
       auto project = [&](const Valid& c) {
-        const double scale = std::sqrt(c.r_sq / c.t_sq);
-        pts.emplace_back(c.x * scale, c.y * scale);
+        pts.emplace_back(c.x, c.y);
         ids.push_back(c.q);
+        num.push_back(c.r_sq);
+        den.push_back(c.t_sq);
+      };
+      auto finish_projection = [&] {
+        const std::size_t cnt = pts.size();
+        std::size_t i = 0;
+#if defined(__SSE2__)
+        for (; i + 2 <= cnt; i += 2) {
+          const __m128d scale = _mm_sqrt_pd(_mm_div_pd(_mm_loadu_pd(num.data() + i), _mm_loadu_pd(den.data() + i)));
+          double* a = pts[i].data();
+          double* b = pts[i + 1].data();
+          _mm_storeu_pd(a, _mm_mul_pd(_mm_loadu_pd(a), _mm_unpacklo_pd(scale, scale)));
+          _mm_storeu_pd(b, _mm_mul_pd(_mm_loadu_pd(b), _mm_unpackhi_pd(scale, scale)));
+        }
+#endif
+        for (; i < cnt; ++i) pts[i] *= std::sqrt(num[i] / den[i]);
+        num.clear();
+        den.clear();
       };
       for (std::size_t p = blk * kBlock; p < std::min(n, (blk + 1) * kBlock); ++p) {
         if (flags[p] & (kFlagDuplicate | kFlagDegenerate)) continue;
@@ -451,6 +486,7 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
           if (c.r_sq <= near_sq) project(c);
           else far_min_sq = std::min(far_min_sq, c.r_sq);
         }
+        finish_projection();
         bool done = false;
         if (pts.size() == valid.size()) {
           detail::local_delaunay(pts, scratch, fan, ids, static_cast<std::uint32_t>(p));
@@ -475,28 +511,29 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
           pts.clear();
           ids.clear();
           for (const Valid& c : valid) project(c);
+          finish_projection();
           detail::local_delaunay(pts, scratch, fan, ids, static_cast<std::uint32_t>(p));
         }
         if (fan.open) flags[p] |= kFlagOpen;
         std::uint32_t c = 0;
-        fan_local[p] = static_cast<std::uint32_t>(fans_out.size());
+        fan_ref[p].local = static_cast<std::uint32_t>(fans_out.size());
         const std::size_t kk = fan.neighbors.size();
         for (std::size_t i = 0; i < kk; ++i) {
           if (!fan.closes[i]) continue;
           fans_out.push_back({ids[fan.neighbors[i]], ids[fan.neighbors[(i + 1) % kk]]});
           ++c;
         }
-        fan_count[p] = c;
+        fan_ref[p].count = c;
       }
     });
     clock.end();
 
     // ---- step 6: the consistency rule (§4.6) --------------------------------------------
     clock.begin("ldt.triangles");
-    auto fans_of = [&](std::uint32_t x) { return block_fans[x / kBlock].data() + fan_local[x]; };
     auto fan_has = [&](std::uint32_t x, std::uint32_t b, std::uint32_t c) {
-      const FanEdge* f = fans_of(x);
-      for (std::uint32_t j = 0; j < fan_count[x]; ++j) {
+      const FanRef ref = fan_ref[x];
+      const FanEdge* f = block_fans[x / kBlock].data() + ref.local;
+      for (std::uint32_t j = 0; j < ref.count; ++j) {
         if (f[j].b == b && f[j].c == c) return true;
       }
       return false;
@@ -508,8 +545,9 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
       auto& tris_out = block_tris[blk];
       for (std::size_t p = blk * kBlock; p < std::min(n, (blk + 1) * kBlock); ++p) {
         const auto pu = static_cast<std::uint32_t>(p);
-        const FanEdge* f = fans_of(pu);
-        for (std::uint32_t j = 0; j < fan_count[p]; ++j) {
+        const FanRef ref = fan_ref[p];
+        const FanEdge* f = block_fans[blk].data() + ref.local;
+        for (std::uint32_t j = 0; j < ref.count; ++j) {
           const std::uint32_t b = f[j].b, c = f[j].c;
           // (p, b, c) counter-clockwise at p is (b, c, p) at b and (c, p, b) at c.
           const bool seen_b = fan_has(b, c, pu);
@@ -542,7 +580,7 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
     }
   });
   std::vector<std::vector<FanEdge>>().swap(block_fans);
-  std::vector<std::uint32_t>().swap(fan_local);
+  std::vector<FanRef>().swap(fan_ref);
   clock.end();
 
   // ---- reconciliation: oriented 2-manifold (repair.cpp) ----------------------------------

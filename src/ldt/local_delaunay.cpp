@@ -1,4 +1,9 @@
 // The per-point Delaunay-neighbour pass of LDT (dissertation §4.4–4.5).
+//
+// It runs once or twice for every sample, on a dozen or two points, so it is written for
+// short inputs: the points are copied once into flat arrays in angular order (the scan then
+// reads them without indirection), and the origin is one more slot of those arrays (dual
+// (0, 0)) instead of a special case.
 
 #include "ldt/local_delaunay.hpp"
 
@@ -10,7 +15,7 @@ namespace tessera::detail {
 
 namespace {
 constexpr double kCocircularTolerance = 1e-4;
-inline double cross(const Eigen::Vector2d& a, const Eigen::Vector2d& b) { return a.x() * b.y() - a.y() * b.x(); }
+inline double cross(double ax, double ay, double bx, double by) { return ax * by - ay * bx; }
 }  // namespace
 
 void local_delaunay(std::span<const Eigen::Vector2d> points, LocalFanScratch& scratch, LocalFan& out,
@@ -23,14 +28,19 @@ void local_delaunay(std::span<const Eigen::Vector2d> points, LocalFanScratch& sc
 
   // Step 4: angular order; ties (same direction) keep the nearest, ties of that by index.
   auto& key = scratch.key;
+  auto& len = scratch.len_sq;
   auto& order = scratch.order;
   key.resize(n);
+  len.resize(n);
   order.resize(n);
-  for (std::size_t i = 0; i < n; ++i) key[i] = pseudo_angle(points[i].x(), points[i].y());
+  for (std::size_t i = 0; i < n; ++i) {
+    const double px = points[i].x(), py = points[i].y();
+    key[i] = pseudo_angle(px, py);
+    len[i] = px * px + py * py;
+  }
   auto before = [&](std::uint32_t a, std::uint32_t b) {
     if (key[a] != key[b]) return key[a] < key[b];
-    const double la = points[a].squaredNorm(), lb = points[b].squaredNorm();
-    if (la != lb) return la < lb;
+    if (len[a] != len[b]) return len[a] < len[b];
     return a < b;
   };
   if (n <= 48) {
@@ -46,14 +56,29 @@ void local_delaunay(std::span<const Eigen::Vector2d> points, LocalFanScratch& sc
     for (std::size_t i = 0; i < n; ++i) order[i] = static_cast<std::uint32_t>(i);
     std::sort(order.begin(), order.end(), before);
   }
-  // Keep the first (nearest) of each run of equal directions.
+  // Keep the first (nearest) of each run of equal directions; copy the kept points out.
+  auto& X = scratch.x;
+  auto& Y = scratch.y;
+  auto& R = scratch.r_sq;
+  auto& DX = scratch.dx;
+  auto& DY = scratch.dy;
+  X.resize(n + 1);
+  Y.resize(n + 1);
+  R.resize(n + 1);
+  DX.resize(n + 1);
+  DY.resize(n + 1);
   std::size_t m = 0;
+  double last_key = 0.0;
   for (std::size_t i = 0; i < n; ++i) {
-    if (m > 0 && key[order[i]] == key[order[m - 1]]) continue;
-    order[m++] = order[i];
+    const std::uint32_t o = order[i];
+    if (m > 0 && key[o] == last_key) continue;
+    last_key = key[o];
+    order[m] = o;
+    X[m] = points[o].x();
+    Y[m] = points[o].y();
+    R[m] = len[o];
+    ++m;
   }
-  order.resize(m);
-
   if (m == 1) {
     out.open = true;
     out.neighbors.push_back(order[0]);
@@ -62,13 +87,12 @@ void local_delaunay(std::span<const Eigen::Vector2d> points, LocalFanScratch& sc
   }
 
   // Open cell (§7.3.1): an angular gap ≥ π between consecutive candidates. Take the widest.
-  std::size_t gap = m;  // position k: gap between order[k] and order[k+1 mod m]
+  std::size_t gap = m;  // position k: gap between sorted k and k+1 mod m
   double widest = -1.0;
   for (std::size_t k = 0; k < m; ++k) {
-    const auto& u = points[order[k]];
-    const auto& v = points[order[(k + 1) % m]];
-    if (cross(u, v) <= 0.0) {
-      double width = key[order[(k + 1) % m]] - key[order[k]];
+    const std::size_t k1 = k + 1 == m ? 0 : k + 1;
+    if (cross(X[k], Y[k], X[k1], Y[k1]) <= 0.0) {
+      double width = key[order[k1]] - key[order[k]];
       if (width <= 0.0) width += 4.0;
       if (width > widest) {
         widest = width;
@@ -78,38 +102,36 @@ void local_delaunay(std::span<const Eigen::Vector2d> points, LocalFanScratch& sc
   }
 
   // Dual points a = q/‖q‖²: q's bisector is {x : x·a = 1/2}, so q is a Delaunay neighbour
-  // iff a is a strict vertex of conv({a_i} ∪ {0}).
-  constexpr std::uint32_t kOrigin = std::numeric_limits<std::uint32_t>::max();
-  auto& duals = scratch.dual;
-  duals.resize(n);
-  for (std::size_t t = 0; t < m; ++t) duals[order[t]] = points[order[t]] / points[order[t]].squaredNorm();
-  auto dual = [&](std::uint32_t i) -> Eigen::Vector2d {
-    if (i == kOrigin) return Eigen::Vector2d::Zero();
-    return duals[i];
-  };
+  // iff a is a strict vertex of conv({a_i} ∪ {0}). Slot m is the origin.
+  for (std::size_t t = 0; t < m; ++t) {
+    DX[t] = X[t] / R[t];
+    DY[t] = Y[t] / R[t];
+  }
+  const auto origin = static_cast<std::uint32_t>(m);
+  DX[m] = 0.0;
+  DY[m] = 0.0;
   auto& stack = scratch.stack;
   stack.clear();
   const bool tie_rule = ids.size() == n;
   auto push = [&](std::uint32_t c) {
-    const Eigen::Vector2d ac = dual(c);
+    const double cx = DX[c], cy = DY[c];
     // Backtracking: pop B while A→B→C is not a strict left turn (B's bisector misses the cell).
     while (stack.size() >= 2) {
       const std::uint32_t a = stack[stack.size() - 2], b = stack.back();
-      const Eigen::Vector2d aa = dual(a);
-      const Eigen::Vector2d ab = dual(b);
-      const Eigen::Vector2d u = ab - aa, w = ac - ab;
-      const double turn = cross(u, w);
+      const double ux = DX[b] - DX[a], uy = DY[b] - DY[a];
+      const double wx = cx - DX[b], wy = cy - DY[b];
+      const double turn = cross(ux, uy, wx, wy);
       if (turn > 0.0 && !tie_rule) break;
       // The square root is taken only near a tie: far from it, turn² clears the squared
       // tolerance by a margin no rounding can close.
-      const double prod = u.squaredNorm() * w.squaredNorm();
-      if (tie_rule && a != kOrigin && c != kOrigin &&
+      const double prod = (ux * ux + uy * uy) * (wx * wx + wy * wy);
+      if (tie_rule && a != origin && c != origin &&
           turn * turn <= (1.0 + 1e-6) * (kCocircularTolerance * kCocircularTolerance) * prod) {
         const double tol = kCocircularTolerance * std::sqrt(prod);
         if (std::abs(turn) <= tol) {
           // p, A, B, C cocircular: keep B iff the diagonal p–B holds the quad's lowest id.
-          const std::uint32_t lowest = std::min({self, ids[a], ids[b], ids[c]});
-          if (lowest == self || lowest == ids[b]) break;
+          const std::uint32_t lowest = std::min({self, ids[order[a]], ids[order[b]], ids[order[c]]});
+          if (lowest == self || lowest == ids[order[b]]) break;
           stack.pop_back();
           continue;
         }
@@ -122,29 +144,30 @@ void local_delaunay(std::span<const Eigen::Vector2d> points, LocalFanScratch& sc
 
   if (gap < m) {
     out.open = true;
-    stack.push_back(kOrigin);
-    for (std::size_t t = 1; t <= m; ++t) push(order[(gap + t) % m]);
-    push(kOrigin);
+    stack.push_back(origin);
+    for (std::size_t t = 1; t <= m; ++t) push(static_cast<std::uint32_t>((gap + t) % m));
+    push(origin);
     for (std::size_t t = 1; t + 1 < stack.size(); ++t) out.neighbors.push_back(stack[t]);
   } else {
     // Closed cell: the nearest candidate has the longest dual vector, so it is a hull
     // vertex; it starts and ends the scan (§4.5).
     std::size_t start = 0;
     for (std::size_t k = 1; k < m; ++k) {
-      if (points[order[k]].squaredNorm() < points[order[start]].squaredNorm()) start = k;
+      if (R[k] < R[start]) start = k;
     }
-    stack.push_back(order[start]);
-    for (std::size_t t = 1; t <= m; ++t) push(order[(start + t) % m]);
+    stack.push_back(static_cast<std::uint32_t>(start));
+    for (std::size_t t = 1; t <= m; ++t) push(static_cast<std::uint32_t>((start + t) % m));
     for (std::size_t t = 0; t + 1 < stack.size(); ++t) out.neighbors.push_back(stack[t]);
   }
 
+  // neighbors hold sorted positions here; closes from the flat arrays, then map to inputs.
   const std::size_t k = out.neighbors.size();
   out.closes.resize(k);
   for (std::size_t i = 0; i < k; ++i) {
-    const auto& u = points[out.neighbors[i]];
-    const auto& v = points[out.neighbors[(i + 1) % k]];
-    out.closes[i] = (k >= 2 && cross(u, v) > 0.0 && !(out.open && i + 1 == k)) ? 1 : 0;
+    const std::uint32_t u = out.neighbors[i], v = out.neighbors[i + 1 == k ? 0 : i + 1];
+    out.closes[i] = (k >= 2 && cross(X[u], Y[u], X[v], Y[v]) > 0.0 && !(out.open && i + 1 == k)) ? 1 : 0;
   }
+  for (auto& v : out.neighbors) v = order[v];
 }
 
 }  // namespace tessera::detail

@@ -23,9 +23,11 @@ struct LocalFan {
 
 /// Scratch buffers reused across calls by one thread.
 struct LocalFanScratch {
-  std::vector<Eigen::Vector2d> dual;
-  std::vector<double> key;
+  std::vector<double> key, len_sq;  ///< per input point
   std::vector<std::uint32_t> order;
+  /// The kept points in angular order, as flat arrays (x, y, ‖·‖², dual x, dual y), so that
+  /// the scan reads them without indirection; one slot past the last is the origin.
+  std::vector<double> x, y, r_sq, dx, dy;
   std::vector<std::uint32_t> stack;
 };
 
