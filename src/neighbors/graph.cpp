@@ -4,8 +4,10 @@
 #include <tbb/parallel_for.h>
 
 #include <algorithm>
+#include <string>
 
 #include "core/parallel.hpp"
+#include "tessera/core/error.hpp"
 
 namespace tessera {
 
@@ -24,6 +26,15 @@ inline bool row_contains(const KnnGraph& graph, std::size_t k, std::size_t j, st
   return std::find(row, row + k, i) != row + k;
 }
 
+// The same test on the exact doubles, re-evaluated from the points (`kth_sq[j]` = row j's
+// k-th squared distance): only an exact tie asks the row.
+inline bool row_contains_exact(const KnnGraph& graph, std::size_t k, std::size_t j, std::uint32_t i, double d_sq,
+                               const std::vector<double>& kth_sq) {
+  if (d_sq != kth_sq[j]) return d_sq < kth_sq[j];
+  const std::uint32_t* row = graph.indices.data() + j * graph.k;
+  return std::find(row, row + k, i) != row + k;
+}
+
 }  // namespace
 
 UndirectedEdges symmetric_edges(const KnnGraph& graph, const SymmetricEdgesOptions& options) {
@@ -32,11 +43,32 @@ UndirectedEdges symmetric_edges(const KnnGraph& graph, const SymmetricEdgesOptio
   const std::size_t stride = graph.k;
   const std::size_t k = options.k == 0 ? stride : std::min(options.k, stride);
   if (n == 0) return edges;
+  const Eigen::Matrix3Xd* pos = options.positions;
+  if (pos != nullptr && static_cast<std::size_t>(pos->cols()) != n) {
+    throw Error(ErrorCode::kInvalidArgument, "symmetric_edges: " + std::to_string(pos->cols()) + " points for a graph of " +
+                                                 std::to_string(n) + " rows");
+  }
+  // Each row's k-th squared distance, re-evaluated once (the stored floats are not read).
+  std::vector<double> kth_sq;
+  if (pos != nullptr && k > 0) {
+    kth_sq.resize(n);
+    detail::with_threads(options.threads, [&] {
+      tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 4096), [&](const tbb::blocked_range<std::size_t>& r) {
+        for (std::size_t j = r.begin(); j != r.end(); ++j) {
+          kth_sq[j] = knn_dist_sq(pos->col(static_cast<Eigen::Index>(j)).data(), pos->col(graph.indices[j * stride + k - 1]).data());
+        }
+      });
+    });
+  }
   // Row i emits (i, j) for j > i, and (j, i) for j < i unless row j already lists i.
   auto emits = [&](std::size_t i, std::size_t t) {
     const std::uint32_t j = graph.indices[i * stride + t];
     if (j == i) return false;
     if (j > i) return true;
+    if (pos != nullptr) {
+      const double d_sq = knn_dist_sq(pos->col(static_cast<Eigen::Index>(i)).data(), pos->col(j).data());
+      return !row_contains_exact(graph, k, j, static_cast<std::uint32_t>(i), d_sq, kth_sq);
+    }
     return !row_contains(graph, k, j, static_cast<std::uint32_t>(i), graph.dist_sq[i * stride + t]);
   };
   // Rows are visited in the graph's spatial order when it has one (cache-friendly).

@@ -6,6 +6,7 @@
 #include <random>
 #include <set>
 
+#include "tessera/core/error.hpp"
 #include "tessera/neighbors/graph.hpp"
 #include "tessera/neighbors/knn_index.hpp"
 
@@ -76,6 +77,39 @@ TEST(SymmetricEdges, FloatTiesDoNotDecideMembership) {
     EXPECT_EQ(got.size(), e.size()) << "k " << k << ": a pair emitted twice";
     EXPECT_EQ(got, expected) << "k " << k;
   }
+}
+
+// Membership re-evaluated from the points (double distances; the stored floats cleared)
+// gives exactly the edges decided on the stored distances: on a random slab with a
+// duplicate, and on a lattice jittered by ~1e-10 (float ties everywhere, exact double ties
+// where the jitter cancels is unlikely but the row lookup covers it), full width and prefixes.
+TEST(SymmetricEdges, PositionsGiveTheSameEdgesWithoutStoredDistances) {
+  std::mt19937_64 rng(35);  // seed 35
+  std::uniform_real_distribution<double> jitter(-1e-10, 1e-10);
+  Eigen::Matrix3Xd lattice(3, 12 * 12 * 3);
+  for (Eigen::Index j = 0; j < lattice.cols(); ++j) {
+    lattice.col(j) = Eigen::Vector3d(static_cast<double>(j % 12) + jitter(rng), static_cast<double>((j / 12) % 12) + jitter(rng),
+                                     static_cast<double>(j / 144) + jitter(rng));
+  }
+  auto slab = cloud(2500, 36);
+  slab.col(7) = slab.col(8);  // a duplicate
+  for (const Eigen::Matrix3Xd* pts : {&lattice, &slab}) {
+    const KnnIndex index(*pts);
+    const auto g = knn_graph(index, {.k = 12, .threads = 2});
+    KnnGraph bare = g;
+    bare.dist_sq.clear();
+    for (std::size_t k : {std::size_t{0}, std::size_t{5}, std::size_t{12}}) {
+      const auto want = symmetric_edges(g, {.threads = 1, .k = k});
+      for (int threads : {1, 3}) {
+        const auto got = symmetric_edges(bare, {.threads = threads, .k = k, .positions = pts});
+        EXPECT_EQ(got.u, want.u) << k << " " << threads;
+        EXPECT_EQ(got.v, want.v) << k << " " << threads;
+      }
+    }
+  }
+  const Eigen::Matrix3Xd wrong = slab.leftCols(10);
+  const auto g = knn_graph(KnnIndex(slab), {.k = 4, .threads = 1});
+  EXPECT_THROW(symmetric_edges(g, {.threads = 1, .k = 0, .positions = &wrong}), Error);
 }
 
 TEST(KnnIndex, SpatialOrderIsAPermutationAndGraphRowsMatchBruteForce) {

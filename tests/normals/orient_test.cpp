@@ -10,6 +10,7 @@
 #include "normals/analytic.hpp"
 #include "normals/normals_detail.hpp"
 #include "tessera/core/error.hpp"
+#include "tessera/neighbors/graph.hpp"
 #include "tessera/normals/normals.hpp"
 
 namespace tessera {
@@ -151,6 +152,155 @@ TEST(Orient, LightHeavySplitPartitionsTheKeysInOrder) {
     EXPECT_EQ(heavy, heavy_ref);
   }
   EXPECT_EQ(detail::light_edge_pivot(keys, keys.size()), kDropped);  // everything is light
+}
+
+// Kruskal's scan of the sorted keys and a breadth-first walk of its forest from each
+// component's lowest point: the oracle for the parallel Borůvka forest and its parity signs.
+struct ForestOracle {
+  std::vector<std::uint8_t> in_tree;
+  std::vector<std::int8_t> sign;
+  std::vector<std::uint32_t> component;
+};
+
+ForestOracle kruskal_oracle(const UndirectedEdges& edges, const std::vector<std::uint64_t>& keys, const Eigen::Matrix3Xd& normals) {
+  const auto n = static_cast<std::size_t>(normals.cols());
+  ForestOracle o;
+  o.in_tree.assign(edges.size(), 0);
+  std::vector<std::uint64_t> sorted;
+  for (const auto key : keys) {
+    if (key != ~std::uint64_t{0}) sorted.push_back(key);
+  }
+  std::sort(sorted.begin(), sorted.end());
+  std::vector<std::uint32_t> parent(n);
+  std::iota(parent.begin(), parent.end(), 0u);
+  auto find = [&](std::uint32_t x) {
+    while (parent[x] != x) x = parent[x] = parent[parent[x]];
+    return x;
+  };
+  std::vector<std::vector<std::uint32_t>> adj(n);
+  for (const auto key : sorted) {
+    const auto e = static_cast<std::size_t>(key & 0xffffffffu);
+    const std::uint32_t a = find(edges.u[e]), b = find(edges.v[e]);
+    if (a == b) continue;
+    parent[a] = b;
+    o.in_tree[e] = 1;
+    adj[edges.u[e]].push_back(edges.v[e]);
+    adj[edges.v[e]].push_back(edges.u[e]);
+  }
+  o.sign.assign(n, 0);
+  o.component.assign(n, 0);
+  std::uint32_t comps = 0;
+  for (std::uint32_t root = 0; root < n; ++root) {
+    if (o.sign[root] != 0) continue;
+    o.sign[root] = 1;
+    o.component[root] = comps;
+    std::vector<std::uint32_t> queue{root};
+    for (std::size_t h = 0; h < queue.size(); ++h) {
+      const std::uint32_t p = queue[h];
+      const Eigen::Vector3d np = static_cast<double>(o.sign[p]) * normals.col(p);
+      for (const std::uint32_t q : adj[p]) {
+        if (o.sign[q] != 0) continue;
+        o.sign[q] = np.dot(normals.col(q)) < 0.0 ? -1 : 1;
+        o.component[q] = comps;
+        queue.push_back(q);
+      }
+    }
+    ++comps;
+  }
+  return o;
+}
+
+// Random multigraphs on three clusters of points (so several components), weights drawn
+// from four values (many exact ties, broken by the edge index), a tenth of the edges left
+// out; the light share 0 (all heavy), 2 per point and all edges (all light).
+TEST(Orient, SpanningForestIsKruskalsWithPropagatedSigns) {
+  std::mt19937_64 rng(71);  // seed 71
+  for (std::size_t n : {std::size_t{1}, std::size_t{2}, std::size_t{500}, std::size_t{6000}}) {
+    Eigen::Matrix3Xd normals(3, static_cast<Eigen::Index>(n));
+    std::normal_distribution<double> g(0.0, 1.0);
+    for (Eigen::Index i = 0; i < normals.cols(); ++i) normals.col(i) = Eigen::Vector3d(g(rng), g(rng), g(rng)).normalized();
+    UndirectedEdges edges;
+    const std::size_t third = std::max<std::size_t>(1, n / 3);
+    for (std::size_t t = 0; t < 4 * n && n > 1; ++t) {
+      const std::size_t base = (rng() % 3) * third;
+      const std::size_t span = std::min(third, n - std::min(n, base));
+      if (span < 2) continue;
+      auto a = static_cast<std::uint32_t>(base + rng() % span), b = static_cast<std::uint32_t>(base + rng() % span);
+      if (a == b) continue;
+      edges.u.push_back(std::min(a, b));
+      edges.v.push_back(std::max(a, b));
+    }
+    std::vector<std::uint64_t> keys(edges.size());
+    const float weights[] = {0.0f, 0.125f, 0.5f, 1.25f};
+    for (std::size_t e = 0; e < keys.size(); ++e) {
+      keys[e] = rng() % 10 == 0 ? ~std::uint64_t{0}
+                                : (std::uint64_t{std::bit_cast<std::uint32_t>(weights[rng() % 4])} << 32) | e;
+    }
+    const ForestOracle want = kruskal_oracle(edges, keys, normals);
+    for (std::size_t light : {std::size_t{0}, 2 * n, keys.size()}) {
+      for (int threads : {1, 3}) {
+        std::vector<std::uint8_t> in_tree;
+        std::vector<std::int8_t> sign;
+        std::vector<std::uint32_t> component;
+        ASSERT_TRUE(detail::spanning_forest_signs(edges, keys, normals, light, threads, in_tree, sign, component));
+        EXPECT_EQ(in_tree, want.in_tree) << n << " " << light << " " << threads;
+        EXPECT_EQ(sign, want.sign) << n << " " << light << " " << threads;
+        EXPECT_EQ(component, want.component) << n << " " << light << " " << threads;
+      }
+    }
+    if (n < 500) continue;
+    // Exactly perpendicular normals on the lightest edge (surely a tree edge): the signs
+    // are not a parity there, and the function says so.
+    keys[0] = std::uint64_t{0};
+    normals.col(edges.u[0]) = Eigen::Vector3d(1.0, 0.0, 0.0);
+    normals.col(edges.v[0]) = Eigen::Vector3d(0.0, 1.0, 0.0);
+    std::vector<std::uint8_t> in_tree;
+    std::vector<std::int8_t> sign;
+    std::vector<std::uint32_t> component;
+    EXPECT_FALSE(detail::spanning_forest_signs(edges, keys, normals, 2 * n, 2, in_tree, sign, component));
+    EXPECT_EQ(in_tree, kruskal_oracle(edges, keys, normals).in_tree);
+  }
+}
+
+// A cube with its exact face normals under random signs: edges across two faces have
+// exactly perpendicular normals, so the propagation is not a parity there and walks the
+// tree instead. (Such edges carry no sign information, so the faces' sides are not
+// recovered; what must hold is one component, ± the input normals, thread independence.)
+TEST(Orient, ExactlyPerpendicularNormalsAcrossCubeEdges) {
+  const auto truth = test::analytic_cloud(Analytic::kCube, 6000, 13);
+  for (Eigen::Index i = 0; i < truth.normals.cols(); ++i) ASSERT_EQ(truth.normals.col(i).cwiseAbs().maxCoeff(), 1.0);
+  const auto in = scrambled(truth, 14);
+  const auto one = orient_normals(in, {.k = 12, .threads = 1, .progress = {}});
+  const auto three = orient_normals(in, {.k = 12, .threads = 3, .progress = {}});
+  EXPECT_EQ(one.components, 1u);
+  EXPECT_EQ(one.normals, three.normals);
+  EXPECT_EQ(one.component, three.component);
+  EXPECT_EQ(one.flipped, three.flipped);
+  for (Eigen::Index i = 0; i < truth.normals.cols(); ++i) ASSERT_EQ(std::abs(one.normals.col(i).dot(truth.normals.col(i))), 1.0);
+}
+
+// Two halves of equal size split by a gap: two equally large kNN components, so the one
+// that does not propose bridges is chosen by the union–find representative Kruskal's scan
+// leaves; bridged into one consistent component, the same for any thread count.
+TEST(Orient, EqualHalvesAreBridgedTheSameForAnyThreadCount) {
+  std::mt19937_64 rng(17);  // seed 17
+  std::uniform_real_distribution<double> u(0, 1);
+  PointCloud c;
+  c.positions.resize(3, 2000);
+  c.normals.resize(3, 2000);
+  for (Eigen::Index i = 0; i < 2000; ++i) {
+    const double x = 0.5 * u(rng), y = u(rng);
+    c.positions.col(i) = Eigen::Vector3d(i % 2 == 0 ? x : 0.57 + x, y, 0.0);  // 1000 per half, gap 0.07
+    c.normals.col(i) = Eigen::Vector3d(0.0, 0.0, (rng() & 1) ? 1.0 : -1.0);
+  }
+  const auto one = orient_normals(c, {.k = 6, .bridge_factor = 4.0, .threads = 1, .progress = {}});
+  const auto three = orient_normals(c, {.k = 6, .bridge_factor = 4.0, .threads = 3, .progress = {}});
+  EXPECT_EQ(one.components, 1u);
+  EXPECT_GE(one.bridges, 1u);
+  for (Eigen::Index i = 0; i < 2000; ++i) ASSERT_GT(one.normals(2, i), 0.0);
+  EXPECT_EQ(one.normals, three.normals);
+  EXPECT_EQ(one.bridges, three.bridges);
+  EXPECT_EQ(orient_normals(c, {.k = 6, .bridge_factor = 0.0, .threads = 1, .progress = {}}).components, 2u);
 }
 
 TEST(Orient, BadInputThrows) {

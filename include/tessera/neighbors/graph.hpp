@@ -3,6 +3,7 @@
 // orientation (DESIGN.md §1) and anything else that needs "i and j are neighbours when
 // either lists the other".
 
+#include <Eigen/Core>
 #include <cstddef>
 #include <cstdint>
 #include <vector>
@@ -27,11 +28,17 @@ struct SymmetricEdgesOptions {
   /// Use only the first k entries of each row (the graph of the k nearest, KnnGraph's prefix
   /// property); 0 or ≥ graph.k uses all of them.
   std::size_t k = 0;
+  /// The points the graph was built on (3 × n, nullable). When given, membership is decided
+  /// on squared distances re-evaluated from them with knn_dist_sq() (the doubles the rows
+  /// were decided on), so `graph.dist_sq` is not read and may be empty; the edges are the
+  /// same either way.
+  const Eigen::Matrix3Xd* positions = nullptr;
 };
 
 /// The symmetrised edge set of `graph`, which must come from knn_graph(): membership of i
 /// in row j is decided from row j's k-th entry by the canonical (distance, index) rule.
-/// Self loops are dropped.
+/// Self loops are dropped. Throws Error(kInvalidArgument) when `options.positions` is given
+/// with a column count other than the graph's row count.
 UndirectedEdges symmetric_edges(const KnnGraph& graph, const SymmetricEdgesOptions& options = {});
 
 }  // namespace tessera
