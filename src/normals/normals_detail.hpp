@@ -5,6 +5,7 @@
 #include <array>
 #include <cstddef>
 #include <cstdint>
+#include <limits>
 #include <vector>
 
 #include "tessera/normals/normals.hpp"
@@ -19,11 +20,14 @@ struct PcaNormal {
 };
 
 /// PCA normal of the point `self` and the `count` points listed in `neighbours` (all
-/// columns of `points`). Two-pass covariance about the centroid, in coordinates relative
-/// to `self` to keep the sums small; eigen-solve by Eigen's closed form with a residual
-/// check that falls back to the iterative solver when the closed form is inaccurate.
+/// columns of `points`). Covariance from one pass of sums over the offsets q − self (small,
+/// so the centring loses nothing to the coordinates' magnitude); smallest eigenpair by
+/// Newton on the characteristic polynomial with a residual check, else Eigen's solvers (see
+/// smallest_eigenvector). With `refine`, the normal is refined by quadric_normal when the
+/// ambiguity is ≤ `refine_max_ambiguity`.
 PcaNormal pca_normal(const Eigen::Matrix3Xd& points, std::uint32_t self, const std::uint32_t* neighbours,
-                     std::size_t count, bool refine = false);
+                     std::size_t count, bool refine = false,
+                     double refine_max_ambiguity = std::numeric_limits<double>::infinity());
 
 /// Normal of the least-squares quadric height field over the frame (normal, major axis),
 /// centred at the point; `offsets` holds the `count` neighbours' q − p as x, y, z triples
@@ -38,15 +42,21 @@ Eigen::Vector3d quadric_normal(const double* offsets, std::size_t count, const E
 /// finite, x then unspecified.
 bool solve_spd6(const std::array<double, 36>& a, const std::array<double, 6>& b, std::array<double, 6>& x);
 
-/// Smallest-eigenvalue eigenvector and the eigenvalues (ascending) of a symmetric 3×3
-/// matrix; `used_fallback` says whether the iterative solver was needed.
+/// Smallest-eigenvalue eigenvector (unit) and the eigenvalues (ascending) of a symmetric
+/// 3×3 matrix. Without `major`: Newton on the characteristic polynomial of the unit-trace
+/// matrix from 0 and the longest cross product of two rows of cov − λ_min·I, accepted when
+/// it converged and its residual is ≤ 1e-10 × λ_max (what fails: λ_min ≈ λ_mid, rank ≤ 1,
+/// a non-PSD matrix). Otherwise, and always when `major` (the largest eigenvalue's vector)
+/// is wanted: Eigen's closed form with the same residual check, redone by the iterative
+/// solver when poor; `used_fallback` says whether that iterative solver was needed.
 void smallest_eigenvector(const Eigen::Matrix3d& cov, Eigen::Vector3d& vector, Eigen::Vector3d& values,
                           bool& used_fallback, Eigen::Vector3d* major = nullptr);
 
 /// The body of estimate_normals_with_graph. `caller` (nullable) gives each point's index in
 /// the caller's cloud when `cloud` is a permuted copy of it (and `graph` the relabelled
-/// graph, detail::knn_graph_relabelled): the 2-ring is then ordered by those indices, so
-/// every sum runs in the same order as on the caller's cloud and the result is bit-identical.
+/// graph, detail::knn_graph_relabelled). It is no longer read: every sum, the 2-ring's
+/// included, runs in the order of the graph's rows, which list the same points in the same
+/// order under any labelling, so the result on the copy is bit-identical anyway.
 NormalResult estimate_on_graph(const PointCloud& cloud, const KnnGraph& graph, const NormalOptions& options,
                                const std::uint32_t* caller);
 
