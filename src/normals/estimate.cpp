@@ -532,20 +532,19 @@ void replace_outliers(const KnnGraph& graph, std::size_t k, NormalResult& result
       if (pca_status[i] != NormalStatus::kOk) continue;
       const Eigen::Vector3d ni = pca.col(static_cast<Eigen::Index>(i));
       const std::uint32_t* nb = graph.indices.data() + i * stride;
-      // Two neighbours per step, one in each SIMD lane; the partial sums only grow, so the
-      // loop may stop as soon as one reaches the bar.
+      // Two neighbours per step, one in each SIMD lane, without an early exit (a branch per
+      // step costs more than the few steps it could save).
       const double bar = kQuickAgreement * static_cast<double>(k);
       const Eigen::Array2d nx(ni.x()), ny(ni.y()), nz(ni.z());
       Eigen::Array2d sum2 = Eigen::Array2d::Zero();
-      double agree = 0.0;
       std::size_t t = 0;
-      for (; t + 1 < k && agree < bar; t += 2) {
+      for (; t + 1 < k; t += 2) {
         const double* a = pca.col(nb[t]).data();
         const double* b = pca.col(nb[t + 1]).data();
         sum2 += (nx * Eigen::Array2d(a[0], b[0]) + ny * Eigen::Array2d(a[1], b[1]) + nz * Eigen::Array2d(a[2], b[2])).abs();
-        agree = sum2.sum();
       }
-      if (t + 1 == k && agree < bar) agree += std::abs(ni.dot(pca.col(nb[t])));
+      double agree = sum2.sum();
+      if (t < k) agree += std::abs(ni.dot(pca.col(nb[t])));
       if (agree >= bar) continue;
       Eigen::Matrix3d tensor = Eigen::Matrix3d::Zero();
       std::size_t used = 0;
@@ -573,36 +572,39 @@ void replace_outliers(const KnnGraph& graph, std::size_t k, NormalResult& result
   }
 }
 
+// Points estimated side by side (see estimate_on_graph).
+constexpr std::size_t kInterleave = 2;
+
 // A set of point ids for one 2-ring at a time: open addressing, entries of older rings
-// told apart by a generation stamp, so a reset costs nothing.
+// told apart by a generation stamp kept in the same 64-bit slot, so a reset costs nothing.
 class RingSet {
  public:
   void reset(std::size_t capacity) {
     const std::size_t want = std::bit_ceil(2 * capacity + 1);
-    if (id_.size() < want) {
-      id_.assign(want, 0);
-      gen_.assign(want, 0);
+    if (slot_.size() < want) {
+      slot_.assign(want, 0);
       current_ = 0;
     }
-    mask_ = id_.size() - 1;
+    mask_ = slot_.size() - 1;
     if (++current_ == 0) {  // the stamp wrapped: forget everything once
-      std::fill(gen_.begin(), gen_.end(), 0);
+      std::fill(slot_.begin(), slot_.end(), 0);
       current_ = 1;
     }
   }
+  /// True when x was not in the set yet. The probe loop stops at once at an empty slot or
+  /// at x itself (the table is at most half full), so the caller can append without a
+  /// data-dependent branch.
   bool insert(std::uint32_t x) {
+    const std::uint64_t entry = std::uint64_t{current_} << 32 | x;
     std::size_t h = (std::size_t{x} * 2654435761u) & mask_;
-    while (gen_[h] == current_) {
-      if (id_[h] == x) return false;
-      h = (h + 1) & mask_;
-    }
-    gen_[h] = current_;
-    id_[h] = x;
-    return true;
+    while ((slot_[h] >> 32) == current_ && slot_[h] != entry) h = (h + 1) & mask_;
+    const bool fresh = slot_[h] != entry;
+    slot_[h] = entry;
+    return fresh;
   }
 
  private:
-  std::vector<std::uint32_t> id_, gen_;
+  std::vector<std::uint64_t> slot_;
   std::uint32_t current_ = 0;
   std::size_t mask_ = 0;
 };
@@ -636,7 +638,7 @@ NormalResult detail::estimate_on_graph(const PointCloud& cloud, const KnnGraph& 
     tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 1024), [&](const tbb::blocked_range<std::size_t>& r) {
       std::vector<std::uint32_t> ring;
       RingSet seen;
-      detail::PcaWork work[2], wide;
+      detail::PcaWork work[kInterleave], wide;
       auto row = [&](std::size_t i) { return graph.indices.data() + i * stride; };
       // The 2-ring refit of one point whose plane is ambiguous, then its result stored.
       auto finish = [&](std::size_t i, detail::PcaWork& w) {
@@ -649,10 +651,13 @@ NormalResult detail::estimate_on_graph(const PointCloud& cloud, const KnnGraph& 
           // rows (duplicates dropped by a small hash set): the rows list the same points in
           // the same order however the cloud is labelled (knn_graph_relabelled breaks ties
           // by the caller's indices), so the sums run in the same order on a permuted copy.
-          ring.clear();
+          ring.resize(k + k * k);
+          std::size_t size = 0;
           seen.reset(k + k * k);
           auto add = [&](std::uint32_t x) {
-            if (x != i && seen.insert(x)) ring.push_back(x);
+            const bool fresh = seen.insert(x);
+            ring[size] = x;
+            size += fresh && x != i ? 1 : 0;
           };
           const std::uint32_t* nb = row(i);
           for (std::size_t t = 0; t < k; ++t) {
@@ -660,7 +665,7 @@ NormalResult detail::estimate_on_graph(const PointCloud& cloud, const KnnGraph& 
             const std::uint32_t* nb2 = row(nb[t]);
             for (std::size_t u = 0; u < k; ++u) add(nb2[u]);
           }
-          wide.gather(cloud.positions, static_cast<std::uint32_t>(i), ring.data(), ring.size());
+          wide.gather(cloud.positions, static_cast<std::uint32_t>(i), ring.data(), size);
           wide.eigen();
           if (wide.out.status == NormalStatus::kOk && wide.out.ambiguity < best.ambiguity) {
             best = wide.out;
@@ -676,15 +681,15 @@ NormalResult detail::estimate_on_graph(const PointCloud& cloud, const KnnGraph& 
       };
       // Two points at a time, stage by stage: each point's arithmetic is exactly
       // detail::pca_normal's, only the two independent chains are interleaved.
-      for (std::size_t s = r.begin(); s < r.end(); s += 2) {
-        const std::size_t lanes = std::min<std::size_t>(2, r.end() - s);
-        std::size_t ids[2] = {0, 0};
+      for (std::size_t s = r.begin(); s < r.end(); s += kInterleave) {
+        const std::size_t lanes = std::min(kInterleave, r.end() - s);
+        std::size_t ids[kInterleave] = {};
         for (std::size_t l = 0; l < lanes; ++l) {
           ids[l] = graph.order.size() == n ? graph.order[s + l] : s + l;  // spatial order: cache-friendly
           work[l].gather(cloud.positions, static_cast<std::uint32_t>(ids[l]), row(ids[l]), k);
         }
         for (std::size_t l = 0; l < lanes; ++l) work[l].eigen();
-        bool jet[2] = {false, false};
+        bool jet[kInterleave] = {};
         for (std::size_t l = 0; l < lanes; ++l) {
           jet[l] = options.quadric_refine && work[l].wants_jet(detail::kAmbiguous) && work[l].jet_setup();
         }
