@@ -5,6 +5,7 @@
 #include <array>
 #include <cstddef>
 #include <cstdint>
+#include <limits>
 #include <vector>
 
 #include "tessera/normals/normals.hpp"
@@ -19,11 +20,14 @@ struct PcaNormal {
 };
 
 /// PCA normal of the point `self` and the `count` points listed in `neighbours` (all
-/// columns of `points`). Two-pass covariance about the centroid, in coordinates relative
-/// to `self` to keep the sums small; eigen-solve by Eigen's closed form with a residual
-/// check that falls back to the iterative solver when the closed form is inaccurate.
+/// columns of `points`). Covariance from one pass of sums over the offsets q − self (small,
+/// so the centring loses nothing to the coordinates' magnitude); smallest eigenpair by
+/// Newton on the characteristic polynomial with a residual check, else Eigen's solvers (see
+/// smallest_eigenvector). With `refine`, the normal is refined by quadric_normal when the
+/// ambiguity is ≤ `refine_max_ambiguity`.
 PcaNormal pca_normal(const Eigen::Matrix3Xd& points, std::uint32_t self, const std::uint32_t* neighbours,
-                     std::size_t count, bool refine = false);
+                     std::size_t count, bool refine = false,
+                     double refine_max_ambiguity = std::numeric_limits<double>::infinity());
 
 /// Normal of the least-squares quadric height field over the frame (normal, major axis),
 /// centred at the point; `offsets` holds the `count` neighbours' q − p as x, y, z triples
@@ -38,15 +42,21 @@ Eigen::Vector3d quadric_normal(const double* offsets, std::size_t count, const E
 /// finite, x then unspecified.
 bool solve_spd6(const std::array<double, 36>& a, const std::array<double, 6>& b, std::array<double, 6>& x);
 
-/// Smallest-eigenvalue eigenvector and the eigenvalues (ascending) of a symmetric 3×3
-/// matrix; `used_fallback` says whether the iterative solver was needed.
+/// Smallest-eigenvalue eigenvector (unit) and the eigenvalues (ascending) of a symmetric
+/// 3×3 matrix. Without `major`: Newton on the characteristic polynomial of the unit-trace
+/// matrix from 0 and the longest cross product of two rows of cov − λ_min·I, accepted when
+/// it converged and its residual is ≤ 1e-10 × λ_max (what fails: λ_min ≈ λ_mid, rank ≤ 1,
+/// a non-PSD matrix). Otherwise, and always when `major` (the largest eigenvalue's vector)
+/// is wanted: Eigen's closed form with the same residual check, redone by the iterative
+/// solver when poor; `used_fallback` says whether that iterative solver was needed.
 void smallest_eigenvector(const Eigen::Matrix3d& cov, Eigen::Vector3d& vector, Eigen::Vector3d& values,
                           bool& used_fallback, Eigen::Vector3d* major = nullptr);
 
 /// The body of estimate_normals_with_graph. `caller` (nullable) gives each point's index in
 /// the caller's cloud when `cloud` is a permuted copy of it (and `graph` the relabelled
-/// graph, detail::knn_graph_relabelled): the 2-ring is then ordered by those indices, so
-/// every sum runs in the same order as on the caller's cloud and the result is bit-identical.
+/// graph, detail::knn_graph_relabelled). It is no longer read: every sum, the 2-ring's
+/// included, runs in the order of the graph's rows, which list the same points in the same
+/// order under any labelling, so the result on the copy is bit-identical anyway.
 NormalResult estimate_on_graph(const PointCloud& cloud, const KnnGraph& graph, const NormalOptions& options,
                                const std::uint32_t* caller);
 
@@ -80,5 +90,24 @@ std::vector<std::uint64_t> split_light_edge_keys(std::vector<std::uint64_t>& key
 /// The cloud's normals scaled to unit length; throws Error(kInvalidArgument) naming the
 /// point when one is missing, zero or non-finite.
 Eigen::Matrix3Xd normalized_normals(const PointCloud& cloud, const char* what);
+
+}  // namespace tessera::detail
+
+#include "tessera/neighbors/graph.hpp"
+
+namespace tessera::detail {
+
+/// The minimum spanning forest of `edges` under `keys` (keys[e] = float weight bits << 32 |
+/// e; all ones = left out) as orient_normals grows it (parallel Borůvka rounds over the
+/// lightest ~`light` keys, then over the rest): in_tree[e] = 1 for its edges, exactly
+/// Kruskal's forest for any thread count. `sign` gets Hoppe's propagation from each
+/// component's lowest point (+1; a child keeps its parent's sign when n_p·n_c > 0, else
+/// flips), `component` the components numbered by their lowest point. Returns false,
+/// leaving sign and component unset, when a tree edge's normals are exactly perpendicular
+/// (orient_normals then walks the tree). `normals` 3 × n, unit; n < 2^31, else
+/// Error(kInvalidArgument), also when keys.size() != edges.size().
+bool spanning_forest_signs(const UndirectedEdges& edges, const std::vector<std::uint64_t>& keys,
+                           const Eigen::Matrix3Xd& normals, std::size_t light, int threads, std::vector<std::uint8_t>& in_tree,
+                           std::vector<std::int8_t>& sign, std::vector<std::uint32_t>& component);
 
 }  // namespace tessera::detail
