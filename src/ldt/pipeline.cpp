@@ -30,15 +30,13 @@ LdtPipelineResult reconstruct_ldt_from_points(const PointCloud& cloud, const Ldt
       in_order ? cloud : sorted, {.policy = options.normals,
                                   .k = options.normals_k,
                                   .graph_k = lo.smoothing_iterations == 0 ? lo.knn : 0,
+                                  .graph_distances = false,  // LDT re-evaluates them on the positions
                                   .threads = lo.threads,
                                   .progress = lo.progress});
   sorted = PointCloud{};
   LdtPipelineResult out;
   out.normals_estimated = with_normals.estimated;
   out.normals_orientable = !with_normals.estimated || with_normals.orientation.orientable;
-  // LDT reads the rows' ids only (it re-evaluates distances on the positions): the stored
-  // distances, a third of the graph, go now rather than at the end of the candidates.
-  std::vector<float>().swap(with_normals.graph.dist_sq);
   LdtNeighborhoods reuse;
   if (with_normals.index && with_normals.graph.size() == cloud.size()) {
     reuse = {.index = &*with_normals.index, .graph = &with_normals.graph};

@@ -50,6 +50,7 @@ void estimate_on_sorted_copy(const PointCloud& cloud, const OrientedNormalsOptio
   report(options.progress, "knn", 0.0);
   KnnGraph sorted_graph =
       detail::knn_graph_relabelled(*out.index, rank, {.k = std::max(options.k, options.graph_k), .threads = options.threads});
+  if (!options.graph_distances) std::vector<float>().swap(sorted_graph.dist_sq);
   report(options.progress, "knn", 1.0);
   PointCloud sorted;
   sorted.positions = detail::permuted_columns(cloud.positions, order, options.threads);
@@ -95,10 +96,9 @@ void estimate_on_sorted_copy(const PointCloud& cloud, const OrientedNormalsOptio
     tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 4096), [&](const tbb::blocked_range<std::size_t>& r) {
       for (std::size_t s = r.begin(); s != r.end(); ++s) {
         const std::size_t to = std::size_t{order[s]} * kg, from = s * kg;
-        for (std::size_t t = 0; t < kg; ++t) {
-          out.graph.indices[to + t] = order[sorted_graph.indices[from + t]];
-          out.graph.dist_sq[to + t] = sorted_graph.dist_sq[from + t];
-        }
+        for (std::size_t t = 0; t < kg; ++t) out.graph.indices[to + t] = order[sorted_graph.indices[from + t]];
+        if (out.graph.dist_sq.empty()) continue;
+        for (std::size_t t = 0; t < kg; ++t) out.graph.dist_sq[to + t] = sorted_graph.dist_sq[from + t];
       }
     });
   });
@@ -150,6 +150,7 @@ OrientedNormals compute_oriented_normals(const PointCloud& cloud, const Oriented
   }
   report(options.progress, "knn", 0.0);
   out.graph = knn_graph(*out.index, {.k = std::max(options.k, options.graph_k), .threads = options.threads});
+  if (!options.graph_distances) std::vector<float>().swap(out.graph.dist_sq);
   report(options.progress, "knn", 1.0);
   const KnnGraph& graph = out.graph;
   out.estimated = true;
