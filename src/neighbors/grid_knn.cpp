@@ -28,8 +28,9 @@ namespace {
 // Cell edge = this × the typical k-th-neighbour distance: the 3 × 3 × 3 block around a
 // cell then holds the k nearest of most of its points (the result does not depend on it).
 constexpr double kCellPerRadius = 1.0;
-// A query first keeps the block's points within this × the previous query's k-th distance
-// (squared here): about 1.4 k of them on a surface, so the ranking that orders them is short.
+// A query first keeps the block's points within this × the previous query's squared k-th
+// distance: about 1.25 k of them on a surface, so the ranking that orders them is short
+// (1.2-1.44 measured within noise of each other).
 constexpr double kGuessFactorSq = 1.25;
 // When fewer than k pass, the guess is widened by this (squared), then by its square, its
 // fourth power, then to everything.
@@ -303,7 +304,7 @@ TESSERA_KNN_CLONES
 void query_range(const Grid& g, std::size_t begin, std::size_t end, std::size_t k, KnnGraph& graph,
                  const std::uint32_t* label, BlockScratch& sc) {
   const double far = std::numeric_limits<double>::infinity();
-  const double cap = std::numeric_limits<double>::max();  // excludes the padding and self (+inf)
+  const double cap = std::numeric_limits<double>::max();  // excludes the padding (+inf)
   double guess_sq = 0.0;  // squared k-th distance of the previous query × kGuessFactorSq
   sc.best.resize(k + 1);
   for (std::size_t s = begin; s < end;) {
