@@ -76,8 +76,9 @@ UndirectedEdges symmetric_edges(const KnnGraph& graph, const SymmetricEdgesOptio
   constexpr std::size_t kBlock = 4096;
   const std::size_t blocks = (n + kBlock - 1) / kBlock;
   std::vector<std::size_t> offset(blocks + 1, 0);
-  // Pass 1 decides every (row, rank) once and keeps the verdict; pass 2 only compacts.
-  std::vector<std::uint8_t> emit(n * k);
+  // Pass 1 decides every (row, rank) once and keeps the verdict; pass 2 only compacts (the
+  // arrays are first touched by these parallel passes, not zero-filled).
+  std::vector<std::uint8_t, UninitializedAllocator<std::uint8_t>> emit(n * k);
   detail::with_threads(options.threads, [&] {
     tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t b) {
       std::size_t count = 0;

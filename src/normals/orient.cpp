@@ -26,6 +26,10 @@ namespace tessera {
 namespace {
 
 constexpr std::uint64_t kNoKey = std::numeric_limits<std::uint64_t>::max();
+// Per-edge float weight bits (non-negative floats order like their bits); all ones (a NaN
+// pattern no weight takes) marks an edge left out of the spanning tree.
+constexpr std::uint32_t kNoWeight = std::numeric_limits<std::uint32_t>::max();
+using EdgeWeights = std::vector<std::uint32_t, UninitializedAllocator<std::uint32_t>>;
 
 // Union–find with path halving and union by size; merges are applied in a fixed order by
 // the caller, so the resulting forest is deterministic.
@@ -192,7 +196,7 @@ inline std::uint32_t chain_root(const std::vector<std::uint32_t>& up, std::uint3
 // inside a tree of the light forest are dropped first). Only the current trees and the
 // arcs between them are visited in a round (arcs carry their trees' representatives), so
 // the rounds shrink with the forest.
-void boruvka(const std::vector<std::uint64_t>& keys, std::uint64_t lo, std::uint64_t hi, const UndirectedEdges& edges,
+void boruvka(const EdgeWeights& weight, std::uint64_t lo, std::uint64_t hi, const UndirectedEdges& edges,
              const Eigen::Matrix3Xd& normals, SpanningForest& forest, int threads) {
   const std::size_t n = forest.comp.size();
   std::vector<std::uint32_t>& comp = forest.comp;
@@ -209,34 +213,38 @@ void boruvka(const std::vector<std::uint64_t>& keys, std::uint64_t lo, std::uint
     }
   };
   detail::with_threads(threads, [&] {
-    // Arcs between different trees, relabelled to the trees' representatives: gathered per
-    // block in one pass over the keys, then concatenated in block order.
-    std::vector<Arc> arcs;
+    // Arcs between different trees, relabelled to the trees' representatives: counted per
+    // block, then written (no per-block buffers left behind in the heap).
+    std::vector<Arc, UninitializedAllocator<Arc>> arcs;
     {
-      const std::size_t m = keys.size();
+      const std::size_t m = weight.size();
       const std::size_t blocks = (m + kBlock - 1) / kBlock;
-      std::vector<std::vector<Arc>> found(blocks);
+      std::vector<std::size_t> at(blocks + 1, 0);
+      auto wanted = [&](std::size_t e) {
+        if (weight[e] == kNoWeight) return false;
+        const std::uint64_t key = std::uint64_t{weight[e]} << 32 | e;
+        return key >= lo && key < hi && comp[edges.u[e]] != comp[edges.v[e]];
+      };
       tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t b) {
-        std::vector<Arc>& out = found[b];
+        std::size_t c = 0;
+        for (std::size_t e = b * kBlock; e < std::min(m, (b + 1) * kBlock); ++e) c += wanted(e) ? 1 : 0;
+        at[b + 1] = c;
+      });
+      for (std::size_t b = 0; b < blocks; ++b) at[b + 1] += at[b];
+      arcs.resize(at[blocks]);
+      tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t b) {
+        std::size_t o = at[b];
         for (std::size_t e = b * kBlock; e < std::min(m, (b + 1) * kBlock); ++e) {
-          const std::uint64_t key = keys[e];
-          if (key < lo || key >= hi) continue;
+          if (!wanted(e)) continue;
+          const std::uint64_t key = std::uint64_t{weight[e]} << 32 | e;
           const std::uint32_t u = edges.u[e], v = edges.v[e];
           const std::uint32_t cu = comp[u], cv = comp[v];
-          if (cu == cv) continue;
           bool zero = false;
           const std::uint32_t rel = flips_across(normals, u, v, zero) ^ parity[u] ^ parity[v];
-          out.push_back({key, cu | (zero ? kParityBit : 0u), cv | (rel << 31)});
+          arcs[o++] = {key, cu | (zero ? kParityBit : 0u), cv | (rel << 31)};
           offer(cu, key);
           offer(cv, key);
         }
-      });
-      std::vector<std::size_t> at(blocks + 1, 0);
-      for (std::size_t b = 0; b < blocks; ++b) at[b + 1] = at[b] + found[b].size();
-      arcs.resize(at[blocks]);
-      tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t b) {
-        std::copy(found[b].begin(), found[b].end(), arcs.begin() + static_cast<std::ptrdiff_t>(at[b]));
-        std::vector<Arc>().swap(found[b]);
       });
     }
     if (arcs.empty()) return;
@@ -245,7 +253,6 @@ void boruvka(const std::vector<std::uint64_t>& keys, std::uint64_t lo, std::uint
     for (std::uint32_t c = 0; c < n; ++c) {
       if (best[c] != kNoKey) reps.push_back(c);
     }
-    std::vector<Arc> scratch(arcs.size());
     while (!arcs.empty()) {
       // Each tree hooks onto the tree across its lightest arc (found by that arc: keys are
       // distinct); of two trees that chose the same arc the lower one stays a root, so the
@@ -302,28 +309,29 @@ void boruvka(const std::vector<std::uint64_t>& keys, std::uint64_t lo, std::uint
       reps.swap(next_reps);
       if (added == 0) break;
       // Arcs now inside one tree can never be chosen again; the others move to the roots and
-      // are offered for the next round. Compacted per block into `scratch`, then gathered.
+      // are offered for the next round. Compacted in place per block, then the blocks are
+      // moved down in order (each lands at or below its own start: no second array).
       const std::size_t m = arcs.size();
       const std::size_t blocks = (m + kBlock - 1) / kBlock;
       std::vector<std::size_t> at(blocks + 1, 0);
       tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t b) {
         std::size_t o = b * kBlock;
         for (std::size_t t = b * kBlock; t < std::min(m, (b + 1) * kBlock); ++t) {
-          const Arc& arc = arcs[t];
+          const Arc arc = arcs[t];
           const std::uint32_t ha = up[arc.a_zero & kIndexMask], hb = up[arc.b_rel & kIndexMask];
           const std::uint32_t a = ha & kIndexMask, bb = hb & kIndexMask;
           if (a == bb) continue;
-          scratch[o++] = {arc.key, a | (arc.a_zero & kParityBit), bb | ((arc.b_rel ^ ha ^ hb) & kParityBit)};
+          arcs[o++] = {arc.key, a | (arc.a_zero & kParityBit), bb | ((arc.b_rel ^ ha ^ hb) & kParityBit)};
           offer(a, arc.key);
           offer(bb, arc.key);
         }
         at[b + 1] = o - b * kBlock;
       });
-      for (std::size_t b = 0; b < blocks; ++b) at[b + 1] += at[b];
-      tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t b) {
-        std::copy_n(scratch.begin() + static_cast<std::ptrdiff_t>(b * kBlock), at[b + 1] - at[b],
-                    arcs.begin() + static_cast<std::ptrdiff_t>(at[b]));
-      });
+      for (std::size_t b = 0; b < blocks; ++b) {
+        const std::size_t count = at[b + 1];
+        at[b + 1] = at[b] + count;
+        std::copy_n(arcs.begin() + static_cast<std::ptrdiff_t>(b * kBlock), count, arcs.begin() + static_cast<std::ptrdiff_t>(at[b]));
+      }
       arcs.resize(at[blocks]);
     }
   });
@@ -340,19 +348,32 @@ void boruvka(const std::vector<std::uint64_t>& keys, std::uint64_t lo, std::uint
   });
 }
 
-// The spanning forest of the kept keys (keys[e] is edge e's; all ones = left out), the
-// lightest ~`light` first (filter-Kruskal's split, see step 2 of orient_normals_with_graph).
-SpanningForest grow_forest(const std::vector<std::uint64_t>& keys, const UndirectedEdges& edges,
-                           const Eigen::Matrix3Xd& normals, std::size_t n, std::size_t light, int threads) {
+// The spanning forest of the kept edges (weight[e] = edge e's float weight bits, its key
+// weight << 32 | e; kNoWeight = left out), the lightest ~`light` first (filter-Kruskal's
+// split, see step 2 of orient_normals_with_graph).
+SpanningForest grow_forest(const EdgeWeights& weight, const UndirectedEdges& edges, const Eigen::Matrix3Xd& normals,
+                           std::size_t n, std::size_t light, int threads) {
   SpanningForest forest;
   forest.comp.resize(n);
   std::iota(forest.comp.begin(), forest.comp.end(), 0u);
   forest.parity.assign(n, 0);
   forest.up = forest.comp;
   forest.in_tree.assign(edges.size(), 0);
-  const std::uint64_t pivot = detail::light_edge_pivot(keys, light);
-  boruvka(keys, 0, pivot, edges, normals, forest, threads);
-  if (forest.tree_edges + 1 < n && pivot != kNoKey) boruvka(keys, pivot, kNoKey, edges, normals, forest, threads);
+  // The pivot from a fixed sample of the keys (left-out ones sort last), so it depends only
+  // on the keys; it only divides the work, the forest does not depend on it.
+  const std::size_t m = weight.size();
+  std::uint64_t pivot = kNoKey;
+  if (m > light) {
+    const std::size_t stride = std::max<std::size_t>(1, m / 8192);
+    std::vector<std::uint64_t> sample;
+    for (std::size_t e = 0; e < m; e += stride) sample.push_back(weight[e] == kNoWeight ? kNoKey : std::uint64_t{weight[e]} << 32 | e);
+    const double share = static_cast<double>(light) / static_cast<double>(m);
+    const auto at = std::min(sample.size() - 1, static_cast<std::size_t>(share * static_cast<double>(sample.size())));
+    std::nth_element(sample.begin(), sample.begin() + static_cast<std::ptrdiff_t>(at), sample.end());
+    pivot = sample[at];
+  }
+  boruvka(weight, 0, pivot, edges, normals, forest, threads);
+  if (forest.tree_edges + 1 < n && pivot != kNoKey) boruvka(weight, pivot, kNoKey, edges, normals, forest, threads);
   std::vector<std::uint32_t>().swap(forest.up);
   return forest;
 }
@@ -430,7 +451,7 @@ struct Incidence {
 // there are.
 template <class Weight>
 void incident_lists(const UndirectedEdges& edges, std::size_t n, int threads, Weight weight,
-                    std::vector<std::uint32_t>& offset, std::vector<Incidence>& adj) {
+                    std::vector<std::uint32_t>& offset, std::vector<Incidence, UninitializedAllocator<Incidence>>& adj) {
   const std::size_t m = edges.size();
   const auto ranges = static_cast<std::size_t>(std::clamp(detail::resolve_threads(threads), 1, 8));
   const std::size_t per = (m + ranges - 1) / ranges;
@@ -479,7 +500,7 @@ void repair_signs(const Eigen::Matrix3Xd& positions, const Eigen::Matrix3Xd& nor
                   int threads, std::vector<std::int8_t>& sign) {
   const std::size_t n = sign.size();
   std::vector<std::uint32_t> offset;
-  std::vector<Incidence> adj;
+  std::vector<Incidence, UninitializedAllocator<Incidence>> adj;
   // Every graph edge votes, discounted by how far it leaves the tangent planes (so a point
   // whose own edges were all dropped is still repaired by its neighbours).
   auto weight = [&](std::size_t e) {
@@ -810,7 +831,14 @@ bool spanning_forest_signs(const UndirectedEdges& edges, const std::vector<std::
   if (keys.size() != edges.size() || n >= (std::size_t{1} << 31)) {
     throw Error(ErrorCode::kInvalidArgument, "spanning_forest_signs: one key per edge and < 2^31 points");
   }
-  SpanningForest forest = grow_forest(keys, edges, normals, n, light, threads);
+  EdgeWeights weight(keys.size());
+  for (std::size_t e = 0; e < keys.size(); ++e) {
+    if (keys[e] != kNoKey && (keys[e] & 0xffffffffu) != e) {
+      throw Error(ErrorCode::kInvalidArgument, "spanning_forest_signs: key " + std::to_string(e) + " does not end in its index");
+    }
+    weight[e] = keys[e] == kNoKey ? kNoWeight : static_cast<std::uint32_t>(keys[e] >> 32);
+  }
+  SpanningForest forest = grow_forest(weight, edges, normals, n, light, threads);
   in_tree = forest.in_tree;
   if (forest.zero_dot) return false;
   parity_signs(forest, threads, sign, component);
@@ -893,9 +921,7 @@ OrientResult orient_normals_with_graph(const PointCloud& cloud, const KnnGraph& 
   if (m >= std::numeric_limits<std::uint32_t>::max()) {
     throw Error(ErrorCode::kInvalidArgument, "orient_normals: more than 2^32 graph edges");
   }
-  constexpr std::uint64_t kDropped = kNoKey;
-  std::vector<std::uint64_t> keys(m);
-  std::vector<std::uint8_t> kept(m);
+  EdgeWeights weight(m);
   // Hoppe's 1 − |n_i·n_j| plus the alignment penalty, so that walks along a sheet are
   // preferred to hops between sheets. Non-negative floats order like their bit patterns;
   // the edge index in the low bits breaks ties deterministically.
@@ -912,8 +938,7 @@ OrientResult orient_normals_with_graph(const PointCloud& cloud, const KnnGraph& 
       for (std::size_t e = r.begin(); e != r.end(); ++e) {
         bool keep = false;
         const std::uint64_t key = edge_key(e, keep);
-        kept[e] = keep ? 1 : 0;
-        keys[e] = keep ? key : kDropped;
+        weight[e] = keep ? static_cast<std::uint32_t>(key >> 32) : kNoWeight;
       }
     });
   });
@@ -924,8 +949,14 @@ OrientResult orient_normals_with_graph(const PointCloud& cloud, const KnnGraph& 
   //    by parallel Borůvka rounds, which give exactly Kruskal's forest (distinct keys), with
   //    the signs of Hoppe's propagation carried along as parities.
   report(options.progress, "orient", 0.3);
-  SpanningForest forest = grow_forest(keys, edges, normals, n, kLightEdgesPerPoint * n, threads);
-  std::vector<std::uint64_t>().swap(keys);
+  SpanningForest forest = grow_forest(weight, edges, normals, n, kLightEdgesPerPoint * n, threads);
+  std::vector<std::uint8_t> kept(m);
+  detail::with_threads(threads, [&] {
+    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, m, 8192), [&](const tbb::blocked_range<std::size_t>& r) {
+      for (std::size_t e = r.begin(); e != r.end(); ++e) kept[e] = weight[e] != kNoWeight ? 1 : 0;
+    });
+  });
+  EdgeWeights().swap(weight);
   report(options.progress, "orient", 0.5);
 
   // Tree edges as lists (bridges are appended), for the bridge step and the tree walk.

@@ -6,11 +6,38 @@
 #include <Eigen/Core>
 #include <cstddef>
 #include <cstdint>
+#include <memory>
+#include <new>
+#include <utility>
 #include <vector>
 
 #include "tessera/neighbors/knn_index.hpp"
 
 namespace tessera {
+
+/// std::allocator, except that resize() leaves new elements of trivial types uninitialised
+/// (no serial zero fill of arrays that a parallel loop fills right after).
+template <class T>
+struct UninitializedAllocator : std::allocator<T> {
+  template <class U>
+  struct rebind {
+    using other = UninitializedAllocator<U>;
+  };
+  UninitializedAllocator() noexcept = default;
+  template <class U>
+  UninitializedAllocator(const UninitializedAllocator<U>&) noexcept {}
+  template <class U>
+  void construct(U* p) noexcept {
+    ::new (static_cast<void*>(p)) U;
+  }
+  template <class U, class... Args>
+  void construct(U* p, Args&&... args) {
+    ::new (static_cast<void*>(p)) U(std::forward<Args>(args)...);
+  }
+};
+
+/// Point indices in an array that is filled in parallel after it is sized.
+using IndexArray = std::vector<std::uint32_t, UninitializedAllocator<std::uint32_t>>;
 
 /// Undirected edges as two parallel arrays: edge e joins u[e] < v[e]. Every unordered pair
 /// {i, j} with j ∈ N(i) or i ∈ N(j) appears exactly once. Order: by the row that emits it
@@ -18,8 +45,8 @@ namespace tessera {
 /// graph.order when present (else index order), then by neighbour rank in that row —
 /// deterministic and independent of the thread count.
 struct UndirectedEdges {
-  std::vector<std::uint32_t> u;
-  std::vector<std::uint32_t> v;
+  IndexArray u;
+  IndexArray v;
   std::size_t size() const noexcept { return u.size(); }
 };
 
