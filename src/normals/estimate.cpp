@@ -29,8 +29,6 @@ namespace detail {
 constexpr double kMaxRefineCos = 0.8660254037844386;
 // The jet is used where its residual is below this share of the plane fit's.
 constexpr double kJetResidualShare = 0.25;
-// λ_min / λ_mid above this: re-estimate on the kNN graph's 2-ring.
-constexpr double kAmbiguous = 0.3;
 
 bool is_identity(const std::vector<std::uint32_t>& order) {
   for (std::size_t s = 0; s < order.size(); ++s) {

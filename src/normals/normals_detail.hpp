@@ -19,6 +19,10 @@ struct PcaNormal {
   double ambiguity = 0.0;  ///< λ_min / λ_mid: near 1 when the normal direction is ill-defined
 };
 
+/// λ_min / λ_mid above this: estimate_on_graph re-estimates on the kNN graph's 2-ring (and
+/// fits the jet only when the 2-ring does not win).
+inline constexpr double kAmbiguous = 0.3;
+
 /// PCA normal of the point `self` and the `count` points listed in `neighbours` (all
 /// columns of `points`). Covariance from one pass of sums over the offsets q − self (small,
 /// so the centring loses nothing to the coordinates' magnitude); smallest eigenpair by

@@ -3,10 +3,13 @@
 
 #include <Eigen/Eigenvalues>
 #include <Eigen/Geometry>
+#include <algorithm>
 #include <array>
 #include <cmath>
+#include <numeric>
 #include <random>
 
+#include "normals/analytic.hpp"
 #include "normals/normals_detail.hpp"
 #include "tessera/core/error.hpp"
 #include "tessera/normals/normals.hpp"
@@ -164,6 +167,94 @@ TEST(PcaNormal, QuadricNormalIsExactOnAQuadricHeightField) {
   EXPECT_EQ(detail::quadric_normal(offsets.data(), 20, start, major, 0.0), start);
   // Too few samples: kept.
   EXPECT_EQ(detail::quadric_normal(offsets.data(), 8, start, major, 1.0), start);
+}
+
+TEST(PcaNormal, NewtonEigenpairMatchesEigenOnNeighbourhoodCovariances) {
+  // Covariances of 16 random points (seed 23) stretched along random axes by random
+  // factors (down to 1e-9 across, 1e-2.7 along the middle axis: nearly collinear), against
+  // Eigen's iterative solver. A characteristic-polynomial method loses accuracy on the small
+  // eigenvalues there; the bounds are 4× below what Eigen's closed form (the method used
+  // before) reaches on the same set: 4.4e-11 × trace, sin θ 3.8e-5.
+  std::mt19937_64 rng(23);
+  std::uniform_real_distribution<double> u(-1, 1);
+  std::uniform_real_distribution<double> expo(-9, 0);
+  int fallbacks = 0;
+  for (int trial = 0; trial < 2000; ++trial) {
+    const Eigen::Matrix3d q = Eigen::Quaterniond(u(rng), u(rng), u(rng), u(rng)).normalized().toRotationMatrix();
+    const Eigen::Vector3d stretch(1.0, std::pow(10.0, 0.3 * expo(rng)), std::pow(10.0, expo(rng)));
+    Eigen::Matrix3Xd pts(3, 16);
+    for (int j = 0; j < 16; ++j) pts.col(j) = q * stretch.cwiseProduct(Eigen::Vector3d(u(rng), u(rng), u(rng)));
+    const Eigen::Vector3d mean = pts.rowwise().mean();
+    const Eigen::Matrix3Xd centred = pts.colwise() - mean;
+    const Eigen::Matrix3d cov = centred * centred.transpose() / 16.0;
+    Eigen::Vector3d v, vals;
+    bool fb = false;
+    detail::smallest_eigenvector(cov, v, vals, fb);
+    fallbacks += fb ? 1 : 0;
+    Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> ref(cov);
+    const Eigen::Vector3d rv = ref.eigenvalues();
+    const double trace = cov.trace();
+    for (int i = 0; i < 3; ++i) EXPECT_NEAR(vals(i), rv(i), 1e-11 * trace) << trial;
+    const double sin = v.cross(ref.eigenvectors().col(0)).norm();  // (1 − cos² would round away 1e-8)
+    EXPECT_LT(sin, 1e-5) << trial;
+    // Where the patch is a patch (middle axis ≥ 1% of the trace), to rounding.
+    if (rv(1) >= 0.01 * trace) {
+      EXPECT_LT(sin, 1e-12) << trial;
+    }
+    EXPECT_NEAR(v.norm(), 1.0, 1e-14);
+  }
+  std::printf("[normals] iterative fallbacks on neighbourhood covariances: %d of 2000\n", fallbacks);
+}
+
+// The estimation loop runs two points side by side, stage by stage, on a sorted copy when
+// the cloud is not in the graph's order: every point must get exactly what pca_normal
+// alone gives it (where no 2-ring is taken), for any thread count and either path.
+TEST(PcaNormal, InterleavedSortedEstimationEqualsThePerPointFunction) {
+  for (double noise : {0.0, 0.004}) {
+    const auto truth = test::analytic_cloud(test::Analytic::kHemisphere, 6001, 29, noise);  // odd: a lone last point
+    std::vector<std::uint32_t> perm(truth.size());
+    std::iota(perm.begin(), perm.end(), 0u);
+    std::shuffle(perm.begin(), perm.end(), std::mt19937_64(31));  // seed 31
+    PointCloud in;
+    in.positions.resize(3, static_cast<Eigen::Index>(perm.size()));
+    for (std::size_t i = 0; i < perm.size(); ++i) in.positions.col(static_cast<Eigen::Index>(i)) = truth.positions.col(perm[i]);
+    const KnnIndex index(in.positions);
+    const KnnGraph graph = knn_graph(index, {.k = 15, .threads = 1});
+    const NormalOptions plain{.k = 15, .threads = 1, .progress = {}, .replace_outliers = false};
+    // In place, in the graph's visiting order (no sorted copy) …
+    const auto in_place = detail::estimate_on_graph(in, graph, plain, nullptr);
+    std::size_t compared = 0, ring = 0;
+    for (std::uint32_t i = 0; i < in.size(); ++i) {
+      const auto one = detail::pca_normal(in.positions, i, graph.indices.data() + std::size_t{i} * graph.k, 15, true);
+      if (one.ambiguity > detail::kAmbiguous) {
+        ++ring;
+        continue;
+      }
+      ++compared;
+      ASSERT_EQ(in_place.normals.col(i), one.normal) << i;
+      ASSERT_EQ(in_place.confidence[i], one.confidence) << i;
+      ASSERT_EQ(in_place.status[i], one.status) << i;
+    }
+    EXPECT_GT(compared, in.size() / 2);
+    if (noise > 0.0) {
+      EXPECT_GT(ring, 0u);  // the 2-ring path is exercised too
+    }
+    // … equals the sorted copy, for 1 and 2 threads, with and without the outlier pass.
+    for (bool outliers : {false, true}) {
+      NormalOptions options = plain;
+      options.replace_outliers = outliers;
+      const auto reference = detail::estimate_on_graph(in, graph, options, nullptr);
+      for (int threads : {1, 2}) {
+        options.threads = threads;
+        const auto sorted = estimate_normals_with_graph(in, graph, options);
+        EXPECT_EQ(sorted.normals, reference.normals) << noise << " threads " << threads;
+        EXPECT_EQ(sorted.confidence, reference.confidence);
+        EXPECT_EQ(sorted.status, reference.status);
+        EXPECT_EQ(sorted.outliers, reference.outliers);
+      }
+    }
+    std::printf("[normals] hemisphere noise %.3f: %zu points equal to pca_normal, %zu took the 2-ring\n", noise, compared, ring);
+  }
 }
 
 TEST(PcaNormal, BadInputThrows) {
