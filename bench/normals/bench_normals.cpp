@@ -3,6 +3,11 @@
 // same inputs in the same run. Prints per-stage medians, ratios and orientation quality.
 //
 //   bench_normals [--reps N] [--threads T] [--big N] [--no-peers-big] [--no-peers] [--big-only] [--knn-k K]
+//                 [--inputs LIST]
+//
+// --inputs picks inputs by name, comma-separated: torus (200k), scans (bunny_scans_aligned),
+// big (the 1M torus as generated and Morton-sorted); default all three. The last lines
+// summarise the estimation ratios against PCL.
 //
 // Each stage prints its wall-time median and, in brackets, the process CPU time median
 // (all threads; compare variants by CPU with --threads 1 on a loaded machine).
@@ -99,6 +104,12 @@ struct TesseraTimes {
 
 std::size_t g_extra_knn_k = 0;  // --knn-k: also time knn_graph with this k (the LDT pipeline's 32)
 
+struct Summary {
+  std::string input;
+  double pca_cpu = 0, estimate = 0, estimate_cpu = 0, pcl = -1, pcl_cpu = -1;
+};
+std::vector<Summary> g_summary;
+
 void run_one(const Input& in, int reps, int threads, bool peers) {
   const std::size_t n = in.cloud.size();
   std::printf("\n--- %s: %zu points, k = 15, %d repetitions (medians) ---\n", in.name.c_str(), n, reps);
@@ -165,6 +176,7 @@ void run_one(const Input& in, int reps, int threads, bool peers) {
               tt.total());
   std::printf("tessera   estimate_normals(cloud) %.3f s [cpu %.3f] (the estimation compared below) | + orient = %.3f s\n",
               t_est, c_est, t_est + tt.orient);
+  g_summary.push_back({in.name, tt.cpu_pca, t_est, c_est, -1, -1});
   const double our_share = agree_share(ours, in.cloud.normals);
   if (our_share >= 0) {
     std::printf("tessera   orientation vs truth: %.5f correct; %zu components, orientable %d\n", our_share,
@@ -196,6 +208,8 @@ void run_one(const Input& in, int reps, int threads, bool peers) {
       c_pcl.push_back(cpu_seconds() - c0);
     }
     const double tp = median(t_pcl), cp = median(c_pcl);
+    g_summary.back().pcl = tp;
+    g_summary.back().pcl_cpu = cp;
     std::printf("PCL       NormalEstimationOMP (k = 15, tree build included, no orientation) %.3f s [cpu %.3f]  ->  "
                 "tessera estimation is %.2fx faster (%.2fx in CPU time)\n",
                 tp, cp, tp / t_est, cp / c_est);
@@ -264,6 +278,7 @@ int main(int argc, char** argv) {
   int reps = 5, threads = 0;
   std::size_t big = 1000000;
   bool peers_big = true, peers = true, small = true;
+  std::string inputs_arg;
   for (int a = 1; a < argc; ++a) {
     if (!std::strcmp(argv[a], "--reps") && a + 1 < argc) reps = std::max(1, std::atoi(argv[++a]));
     else if (!std::strcmp(argv[a], "--threads") && a + 1 < argc) threads = std::atoi(argv[++a]);
@@ -272,29 +287,47 @@ int main(int argc, char** argv) {
     else if (!std::strcmp(argv[a], "--no-peers")) peers = peers_big = false;
     else if (!std::strcmp(argv[a], "--big-only")) small = false;
     else if (!std::strcmp(argv[a], "--knn-k") && a + 1 < argc) g_extra_knn_k = std::strtoull(argv[++a], nullptr, 10);
+    else if (!std::strcmp(argv[a], "--inputs") && a + 1 < argc) inputs_arg = argv[++a];
     else {
-      std::fprintf(stderr, "usage: bench_normals [--reps N] [--threads T] [--big N] [--no-peers-big] [--no-peers] [--big-only] [--knn-k K]\n");
+      std::fprintf(stderr, "usage: bench_normals [--reps N] [--threads T] [--big N] [--no-peers-big] [--no-peers] [--big-only] "
+                           "[--knn-k K] [--inputs torus,scans,big]\n");
       return 2;
     }
+  }
+  bool use_torus = small, use_scans = small, use_big = big > 0;
+  if (!inputs_arg.empty()) {
+    use_torus = use_scans = use_big = false;
+    std::size_t from = 0;
+    while (from <= inputs_arg.size()) {
+      const std::size_t to = std::min(inputs_arg.find(',', from), inputs_arg.size());
+      const std::string name = inputs_arg.substr(from, to - from);
+      if (name == "torus") use_torus = true;
+      else if (name == "scans") use_scans = true;
+      else if (name == "big") use_big = true;
+      else {
+        std::fprintf(stderr, "bench_normals: unknown input '%s' (torus, scans, big)\n", name.c_str());
+        return 2;
+      }
+      from = to + 1;
+    }
+    if (use_big && big == 0) big = 1000000;
   }
   if (threads <= 0) threads = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
   print_machine(threads);
 
   std::vector<Input> inputs;
-  if (small) inputs.push_back({"torus (sample_shape uniform, seed 1)",
+  if (use_torus) inputs.push_back({"torus (sample_shape uniform, seed 1)",
                     tessera::sample_shape(tessera::Shape::kTorus,
                                           {.n = 200000, .seed = 1, .noise = 0.0, .distribution = tessera::Distribution::kUniform})});
   const std::filesystem::path data = std::filesystem::path(TESSERA_SOURCE_DIR) / ".." / "shared" / "data";
   const auto scans = data / "bunny_scans_aligned.points.ply";
-  if (small && std::filesystem::exists(scans)) {
+  if (use_scans && std::filesystem::exists(scans)) {
     auto cloud = tessera::read_point_cloud(scans);
     cloud.normals.resize(3, 0);
     inputs.push_back({"bunny_scans_aligned (10 real range scans)", std::move(cloud)});
   }
-  if (small) {
-    for (const auto& in : inputs) run_one(in, reps, threads, peers);
-  }
-  if (big > 0) {
+  for (const auto& in : inputs) run_one(in, reps, threads, peers);
+  if (use_big) {
     const Input in{"torus " + std::to_string(big) + " points (sample_shape uniform, seed 2)",
                    tessera::sample_shape(tessera::Shape::kTorus,
                                          {.n = big, .seed = 2, .noise = 0.0, .distribution = tessera::Distribution::kUniform})};
@@ -310,6 +343,14 @@ int main(int argc, char** argv) {
       sorted.cloud.normals.col(static_cast<Eigen::Index>(s)) = in.cloud.normals.col(order[s]);
     }
     run_one(sorted, std::max(1, reps / 2 + 1), threads, false);
+  }
+  std::printf("\n--- summary (medians; estimation = estimate_normals(cloud): index + kNN + PCA) ---\n");
+  for (const auto& s : g_summary) {
+    std::printf("%-48s pca cpu %.3f s | estimation %.3f s [cpu %.3f]", s.input.c_str(), s.pca_cpu, s.estimate, s.estimate_cpu);
+    if (s.pcl > 0) {
+      std::printf(" | PCL %.3f s [cpu %.3f] -> %.2fx (%.2fx cpu)", s.pcl, s.pcl_cpu, s.pcl / s.estimate, s.pcl_cpu / s.estimate_cpu);
+    }
+    std::printf("\n");
   }
   return 0;
 }
