@@ -508,6 +508,13 @@ PcaNormal pca_normal(const Eigen::Matrix3Xd& points, std::uint32_t self, const s
 
 namespace {
 
+// Points estimated side by side (see estimate_on_graph).
+constexpr std::size_t kInterleave = 2;
+// The neighbours' positions of the point this many ahead are prefetched: on a 1M cloud the
+// positions (24 MB) do not fit the cache, and the gathers at Morton-order jumps wait for
+// memory (about 5% of the stage on the 1M sorted torus; 4 and 16 ahead measured no better).
+constexpr std::size_t kPrefetchAhead = 8;
+
 constexpr double kOutlierCos = 0.5;         // > 60° from the consensus
 constexpr double kConsensusStrength = 0.7;  // λ_max / trace of Σ n_j n_jᵀ
 constexpr double kQuickAgreement = 0.8;     // mean |n_i·n_j| above this: clearly no outlier
@@ -526,6 +533,10 @@ void replace_outliers(const KnnGraph& graph, std::size_t k, NormalResult& result
   tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 1024), [&](const tbb::blocked_range<std::size_t>& r) {
     auto& mine = found.local();
     for (std::size_t s = r.begin(); s != r.end(); ++s) {
+      if (const std::size_t ahead = s + kPrefetchAhead; ahead < r.end()) {  // as in estimate_on_graph
+        const std::uint32_t* nb = graph.indices.data() + (graph.order.size() == n ? graph.order[ahead] : ahead) * stride;
+        for (std::size_t t = 0; t < k; ++t) __builtin_prefetch(pca.col(nb[t]).data());
+      }
       const std::size_t i = graph.order.size() == n ? graph.order[s] : s;  // spatial order: cache-friendly
       if (pca_status[i] != NormalStatus::kOk) continue;
       const Eigen::Vector3d ni = pca.col(static_cast<Eigen::Index>(i));
@@ -570,8 +581,6 @@ void replace_outliers(const KnnGraph& graph, std::size_t k, NormalResult& result
   }
 }
 
-// Points estimated side by side (see estimate_on_graph).
-constexpr std::size_t kInterleave = 2;
 
 // A set of point ids for one 2-ring at a time: open addressing, entries of older rings
 // told apart by a generation stamp kept in the same 64-bit slot, so a reset costs nothing.
@@ -682,6 +691,11 @@ NormalResult detail::estimate_on_graph(const PointCloud& cloud, const KnnGraph& 
       for (std::size_t s = r.begin(); s < r.end(); s += kInterleave) {
         const std::size_t lanes = std::min(kInterleave, r.end() - s);
         std::size_t ids[kInterleave] = {};
+        if (const std::size_t ahead = s + kPrefetchAhead; ahead < r.end()) {
+          const std::size_t a = graph.order.size() == n ? graph.order[ahead] : ahead;
+          const std::uint32_t* nb = row(a);
+          for (std::size_t t = 0; t < k; ++t) __builtin_prefetch(cloud.positions.col(nb[t]).data());
+        }
         for (std::size_t l = 0; l < lanes; ++l) {
           ids[l] = graph.order.size() == n ? graph.order[s + l] : s + l;  // spatial order: cache-friendly
           work[l].gather(cloud.positions, static_cast<std::uint32_t>(ids[l]), row(ids[l]), k);
