@@ -342,35 +342,34 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
     // Nothing after this reads the kNN rows: free the largest block of memory now.
     own_graph = KnnGraph{};
     if (reuse.release != nullptr) *reuse.release = KnnGraph{};
-    // One-sided rows as CSR in `cand`, whose capacity already holds the symmetric graph (at
-    // most twice the entries): the rows are widened in place, and untouched capacity costs no
-    // memory, where a second array of the graph's size was the stage's peak.
+    // The one-sided rows stay in their blocks' lists, addressed by global CSR offsets as if
+    // joined (row q is at row_of(q)); the symmetric graph is then written once, each row at
+    // its final place. (Joining first and widening the joined array in place took three
+    // serial passes over it.)
     std::vector<std::uint64_t> row_start(n + 1, 0);
     for (std::size_t p = 0; p < n; ++p) row_start[p + 1] = row_start[p] + cand_count[p];
-    std::vector<std::uint32_t> cand;
-    cand.reserve(2 * row_start[n]);
-    cand.resize(row_start[n]);
-    tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t blk) {
-      std::copy(block_rows[blk].begin(), block_rows[blk].end(), cand.begin() + static_cast<std::ptrdiff_t>(row_start[blk * kBlock]));
-      std::vector<std::uint32_t>().swap(block_rows[blk]);
-    });
+    auto row_of = [&](std::size_t q) {
+      const std::size_t blk = q / kBlock;
+      return block_rows[blk].data() + (row_start[q] - row_start[blk * kBlock]);
+    };
     // Symmetrise: q ∈ P_p ⇒ p ∈ P_q. Most pairs are mutual already; the few one-sided ones
-    // are collected per block of points, then appended in block order and only the rows that
-    // received some are re-sorted — independent of the schedule. "p ∈ P_q?" is decided by
-    // q's own test where q's row is exact (arithmetic on data already near in memory), else
-    // by a search of q's row.
+    // are collected per block of points and routed, in block order, to the block of the row
+    // they widen, so each row's additions arrive in ascending order whatever the schedule.
+    // "p ∈ P_q?" is decided by q's own test where q's row is exact (arithmetic on data
+    // already near in memory), else by a search of q's row.
     std::vector<std::vector<std::pair<std::uint32_t, std::uint32_t>>> one_sided(blocks);  // (q, p): q needs p
     tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t blk) {
       auto& list = one_sided[blk];
       for (std::size_t p = blk * kBlock; p < std::min(n, (blk + 1) * kBlock); ++p) {
         const auto pu = static_cast<std::uint32_t>(p);
-        for (std::uint64_t s = row_start[p]; s < row_start[p + 1]; ++s) {
-          const std::uint32_t q = cand[s];
+        const std::uint32_t* own = row_of(p);
+        for (std::uint32_t j = 0; j < cand_count[p]; ++j) {
+          const std::uint32_t q = own[j];
           bool mutual;
           if (exact_row[q]) {
             mutual = passes(q, pu, row_dist_sq(P, q, pu));
           } else {
-            const std::uint32_t* row = cand.data() + row_start[q];
+            const std::uint32_t* row = row_of(q);
             const std::size_t at = detail::count_less(row, cand_count[q], pu);  // lower_bound
             mutual = at < cand_count[q] && row[at] == pu;
           }
@@ -379,31 +378,42 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
       }
     });
     std::vector<std::uint8_t>().swap(exact_row);
-    std::vector<std::uint32_t> extra(n, 0);
-    for (const auto& list : one_sided) {
-      for (const auto& [q, p] : list) ++extra[q];
+    std::vector<std::vector<std::pair<std::uint32_t, std::uint32_t>>> incoming(blocks);  // by the block of q
+    for (auto& list : one_sided) {
+      for (const auto& e : list) incoming[e.first / kBlock].push_back(e);
+      std::vector<std::pair<std::uint32_t, std::uint32_t>>().swap(list);
     }
+    std::vector<std::uint32_t> extra(n, 0);  // additions per row, then the fill cursor
+    tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t blk) {
+      for (const auto& [q, p] : incoming[blk]) ++extra[q];
+    });
     graph.offsets.assign(n + 1, 0);
     for (std::size_t p = 0; p < n; ++p) graph.offsets[p + 1] = graph.offsets[p] + cand_count[p] + extra[p];
-    cand.resize(graph.offsets[n]);  // within the capacity: no reallocation
-    // Widen from the last row down: a row only moves up, never over a row not yet moved.
-    for (std::size_t p = n; p-- > 0;) {
-      if (graph.offsets[p] == row_start[p]) break;  // this row and all below stay put
-      std::copy_backward(cand.begin() + static_cast<std::ptrdiff_t>(row_start[p]),
-                         cand.begin() + static_cast<std::ptrdiff_t>(row_start[p] + cand_count[p]),
-                         cand.begin() + static_cast<std::ptrdiff_t>(graph.offsets[p] + cand_count[p]));
-    }
-    std::vector<std::uint64_t>().swap(row_start);
-    for (std::size_t p = 0; p < n; ++p) extra[p] = cand_count[p];  // the fill cursor within each row
-    for (const auto& list : one_sided) {
-      for (const auto& [q, p] : list) cand[graph.offsets[q] + extra[q]++] = p;
-    }
-    graph.indices = std::move(cand);
-    parallel_points(n, [&](std::size_t lo, std::size_t hi) {
-      std::uint32_t sort_tmp[detail::kRankSortMax];
+    graph.indices.resize(graph.offsets[n]);  // uninitialised: first touched below, in parallel
+    tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t blk) {
+      const std::size_t lo = blk * kBlock, hi = std::min(n, (blk + 1) * kBlock);
       for (std::size_t p = lo; p < hi; ++p) {
-        if (graph.offsets[p + 1] - graph.offsets[p] == cand_count[p]) continue;  // already sorted
-        detail::sort_distinct_ids(graph.indices.data() + graph.offsets[p], graph.offsets[p + 1] - graph.offsets[p], sort_tmp);
+        const std::uint32_t* src = row_of(p);
+        std::copy(src, src + cand_count[p], graph.indices.data() + graph.offsets[p]);
+        extra[p] = cand_count[p];
+      }
+      for (const auto& [q, p] : incoming[blk]) graph.indices[graph.offsets[q] + extra[q]++] = p;
+      std::vector<std::pair<std::uint32_t, std::uint32_t>>().swap(incoming[blk]);
+      std::vector<std::uint32_t>().swap(block_rows[blk]);
+      // A widened row is its sorted one-sided part followed by its additions, ascending
+      // too: one merge from the back sorts it.
+      for (std::size_t p = lo; p < hi; ++p) {
+        const std::size_t len = graph.offsets[p + 1] - graph.offsets[p];
+        std::uint32_t* row = graph.indices.data() + graph.offsets[p];
+        std::size_t i = cand_count[p], j = len - i, at = len;
+        if (j == 0) continue;
+        std::uint32_t added[4];
+        if (j > 4 || !std::is_sorted(row + i, row + len)) {
+          std::sort(row, row + len);  // rare: many additions
+          continue;
+        }
+        std::copy(row + i, row + len, added);
+        while (j > 0) row[--at] = (i > 0 && row[i - 1] > added[j - 1]) ? row[--i] : added[--j];
       }
     });
     clock.end();
@@ -415,8 +425,6 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
     clock.begin("ldt.fans");
     block_fans.resize(blocks);
     tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t blk) {
-      std::vector<Eigen::Vector2d> pts;
-      std::vector<std::uint32_t> ids;
       struct Valid {
         double x, y, t_sq, r_sq;
         std::uint32_t q;
@@ -424,20 +432,24 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
       std::vector<Valid> valid;
       detail::LocalFanScratch scratch;
       detail::LocalFan fan;
+      // The projected points, their ids and the two squared lengths of each: sized for the
+      // longest row seen, filled up to `cnt` (written without branches, see below).
+      std::vector<Eigen::Vector2d> pts;
+      std::vector<std::uint32_t> ids;
       std::vector<double> num, den;
+      std::size_t cnt = 0;
       auto& fans_out = block_fans[blk];
       // Rotation onto the tangent plane: keep the direction, restore the length (§4.3).
-      // project() queues a candidate, finish_projection() scales the queue two at a time
-      // (the divisions and roots were a tenth of the stage; divpd/sqrtpd round exactly as
-      // their scalar forms, so the points are the same).
-      auto project = [&](const Valid& c) {
-        pts.emplace_back(c.x, c.y);
-        ids.push_back(c.q);
-        num.push_back(c.r_sq);
-        den.push_back(c.t_sq);
+      // put() queues a candidate at slot cnt, finish_projection() scales the queue two at a
+      // time (the divisions and roots were a tenth of the stage; divpd/sqrtpd round exactly
+      // as their scalar forms, so the points are the same).
+      auto put = [&](const Valid& c) {
+        pts[cnt] = Eigen::Vector2d(c.x, c.y);
+        ids[cnt] = c.q;
+        num[cnt] = c.r_sq;
+        den[cnt] = c.t_sq;
       };
       auto finish_projection = [&] {
-        const std::size_t cnt = pts.size();
         std::size_t i = 0;
 #if defined(__SSE2__)
         for (; i + 2 <= cnt; i += 2) {
@@ -449,8 +461,10 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
         }
 #endif
         for (; i < cnt; ++i) pts[i] *= std::sqrt(num[i] / den[i]);
-        num.clear();
-        den.clear();
+      };
+      auto solve = [&](std::uint32_t self) {
+        detail::local_delaunay(std::span<const Eigen::Vector2d>(pts.data(), cnt), scratch, fan,
+                               std::span<const std::uint32_t>(ids.data(), cnt), self);
       };
       for (std::size_t p = blk * kBlock; p < std::min(n, (blk + 1) * kBlock); ++p) {
         if (flags[p] & (kFlagDuplicate | kFlagDegenerate)) continue;
@@ -471,6 +485,12 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
           flags[p] |= kFlagDegenerate;
           continue;
         }
+        if (pts.size() < valid.size()) {
+          pts.resize(valid.size());
+          ids.resize(valid.size());
+          num.resize(valid.size());
+          den.resize(valid.size());
+        }
         // Nearest candidates first: when their cell is closed and its farthest vertex is
         // nearer than half the distance to every other candidate, no other bisector reaches
         // the cell, so the Delaunay neighbours of all candidates are those of the near ones.
@@ -478,27 +498,31 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
         // pass. One difference: the cocircular tie rule (local_delaunay.hpp) now sees the
         // quad's own corners as A and C, not a far candidate the scan would pop later, so a
         // scan grid's quads are decided more consistently (srb_anchor 92 → 85 loops).
+        // Near or far is a coin flip per candidate: every one is written to slot cnt and
+        // only a near one advances it (a branch here mispredicted about once a candidate).
         const double near_sq = kNearFanSpacings * spacing_sq[p];
-        double far_min_sq = std::numeric_limits<double>::infinity();
-        pts.clear();
-        ids.clear();
+        constexpr double kInf = std::numeric_limits<double>::infinity();
+        double far_min_sq = kInf;
+        cnt = 0;
         for (const Valid& c : valid) {
-          if (c.r_sq <= near_sq) project(c);
-          else far_min_sq = std::min(far_min_sq, c.r_sq);
+          const bool near = c.r_sq <= near_sq;
+          put(c);
+          cnt += near ? 1 : 0;
+          far_min_sq = std::min(far_min_sq, near ? kInf : c.r_sq);
         }
         finish_projection();
         bool done = false;
-        if (pts.size() == valid.size()) {
-          detail::local_delaunay(pts, scratch, fan, ids, static_cast<std::uint32_t>(p));
+        if (cnt == valid.size()) {
+          solve(static_cast<std::uint32_t>(p));
           done = true;
-        } else if (pts.size() >= 3) {
-          detail::local_delaunay(pts, scratch, fan, ids, static_cast<std::uint32_t>(p));
+        } else if (cnt >= 3) {
+          solve(static_cast<std::uint32_t>(p));
           if (!fan.open && fan.neighbors.size() >= 3) {
             double cell_sq = 0.0;  // farthest Voronoi vertex: circumcentre of (0, a, b)
             const std::size_t kk = fan.neighbors.size();
             for (std::size_t i = 0; i < kk; ++i) {
               const Eigen::Vector2d& a = pts[fan.neighbors[i]];
-              const Eigen::Vector2d& b = pts[fan.neighbors[(i + 1) % kk]];
+              const Eigen::Vector2d& b = pts[fan.neighbors[i + 1 == kk ? 0 : i + 1]];
               const double det = 2.0 * (a.x() * b.y() - a.y() * b.x());
               const double cx = (a.squaredNorm() * b.y() - b.squaredNorm() * a.y()) / det;
               const double cy = (b.squaredNorm() * a.x() - a.squaredNorm() * b.x()) / det;
@@ -508,11 +532,9 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
           }
         }
         if (!done) {
-          pts.clear();
-          ids.clear();
-          for (const Valid& c : valid) project(c);
+          for (cnt = 0; cnt < valid.size(); ++cnt) put(valid[cnt]);
           finish_projection();
-          detail::local_delaunay(pts, scratch, fan, ids, static_cast<std::uint32_t>(p));
+          solve(static_cast<std::uint32_t>(p));
         }
         if (fan.open) flags[p] |= kFlagOpen;
         std::uint32_t c = 0;
@@ -520,7 +542,7 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
         const std::size_t kk = fan.neighbors.size();
         for (std::size_t i = 0; i < kk; ++i) {
           if (!fan.closes[i]) continue;
-          fans_out.push_back({ids[fan.neighbors[i]], ids[fan.neighbors[(i + 1) % kk]]});
+          fans_out.push_back({ids[fan.neighbors[i]], ids[fan.neighbors[i + 1 == kk ? 0 : i + 1]]});
           ++c;
         }
         fan_ref[p].count = c;
@@ -549,15 +571,20 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
         const FanEdge* f = block_fans[blk].data() + ref.local;
         for (std::uint32_t j = 0; j < ref.count; ++j) {
           const std::uint32_t b = f[j].b, c = f[j].c;
-          // (p, b, c) counter-clockwise at p is (b, c, p) at b and (c, p, b) at c.
-          const bool seen_b = fan_has(b, c, pu);
-          const bool seen_c = fan_has(c, pu, b);
+          // (p, b, c) counter-clockwise at p is (b, c, p) at b and (c, p, b) at c. A lower
+          // corner that sees it emits it, so that corner is asked first and p stops there
+          // (a third fewer fan lookups; the outcome is the same).
+          bool seen_b = false, seen_c = false;
+          if (b < pu && (seen_b = fan_has(b, c, pu))) continue;
+          if (c < pu && (seen_c = fan_has(c, pu, b))) continue;
+          if (b > pu) seen_b = fan_has(b, c, pu);
+          if (c > pu) seen_c = fan_has(c, pu, b);
           // Seen by all three but with disagreeing orientations: the normals flip across this
           // triangle (a Möbius seam, or an orientation error): counted, never added.
-          const bool flip_b = !seen_b && fan_has(b, pu, c);
-          const bool flip_c = !seen_c && fan_has(c, b, pu);
-          if ((seen_b || flip_b) && (seen_c || flip_c) && (flip_b || flip_c) && pu < b && pu < c) {
-            conflict[p] += 1;
+          if (pu < b && pu < c && !(seen_b && seen_c)) {
+            const bool flip_b = !seen_b && fan_has(b, pu, c);
+            const bool flip_c = !seen_c && fan_has(c, b, pu);
+            if ((seen_b || flip_b) && (seen_c || flip_c)) conflict[p] += 1;
           }
           std::uint32_t owner = pu;
           if (seen_b) owner = std::min(owner, b);

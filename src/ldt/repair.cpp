@@ -107,27 +107,6 @@ constexpr double kFanTurnToleranceRad = 30.0 * 3.14159265358979323846 / 180.0;
 constexpr std::uint32_t kConflict = kNone - 1;
 constexpr std::size_t kGrain = 4096;
 
-/// Leaves new elements uninitialised, so that the slot array (tens of MB at 1M points) is
-/// filled, and its pages first touched, in parallel rather than by one serial memset.
-template <class T>
-struct UninitAllocator : std::allocator<T> {
-  template <class U>
-  struct rebind {
-    using other = UninitAllocator<U>;
-  };
-  UninitAllocator() = default;
-  template <class U>
-  UninitAllocator(const UninitAllocator<U>&) noexcept {}
-  template <class U>
-  void construct(U* p) noexcept {
-    ::new (static_cast<void*>(p)) U;
-  }
-  template <class U, class... Args>
-  void construct(U* p, Args&&... args) {
-    ::new (static_cast<void*>(p)) U(std::forward<Args>(args)...);
-  }
-};
-
 /// Indices i < n with pred(i), ascending; pred is evaluated in parallel.
 template <class Pred>
 std::vector<std::uint32_t> collect_if(std::size_t n, Pred&& pred) {

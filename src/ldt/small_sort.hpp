@@ -37,13 +37,29 @@ inline std::size_t count_less(const std::uint32_t* row, std::size_t len, std::ui
 }
 
 /// Sorts the pairwise distinct ids v[0, n) ascending (ids < 2^31), as std::sort would:
-/// each entry goes straight to its rank. `tmp` holds at least min(n, kRankSortMax) entries.
+/// each entry goes straight to its rank (the number of entries below it), four ranks at a
+/// time. `tmp` holds at least min(n, kRankSortMax) entries.
 inline void sort_distinct_ids(std::uint32_t* v, std::size_t n, std::uint32_t* tmp) {
   if (n > kRankSortMax) {
     std::sort(v, v + n);
     return;
   }
+#if defined(__SSE2__)
+  // Padding lanes hold 2^31 − 1, above every id: they rank n and are not stored.
+  alignas(16) std::int32_t a[kRankSortMax + 4];
+  for (std::size_t i = 0; i < n; ++i) a[i] = static_cast<std::int32_t>(v[i]);
+  for (std::size_t i = n; i < n + 4; ++i) a[i] = 0x7fffffff;
+  alignas(16) std::int32_t rank[4];
+  for (std::size_t i = 0; i < n; i += 4) {
+    const __m128i vi = _mm_load_si128(reinterpret_cast<const __m128i*>(a + i));
+    __m128i acc = _mm_setzero_si128();
+    for (std::size_t j = 0; j < n; ++j) acc = _mm_sub_epi32(acc, _mm_cmpgt_epi32(vi, _mm_set1_epi32(a[j])));
+    _mm_store_si128(reinterpret_cast<__m128i*>(rank), acc);
+    for (std::size_t l = 0; l < 4 && i + l < n; ++l) tmp[rank[l]] = v[i + l];
+  }
+#else
   for (std::size_t i = 0; i < n; ++i) tmp[count_less(v, n, v[i])] = v[i];
+#endif
   std::copy(tmp, tmp + n, v);
 }
 
