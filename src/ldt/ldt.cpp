@@ -14,6 +14,7 @@
 #endif
 
 #include <algorithm>
+#include <array>
 #include <atomic>
 #include <chrono>
 #include <cmath>
@@ -178,7 +179,7 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
     std::uint32_t local = 0, count = 0;
   };
   std::vector<FanRef> fan_ref(n);
-  std::vector<detail::FanTriangle> tris;
+  std::vector<detail::FanTriangle, detail::UninitAllocator<detail::FanTriangle>> tris;
   std::vector<std::uint32_t> conflict(n, 0);
 
   detail::with_threads(options.threads, [&] {
@@ -439,6 +440,7 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
       std::vector<double> num, den;
       std::size_t cnt = 0;
       auto& fans_out = block_fans[blk];
+      fans_out.reserve((std::min(n, (blk + 1) * kBlock) - blk * kBlock) * 7);  // ~6 per sample
       // Rotation onto the tangent plane: keep the direction, restore the length (§4.3).
       // put() queues a candidate at slot cnt, finish_projection() scales the queue two at a
       // time (the divisions and roots were a tenth of the stage; divpd/sqrtpd round exactly
@@ -593,17 +595,21 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
         }
       }
     });
-    std::size_t total = 0;
-    for (const auto& list : block_tris) total += list.size();
-    tris.reserve(total);
-    for (auto& list : block_tris) {
-      for (const detail::FanTriangle& t : list) {
-        if (t.seen == 3) ++result.stats.triangles_seen_by_3;
-        else if (t.seen == 2) ++result.stats.triangles_seen_by_2;
-        else ++result.stats.triangles_seen_by_1;
-      }
-      tris.insert(tris.end(), list.begin(), list.end());
+    // Joined in block order, each block copied in parallel to its place.
+    std::vector<std::size_t> first(blocks + 1, 0);
+    for (std::size_t blk = 0; blk < blocks; ++blk) first[blk + 1] = first[blk] + block_tris[blk].size();
+    tris.resize(first[blocks]);
+    std::vector<std::array<std::size_t, 3>> seen_counts(blocks, {0, 0, 0});
+    tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t blk) {
+      auto& list = block_tris[blk];
+      for (const detail::FanTriangle& t : list) ++seen_counts[blk][t.seen - 1];
+      std::copy(list.begin(), list.end(), tris.begin() + static_cast<std::ptrdiff_t>(first[blk]));
       std::vector<detail::FanTriangle>().swap(list);
+    });
+    for (const auto& c : seen_counts) {
+      result.stats.triangles_seen_by_1 += c[0];
+      result.stats.triangles_seen_by_2 += c[1];
+      result.stats.triangles_seen_by_3 += c[2];
     }
   });
   std::vector<std::vector<FanEdge>>().swap(block_fans);
