@@ -293,9 +293,9 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
       std::vector<double> rd;
       std::vector<std::uint32_t> out(maxc), sort_tmp(std::min(maxc, detail::kRankSortMax));
       auto& rows_out = block_rows[blk];
-      // The most it can hold, so that it never moves (growing by copies was a tenth of the
-      // stage); pages it does not fill are never touched.
-      rows_out.reserve((std::min(n, (blk + 1) * kBlock) - blk * kBlock) * maxc);
+      // About what it will hold (~20 candidates per sample on clean samples), so that it
+      // rarely moves: growing by copies from a small start was a tenth of the stage.
+      rows_out.reserve((std::min(n, (blk + 1) * kBlock) - blk * kBlock) * std::min<std::size_t>(maxc, 24));
       for (std::size_t p = blk * kBlock; p < std::min(n, (blk + 1) * kBlock); ++p) {
         if (flags[p] & (kFlagDuplicate | kFlagDegenerate)) continue;
         const Eigen::Vector3d pp = P.col(static_cast<Eigen::Index>(p));
