@@ -161,7 +161,7 @@ struct KnnIndex::Impl {
   }
 };
 
-KnnIndex::KnnIndex(const Eigen::Matrix3Xd& points) : impl_(std::make_unique<Impl>()) {
+KnnIndex::KnnIndex(const Eigen::Matrix3Xd& points, int threads) : impl_(std::make_unique<Impl>()) {
   if (points.cols() > static_cast<Eigen::Index>(UINT32_MAX)) {
     throw Error(ErrorCode::kInvalidArgument, "KnnIndex: more than 2^32 points");
   }
@@ -169,16 +169,20 @@ KnnIndex::KnnIndex(const Eigen::Matrix3Xd& points) : impl_(std::make_unique<Impl
   const auto n = static_cast<std::size_t>(points.cols());
   bool identity = true;
   if (n > 0) {
-    impl_->order = tessera::spatial_order(points, 1);
+    impl_->order = tessera::spatial_order(points, threads);
     for (std::size_t s = 0; s < n && identity; ++s) identity = impl_->order[s] == s;
   }
   // Already in Morton order (the pipelines sort before they index): the tree reads the
   // caller's copy, rather than a second identical one.
   if (!identity) {
     impl_->sorted.resize(3, points.cols());
-    for (std::size_t s = 0; s < n; ++s) {
-      impl_->sorted.col(static_cast<Eigen::Index>(s)) = points.col(static_cast<Eigen::Index>(impl_->order[s]));
-    }
+    detail::with_threads(threads, [&] {
+      tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 8192), [&](const tbb::blocked_range<std::size_t>& r) {
+        for (std::size_t s = r.begin(); s != r.end(); ++s) {
+          impl_->sorted.col(static_cast<Eigen::Index>(s)) = points.col(static_cast<Eigen::Index>(impl_->order[s]));
+        }
+      });
+    });
   }
   impl_->adaptor.points = identity ? &impl_->points : &impl_->sorted;
 }

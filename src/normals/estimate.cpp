@@ -797,7 +797,7 @@ NormalResult estimate_normals(const PointCloud& cloud, const NormalOptions& opti
   }
   validate(cloud, "estimate_normals");
   report(options.progress, "knn", 0.0);
-  const KnnIndex index(cloud.positions);
+  const KnnIndex index(cloud.positions, options.threads);
   const std::vector<std::uint32_t>& order = index.spatial_order();
   if (detail::is_identity(order)) {
     const KnnGraph graph = knn_graph(index, {.k = options.k, .threads = options.threads});

@@ -1235,7 +1235,7 @@ OrientResult orient_normals(const PointCloud& cloud, const OrientOptions& option
   validate(cloud, "orient_normals");
   detail::normalized_normals(cloud, "orient_normals");
   report(options.progress, "knn", 0.0);
-  const KnnIndex index(cloud.positions);
+  const KnnIndex index(cloud.positions, options.threads);
   const KnnGraph graph = knn_graph(index, {.k = options.k, .threads = options.threads});
   report(options.progress, "knn", 1.0);
   return orient_normals_with_graph(cloud, graph, options);

@@ -142,7 +142,7 @@ OrientedNormals compute_oriented_normals(const PointCloud& cloud, const Oriented
                 "normals: need at least 3 points to estimate normals, got " + std::to_string(cloud.size()));
   }
   report(options.progress, "index", 0.0);
-  out.index.emplace(cloud.positions);
+  out.index.emplace(cloud.positions, options.threads);
   report(options.progress, "index", 1.0);
   if (!detail::is_identity(out.index->spatial_order())) {
     estimate_on_sorted_copy(cloud, options, out);

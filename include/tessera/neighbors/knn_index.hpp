@@ -21,7 +21,10 @@ std::vector<std::uint32_t> spatial_order(const Eigen::Matrix3Xd& points, int thr
 class KnnIndex {
  public:
   /// Builds the index over a copy of `points` (3 × n). n may be 0 (queries return nothing).
-  explicit KnnIndex(const Eigen::Matrix3Xd& points);
+  /// `threads` (0 = all cores; default one, as a library object built inside another
+  /// stage's arena should not start its own) sorts the points spatially; the index does not
+  /// depend on it.
+  explicit KnnIndex(const Eigen::Matrix3Xd& points, int threads = 1);
   ~KnnIndex();
   KnnIndex(KnnIndex&&) noexcept;
   KnnIndex& operator=(KnnIndex&&) noexcept;
