@@ -121,8 +121,12 @@ int run_reconstruct(const ReconstructOptions& opts, const GlobalOptions& global)
     o.output_smoothed_positions = opts.smooth_positions;
     o.threads = global.threads;
     o.progress = progress.callback();
-    LdtPipelineResult run = reconstruct_ldt_from_points(
-        input, {.normals = *policy, .normals_k = opts.normals_k, .ldt = o});
+    LdtPipelineResult run;
+    try {
+      run = reconstruct_ldt_from_points(input, {.normals = *policy, .normals_k = opts.normals_k, .ldt = o});
+    } catch (const Error& e) {
+      throw Error(e.code(), opts.input + ": " + e.what());  // say which file
+    }
     summary["normals"] = {{"source", run.normals_estimated ? "estimated" : "input"},
                           {"orientable", run.normals_orientable}};
     LdtResult& r = run.ldt;

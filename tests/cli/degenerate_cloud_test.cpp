@@ -36,6 +36,19 @@ TEST(CliDegenerateCloud, CoincidentPointsAreRefused) {
   expect_refused("coincident", xyz);
 }
 
+TEST(CliDegenerateCloud, TooFewPointsNameTheFile) {
+  ScratchDir dir("tessera-two");
+  write_file(dir / "two.xyz", "0 0 0\n1 1 1\n");
+  const auto out = dir / "out.ply";
+  const CommandResult r =
+      run_cli("reconstruct '" + (dir / "two.xyz").string() + "' -o '" + out.string() + "' --quiet");
+  EXPECT_EQ(r.exit_code, 1) << r.err;
+  EXPECT_NE(r.err.find("two.xyz: "), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("at least 3 points"), std::string::npos) << r.err;
+  EXPECT_EQ(r.err.find('\n'), r.err.size() - 1) << "one line expected: " << r.err;
+  EXPECT_FALSE(std::filesystem::exists(out));
+}
+
 TEST(CliDegenerateCloud, MeshGivenWhereACloudIsRequired) {
   ScratchDir dir("tessera-meshinput");
   write_file(dir / "tri.off", "OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n");
