@@ -179,7 +179,7 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
     std::uint32_t local = 0, count = 0;
   };
   std::vector<FanRef> fan_ref(n);
-  std::vector<detail::FanTriangle, detail::UninitAllocator<detail::FanTriangle>> tris;
+  std::vector<detail::FanTriangle, UninitializedAllocator<detail::FanTriangle>> tris;
   std::vector<std::uint32_t> conflict(n, 0);
 
   detail::with_threads(options.threads, [&] {

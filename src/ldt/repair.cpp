@@ -1086,7 +1086,7 @@ class Repair {
   const Eigen::Matrix3Xd& pos_;
   const Eigen::Matrix3Xd& nrm_;
   std::span<const std::uint8_t> open_cell_;
-  std::vector<std::uint32_t, UninitAllocator<std::uint32_t>> slot_face_;
+  std::vector<std::uint32_t, UninitializedAllocator<std::uint32_t>> slot_face_;
   std::vector<Triangle> faces_;
   std::vector<std::uint8_t> alive_;
   std::vector<std::uint32_t> vface_, vopen_;

@@ -11,6 +11,7 @@
 #include <vector>
 
 #include "tessera/core/triangle_mesh.hpp"
+#include "tessera/core/uninitialized_allocator.hpp"
 
 namespace tessera::detail {
 
@@ -21,33 +22,11 @@ struct FanTriangle {
   std::uint8_t seen;
 };
 
-/// Leaves new elements uninitialised (resize() does not write them), so that large arrays
-/// are first touched, page by page, by the parallel loops that fill them rather than by one
-/// serial memset.
-template <class T>
-struct UninitAllocator : std::allocator<T> {
-  template <class U>
-  struct rebind {
-    using other = UninitAllocator<U>;
-  };
-  UninitAllocator() = default;
-  template <class U>
-  UninitAllocator(const UninitAllocator<U>&) noexcept {}
-  template <class U>
-  void construct(U* p) noexcept {
-    ::new (static_cast<void*>(p)) U;
-  }
-  template <class U, class... Args>
-  void construct(U* p, Args&&... args) {
-    ::new (static_cast<void*>(p)) U(std::forward<Args>(args)...);
-  }
-};
-
 /// Symmetric candidate graph in CSR form; every row sorted by index. All mesh edges the
 /// repair may create are edges of this graph.
 struct CandidateGraph {
   std::vector<std::uint64_t> offsets;  ///< n + 1
-  std::vector<std::uint32_t, UninitAllocator<std::uint32_t>> indices;
+  std::vector<std::uint32_t, UninitializedAllocator<std::uint32_t>> indices;
   std::size_t size() const { return offsets.empty() ? 0 : offsets.size() - 1; }
 };
 

@@ -11,30 +11,10 @@
 #include <utility>
 #include <vector>
 
+#include "tessera/core/uninitialized_allocator.hpp"
 #include "tessera/neighbors/knn_index.hpp"
 
 namespace tessera {
-
-/// std::allocator, except that resize() leaves new elements of trivial types uninitialised
-/// (no serial zero fill of arrays that a parallel loop fills right after).
-template <class T>
-struct UninitializedAllocator : std::allocator<T> {
-  template <class U>
-  struct rebind {
-    using other = UninitializedAllocator<U>;
-  };
-  UninitializedAllocator() noexcept = default;
-  template <class U>
-  UninitializedAllocator(const UninitializedAllocator<U>&) noexcept {}
-  template <class U>
-  void construct(U* p) noexcept {
-    ::new (static_cast<void*>(p)) U;
-  }
-  template <class U, class... Args>
-  void construct(U* p, Args&&... args) {
-    ::new (static_cast<void*>(p)) U(std::forward<Args>(args)...);
-  }
-};
 
 /// Point indices in an array that is filled in parallel after it is sized.
 using IndexArray = std::vector<std::uint32_t, UninitializedAllocator<std::uint32_t>>;
