@@ -37,6 +37,12 @@ LdtPipelineResult reconstruct_ldt_from_points(const PointCloud& cloud, const Ldt
   LdtPipelineResult out;
   out.normals_estimated = with_normals.estimated;
   out.normals_orientable = !with_normals.estimated || with_normals.orientation.orientable;
+  // LDT reads the oriented normals in with_normals.cloud only: the estimate's and the
+  // orientation's own per-point arrays and the normals' attributes (≈ 77 bytes per point)
+  // go before its stages rather than at the end.
+  with_normals.estimate = NormalResult{};
+  with_normals.orientation = OrientResult{};
+  with_normals.cloud.attributes.clear();
   LdtNeighborhoods reuse;
   if (with_normals.index && with_normals.graph.size() == cloud.size()) {
     reuse = {.index = &*with_normals.index, .graph = &with_normals.graph};
