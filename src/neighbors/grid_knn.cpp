@@ -306,6 +306,7 @@ void query_range(const Grid& g, std::size_t begin, std::size_t end, std::size_t 
   const double far = std::numeric_limits<double>::infinity();
   const double cap = std::numeric_limits<double>::max();  // excludes the padding (+inf)
   double guess_sq = 0.0;  // squared k-th distance of the previous query × kGuessFactorSq
+  const bool distances = !graph.dist_sq.empty();
   sc.best.resize(k + 1);
   for (std::size_t s = begin; s < end;) {
     std::array<std::int64_t, 3> c{}, c0{}, c1{};
@@ -485,10 +486,10 @@ void query_range(const Grid& g, std::size_t begin, std::size_t end, std::size_t 
       guess_sq = kGuessFactorSq * best[k - 1].d_sq;
       const std::size_t row = label != nullptr ? label[g.id[s]] : g.id[s];
       std::uint32_t* out_idx = graph.indices.data() + row * k;
-      float* out_d = graph.dist_sq.data() + row * k;
-      for (std::size_t t = 0; t < k; ++t) {
-        out_idx[t] = label != nullptr ? label[best[t].id] : best[t].id;
-        out_d[t] = static_cast<float>(best[t].d_sq);
+      for (std::size_t t = 0; t < k; ++t) out_idx[t] = label != nullptr ? label[best[t].id] : best[t].id;
+      if (distances) {
+        float* out_d = graph.dist_sq.data() + row * k;
+        for (std::size_t t = 0; t < k; ++t) out_d[t] = static_cast<float>(best[t].d_sq);
       }
     }
   }

@@ -37,7 +37,8 @@ void resize_fresh(std::vector<T>& v, std::size_t n) {
   v.resize(n);
 }
 
-/// Fills graph.indices / graph.dist_sq (n × k, k ≤ n − 1 already clamped by the caller)
+/// Fills graph.indices / graph.dist_sq (n × k, k ≤ n − 1 already clamped by the caller;
+/// dist_sq may be left empty, it is then not written)
 /// with the k nearest other points of every point: ascending by squared distance
 /// ((q−p)x² + (q−p)y²) + (q−p)z², ties by the lower index, self excluded by index.
 /// Returns false, leaving the graph untouched, when the points are too unevenly spread
@@ -54,5 +55,13 @@ bool grid_knn_graph(const Eigen::Matrix3Xd& points, const std::vector<std::uint3
 /// work there and map their results back bit-identically.
 KnnGraph knn_graph_relabelled(const KnnIndex& index, const std::vector<std::uint32_t>& rank,
                               const KnnGraphOptions& options);
+
+/// The same from the points and their spatial order (tessera::spatial_order(points)), with
+/// no KnnIndex unless the grid declines them: a stage that only wants the graph then skips
+/// the index's two copies of the points. `index` (nullable) is an index over `points` to
+/// use on that kd-tree path. Same graph as the overload above.
+KnnGraph knn_graph_relabelled(const Eigen::Matrix3Xd& points, const std::vector<std::uint32_t>& order,
+                              const std::vector<std::uint32_t>& rank, const KnnGraphOptions& options,
+                              const KnnIndex* index = nullptr);
 
 }  // namespace tessera::detail

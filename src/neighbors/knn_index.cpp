@@ -1,7 +1,6 @@
 #include "tessera/neighbors/knn_index.hpp"
 
 #include <tbb/parallel_for.h>
-#include <tbb/parallel_sort.h>
 
 #include <algorithm>
 #include <limits>
@@ -121,25 +120,78 @@ std::vector<std::uint32_t> spatial_order(const Eigen::Matrix3Xd& points, int thr
   const Eigen::Vector3d lo = points.rowwise().minCoeff(), hi = points.rowwise().maxCoeff();
   const double extent = std::max((hi - lo).maxCoeff(), 1e-300);
   const double scale = static_cast<double>((1u << 21) - 1) / extent;
-  // The index in the low bits makes every key unique, so any sort (parallel too) gives the
-  // same order: by Morton code, ties by index.
-  std::vector<std::pair<std::uint64_t, std::uint32_t>> keyed(n);
+  // Stable LSD radix sort of the codes, the points entering in index order: the result is
+  // the order by (code, index), whatever the chunking or the thread count (a stable sort's
+  // output is unique). Fixed chunks each count their digits, the chunks' buckets are laid
+  // out chunk after chunk within a bucket, and each chunk scatters in order; digits that
+  // no two codes differ in are skipped. Several times less work than a comparison sort of
+  // (code, index) pairs (23 ms of one core for bunny_scans_aligned's 362k points).
+  static constexpr int kDigitBits = 11;
+  static constexpr std::size_t kBuckets = std::size_t{1} << kDigitBits;
+  static constexpr std::size_t kChunk = 32768;
+  const std::size_t chunks = (n + kChunk - 1) / kChunk;
+  std::vector<std::uint64_t> key(n), key_next(n);
+  std::vector<std::uint32_t> order_next(n);
+  std::vector<std::uint64_t> chunk_or(chunks, 0), chunk_and(chunks, ~std::uint64_t{0});
+  std::vector<std::uint32_t> offset(chunks * kBuckets);
   detail::with_threads(threads, [&] {
-    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 4096), [&](const tbb::blocked_range<std::size_t>& r) {
-      for (std::size_t i = r.begin(); i != r.end(); ++i) {
-        const Eigen::Vector3d q = (points.col(static_cast<Eigen::Index>(i)) - lo) * scale;
-        const auto cx = static_cast<std::uint64_t>(q.x()), cy = static_cast<std::uint64_t>(q.y()),
-                   cz = static_cast<std::uint64_t>(q.z());
-        keyed[i] = {spread_bits(cx) | spread_bits(cy) << 1 | spread_bits(cz) << 2, static_cast<std::uint32_t>(i)};
+    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, chunks, 1), [&](const tbb::blocked_range<std::size_t>& r) {
+      for (std::size_t c = r.begin(); c != r.end(); ++c) {
+        std::uint64_t any = 0, all = ~std::uint64_t{0};
+        for (std::size_t i = c * kChunk, end = std::min(n, i + kChunk); i < end; ++i) {
+          const Eigen::Vector3d q = (points.col(static_cast<Eigen::Index>(i)) - lo) * scale;
+          const auto cx = static_cast<std::uint64_t>(q.x()), cy = static_cast<std::uint64_t>(q.y()),
+                     cz = static_cast<std::uint64_t>(q.z());
+          const std::uint64_t code = spread_bits(cx) | spread_bits(cy) << 1 | spread_bits(cz) << 2;
+          key[i] = code;
+          any |= code;
+          all &= code;
+        }
+        chunk_or[c] = any;
+        chunk_and[c] = all;
       }
     });
-    if (n > 65536) {
-      tbb::parallel_sort(keyed.begin(), keyed.end());
-    } else {
-      std::sort(keyed.begin(), keyed.end());
+    std::uint64_t any = 0, all = ~std::uint64_t{0};
+    for (std::size_t c = 0; c < chunks; ++c) {
+      any |= chunk_or[c];
+      all &= chunk_and[c];
     }
+    const std::uint64_t varying = any ^ all;
+    bool first = true;  // order is still the identity (not yet written)
+    for (int shift = 0; shift < 64; shift += kDigitBits) {
+      if (((varying >> shift) & (kBuckets - 1)) == 0) continue;
+      auto digit = [shift](std::uint64_t code) { return static_cast<std::size_t>(code >> shift) & (kBuckets - 1); };
+      tbb::parallel_for(tbb::blocked_range<std::size_t>(0, chunks, 1), [&](const tbb::blocked_range<std::size_t>& r) {
+        for (std::size_t c = r.begin(); c != r.end(); ++c) {
+          std::uint32_t* count = offset.data() + c * kBuckets;
+          std::fill(count, count + kBuckets, 0u);
+          for (std::size_t i = c * kChunk, end = std::min(n, i + kChunk); i < end; ++i) ++count[digit(key[i])];
+        }
+      });
+      std::uint32_t total = 0;
+      for (std::size_t b = 0; b < kBuckets; ++b) {
+        for (std::size_t c = 0; c < chunks; ++c) {
+          const std::uint32_t count = offset[c * kBuckets + b];
+          offset[c * kBuckets + b] = total;
+          total += count;
+        }
+      }
+      tbb::parallel_for(tbb::blocked_range<std::size_t>(0, chunks, 1), [&](const tbb::blocked_range<std::size_t>& r) {
+        for (std::size_t c = r.begin(); c != r.end(); ++c) {
+          std::uint32_t* at = offset.data() + c * kBuckets;
+          for (std::size_t i = c * kChunk, end = std::min(n, i + kChunk); i < end; ++i) {
+            const std::uint32_t to = at[digit(key[i])]++;
+            key_next[to] = key[i];
+            order_next[to] = first ? static_cast<std::uint32_t>(i) : order[i];
+          }
+        }
+      });
+      key.swap(key_next);
+      order.swap(order_next);
+      first = false;
+    }
+    if (first) std::iota(order.begin(), order.end(), 0u);
   });
-  for (std::size_t s = 0; s < n; ++s) order[s] = keyed[s].second;
   return order;
 }
 
@@ -230,26 +282,39 @@ namespace detail {
 
 KnnGraph knn_graph_relabelled(const KnnIndex& index, const std::vector<std::uint32_t>& rank,
                               const KnnGraphOptions& options) {
+  return knn_graph_relabelled(index.points(), index.spatial_order(), rank, options, &index);
+}
+
+KnnGraph knn_graph_relabelled(const Eigen::Matrix3Xd& points, const std::vector<std::uint32_t>& order,
+                              const std::vector<std::uint32_t>& rank, const KnnGraphOptions& options,
+                              const KnnIndex* index) {
   if (options.k == 0) throw Error(ErrorCode::kInvalidArgument, "knn_graph: k must be at least 1");
-  const std::size_t n = index.size();
-  if (rank.size() != n) throw Error(ErrorCode::kInvalidArgument, "knn_graph_relabelled: rank size differs from the index");
+  const auto n = static_cast<std::size_t>(points.cols());
+  if (rank.size() != n || order.size() != n) {
+    throw Error(ErrorCode::kInvalidArgument, "knn_graph_relabelled: rank or order size differs from the points");
+  }
   KnnGraph graph;
   if (n < 2) return graph;
   const std::size_t k = std::min(options.k, n - 1);
   graph.k = k;
   detail::resize_fresh(graph.indices, n * k);
-  detail::resize_fresh(graph.dist_sq, n * k);
-  if (options.use_grid && grid_knn_graph(index.points(), index.spatial_order(), k, options.threads, graph, rank.data())) {
-    return graph;
+  if (options.distances) detail::resize_fresh(graph.dist_sq, n * k);
+  if (options.use_grid && grid_knn_graph(points, order, k, options.threads, graph, rank.data())) return graph;
+  // The kd-tree path (uneven spread): an index only now when the caller has none.
+  std::unique_ptr<KnnIndex> own;
+  if (index == nullptr) {
+    own = std::make_unique<KnnIndex>(points, options.threads);
+    index = own.get();
   }
-  const KnnGraph plain = knn_graph(index, {.k = k, .threads = options.threads, .use_grid = false});
+  const KnnGraph plain =
+      knn_graph(*index, {.k = k, .threads = options.threads, .use_grid = false, .distances = options.distances});
   tessera::detail::with_threads(options.threads, [&] {
     tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 4096), [&](const tbb::blocked_range<std::size_t>& r) {
       for (std::size_t i = r.begin(); i != r.end(); ++i) {
         const std::size_t to = std::size_t{rank[i]} * k;
-        for (std::size_t t = 0; t < k; ++t) {
-          graph.indices[to + t] = rank[plain.indices[i * k + t]];
-          graph.dist_sq[to + t] = plain.dist_sq[i * k + t];
+        for (std::size_t t = 0; t < k; ++t) graph.indices[to + t] = rank[plain.indices[i * k + t]];
+        if (options.distances) {
+          for (std::size_t t = 0; t < k; ++t) graph.dist_sq[to + t] = plain.dist_sq[i * k + t];
         }
       }
     });
@@ -267,7 +332,7 @@ KnnGraph knn_graph(const KnnIndex& index, const KnnGraphOptions& options) {
   const std::size_t k = std::min(options.k, n - 1);
   graph.k = k;
   detail::resize_fresh(graph.indices, n * k);
-  detail::resize_fresh(graph.dist_sq, n * k);
+  if (options.distances) detail::resize_fresh(graph.dist_sq, n * k);
   const Eigen::Matrix3Xd& pts = index.points();
   const std::vector<std::uint32_t>& order = index.spatial_order();
   graph.order = order;
@@ -285,7 +350,7 @@ KnnGraph knn_graph(const KnnIndex& index, const KnnGraphOptions& options) {
         for (std::size_t j = 0; j < idx.size() && out < end; ++j) {
           if (idx[j] == i) continue;
           graph.indices[out] = idx[j];
-          graph.dist_sq[out] = static_cast<float>(d2[j]);
+          if (options.distances) graph.dist_sq[out] = static_cast<float>(d2[j]);
           ++out;
         }
         // If i was not among its own k+1 results (≥ k+1 exact duplicates), drop the farthest.

@@ -797,10 +797,14 @@ NormalResult estimate_normals(const PointCloud& cloud, const NormalOptions& opti
   }
   validate(cloud, "estimate_normals");
   report(options.progress, "knn", 0.0);
-  const KnnIndex index(cloud.positions, options.threads);
-  const std::vector<std::uint32_t>& order = index.spatial_order();
+  // Only the graph is wanted, not an index: the grid kNN works from the points and their
+  // spatial order, so the index's copy and sorted copy of the points are skipped (a
+  // KnnIndex is built only if the grid declines the cloud), and the graph keeps no
+  // distances (nothing here reads them).
+  const std::vector<std::uint32_t> order = spatial_order(cloud.positions, options.threads);
+  const KnnGraphOptions graph_options{.k = options.k, .threads = options.threads, .distances = false};
   if (detail::is_identity(order)) {
-    const KnnGraph graph = knn_graph(index, {.k = options.k, .threads = options.threads});
+    const KnnGraph graph = detail::knn_graph_relabelled(cloud.positions, order, order, graph_options);
     report(options.progress, "knn", 1.0);
     return detail::estimate_on_graph(cloud, graph, options, nullptr);
   }
@@ -809,7 +813,7 @@ NormalResult estimate_normals(const PointCloud& cloud, const NormalOptions& opti
   // cloud), and map the results back. Same rows in the same order, ties by the caller's
   // indices: bit-identical to estimating on the cloud as given.
   const std::vector<std::uint32_t> rank = detail::inverse_permutation(order, options.threads);
-  const KnnGraph graph = detail::knn_graph_relabelled(index, rank, {.k = options.k, .threads = options.threads});
+  const KnnGraph graph = detail::knn_graph_relabelled(cloud.positions, order, rank, graph_options);
   report(options.progress, "knn", 1.0);
   PointCloud sorted;
   sorted.positions = detail::permuted_columns(cloud.positions, order, options.threads);

@@ -3,8 +3,10 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <cstdint>
 #include <random>
 
+#include "neighbors/grid_knn_detail.hpp"
 #include "support/support.hpp"
 #include "tessera/io/io.hpp"
 
@@ -144,6 +146,77 @@ TEST(SpatialOrder, FreeFunctionMatchesTheIndexForAnyThreadCount) {
   EXPECT_EQ(spatial_order(pts, 2), index.spatial_order());
   EXPECT_EQ(spatial_order(pts), index.spatial_order());
   EXPECT_TRUE(spatial_order(Eigen::Matrix3Xd(3, 0)).empty());
+}
+
+// The Morton order by its definition (21 bits per axis over the bounding cube, bits
+// interleaved x lowest, ties by index), by a plain std::sort of (code, index).
+std::vector<std::uint32_t> brute_spatial_order(const Eigen::Matrix3Xd& pts) {
+  const Eigen::Vector3d lo = pts.rowwise().minCoeff(), hi = pts.rowwise().maxCoeff();
+  const double scale = static_cast<double>((1u << 21) - 1) / std::max((hi - lo).maxCoeff(), 1e-300);
+  std::vector<std::pair<std::uint64_t, std::uint32_t>> keyed;
+  for (Eigen::Index j = 0; j < pts.cols(); ++j) {
+    const Eigen::Vector3d q = (pts.col(j) - lo) * scale;
+    std::uint64_t code = 0;
+    for (int b = 0; b < 21; ++b) {
+      for (int a = 0; a < 3; ++a) code |= ((static_cast<std::uint64_t>(q(a)) >> b) & 1u) << (3 * b + a);
+    }
+    keyed.emplace_back(code, static_cast<std::uint32_t>(j));
+  }
+  std::sort(keyed.begin(), keyed.end());
+  std::vector<std::uint32_t> order;
+  for (const auto& kv : keyed) order.push_back(kv.second);
+  return order;
+}
+
+// The radix sort against the definition: several of its chunks, exact duplicates (ties by
+// index across chunks), a flat axis (digits that never differ are skipped), one point.
+TEST(SpatialOrder, EqualsTheSortByCodeThenIndex) {
+  Eigen::Matrix3Xd pts = random_points(100000, 42);  // seed 42
+  for (Eigen::Index j = 0; j < pts.cols(); j += 7) pts.col(j) = pts.col((j * 31) % pts.cols());  // duplicates
+  const auto expected = brute_spatial_order(pts);
+  EXPECT_EQ(spatial_order(pts, 1), expected);
+  EXPECT_EQ(spatial_order(pts, 2), expected);
+  Eigen::Matrix3Xd flat = (random_points(70000, 43) * 8.0).array().round().matrix();  // seed 43, many ties
+  flat.row(2).setConstant(3.0);
+  EXPECT_EQ(spatial_order(flat, 2), brute_spatial_order(flat));
+  const Eigen::Matrix3Xd same = Eigen::Matrix3Xd::Constant(3, 40000, 1.5);  // every code equal: identity
+  EXPECT_EQ(spatial_order(same, 2), brute_spatial_order(same));
+  EXPECT_EQ(spatial_order(random_points(1, 44), 1), std::vector<std::uint32_t>{0});
+}
+
+// Without stored distances: the same indices (grid and kd-tree paths), dist_sq empty; the
+// relabelled graph from the points alone equals the one from an index.
+TEST(KnnGraph, WithoutDistancesSameIndices) {
+  std::vector<Eigen::Matrix3Xd> clouds = {random_points(20000, 45)};  // seed 45
+  Eigen::Matrix3Xd outliers = random_points(5000, 46);                // seed 46; the grid declines it
+  for (Eigen::Index j = 0; j < 5; ++j) outliers.col(j * 1000) *= 1e6;
+  clouds.push_back(outliers);
+  for (const Eigen::Matrix3Xd& pts : clouds) {
+    const KnnIndex index(pts, 2);
+    const auto& order = index.spatial_order();
+    std::vector<std::uint32_t> rank(order.size());
+    for (std::size_t s = 0; s < order.size(); ++s) rank[order[s]] = static_cast<std::uint32_t>(s);
+    for (bool grid : {true, false}) {
+      const auto with = knn_graph(index, {.k = 15, .threads = 2, .use_grid = grid});
+      const auto without = knn_graph(index, {.k = 15, .threads = 2, .use_grid = grid, .distances = false});
+      EXPECT_EQ(without.indices, with.indices);
+      EXPECT_TRUE(without.dist_sq.empty());
+      EXPECT_EQ(without.order, with.order);
+      const auto relabelled = detail::knn_graph_relabelled(index, rank, {.k = 15, .threads = 2, .use_grid = grid});
+      for (int threads : {1, 2}) {
+        const auto from_points = detail::knn_graph_relabelled(
+            pts, order, rank, {.k = 15, .threads = threads, .use_grid = grid, .distances = false});
+        EXPECT_EQ(from_points.indices, relabelled.indices);
+        EXPECT_TRUE(from_points.dist_sq.empty());
+        const auto with_d = detail::knn_graph_relabelled(pts, order, rank, {.k = 15, .threads = threads, .use_grid = grid});
+        EXPECT_EQ(with_d.dist_sq, relabelled.dist_sq);
+      }
+      // Row rank[i] of the relabelled graph is row i of the plain one, renamed.
+      for (std::size_t i = 0; i < order.size(); i += 97) {
+        for (std::size_t t = 0; t < 15; ++t) ASSERT_EQ(relabelled.indices[rank[i] * 15 + t], rank[with.indices[i * 15 + t]]);
+      }
+    }
+  }
 }
 
 // The same points in Morton order (the order the CLI pipelines hand to the graph).

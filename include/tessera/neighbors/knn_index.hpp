@@ -63,7 +63,8 @@ class KnnIndex {
 /// rounded to float (half the memory of the graph's largest array). Rounding is monotone,
 /// so a row's dist_sq is non-decreasing, but equal floats may stand for unequal doubles:
 /// decide membership by the indices (or by comparing unequal floats), never by equal ones.
-/// Values below ~1e-45 round to 0, above ~3e38 to +inf.
+/// Values below ~1e-45 round to 0, above ~3e38 to +inf. Empty when the graph was built
+/// with KnnGraphOptions::distances = false.
 /// Squared distance between two 3D points exactly as every kNN search here evaluates it
 /// (a − b, summed x, y, z from 0, as nanoflann's L2_Simple_Adaptor does): a caller that
 /// re-evaluates a graph's distances from the positions gets the very values its rows were
@@ -94,6 +95,10 @@ struct KnnGraphOptions {
   /// unevenly spread, else with the kd-tree. false forces the kd-tree (for comparisons);
   /// the graph is identical either way.
   bool use_grid = true;
+  /// Store `dist_sq`; false leaves it empty (a consumer that never reads the distances,
+  /// as the normal estimation, then saves n·k floats written and faulted in). The indices
+  /// are the same either way.
+  bool distances = true;
 };
 
 /// Computes the kNN graph of the index's own points (self excluded by index; an exact
