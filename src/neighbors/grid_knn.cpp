@@ -6,7 +6,10 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <cstdlib>
 #include <limits>
+#include <memory>
+#include <new>
 
 #include "core/parallel.hpp"
 #include "neighbors/grid_knn_detail.hpp"
@@ -101,14 +104,46 @@ struct Candidate {
 };
 inline bool before(const Candidate& a, const Candidate& b) { return a.d_sq < b.d_sq || (a.d_sq == b.d_sq && a.id < b.id); }
 
+// n T's (trivially copyable) without std::vector's zero fill: the grid's arrays are written
+// in full right away, or (`zeroed`) counted into, and calloc hands large blocks over as the
+// kernel's fresh zero pages, with nothing written first. Those fills were serial passes
+// over ~20 MB for bunny_scans_aligned. Large blocks get the huge-page hint of resize_fresh.
+template <class T>
+class FreshArray {
+ public:
+  void allocate(std::size_t n, bool zeroed) {
+    void* raw = zeroed ? std::calloc(n, sizeof(T)) : std::malloc(n * sizeof(T));
+    if (raw == nullptr && n > 0) throw std::bad_alloc();
+#if defined(__linux__) && defined(MADV_HUGEPAGE)
+    constexpr std::uintptr_t kHuge = std::uintptr_t{2} << 20;
+    const std::size_t bytes = n * sizeof(T);
+    if (bytes >= 2 * kHuge) {
+      const auto at = reinterpret_cast<std::uintptr_t>(raw);
+      const std::uintptr_t begin = (at + kHuge - 1) & ~(kHuge - 1), end = (at + bytes) & ~(kHuge - 1);
+      if (end > begin) madvise(reinterpret_cast<void*>(begin), end - begin, MADV_HUGEPAGE);
+    }
+#endif
+    data_.reset(static_cast<T*>(raw));
+  }
+  T& operator[](std::size_t i) { return data_.get()[i]; }
+  const T& operator[](std::size_t i) const { return data_.get()[i]; }
+  const T* data() const { return data_.get(); }
+
+ private:
+  struct Free {
+    void operator()(T* p) const { std::free(p); }
+  };
+  std::unique_ptr<T, Free> data_;
+};
+
 struct Grid {
   Eigen::Vector3d lo;
   double h = 0.0, inv_h = 0.0;
   std::array<std::int64_t, 3> dims{};
-  std::vector<std::uint32_t> start;  // cell c holds sorted points [start[c], start[c+1])
-  std::vector<double> x, y, z;       // cell-sorted coordinates (one array per axis: the
-                                     // distance loop over a run vectorises)
-  std::vector<std::uint32_t> id;     // cell-sorted point → caller index
+  FreshArray<std::uint32_t> start;  // cell c holds sorted points [start[c], start[c+1])
+  FreshArray<double> x, y, z;       // cell-sorted coordinates (one array per axis: the
+                                    // distance loop over a run vectorises)
+  FreshArray<std::uint32_t> id;     // cell-sorted point → caller index
   double slack = 0.0;                // see the stopping bound
 
   // Truncation instead of floor (a libm call on baseline x86-64): they differ only below
@@ -517,22 +552,26 @@ bool grid_knn_graph(const Eigen::Matrix3Xd& points, const std::vector<std::uint3
   for (int a = 0; a < 3; ++a) g.dims[static_cast<std::size_t>(a)] = static_cast<std::int64_t>(std::floor(extent(a) / g.h)) + 1;
   const std::size_t cells = static_cast<std::size_t>(g.dims[0] * g.dims[1] * g.dims[2]);
 
-  // Counting sort by cell; within a cell by index, so the layout is deterministic.
-  std::vector<std::uint32_t> cell_of;
-  resize_fresh(cell_of, n);
+  // Counting sort by cell; within a cell in Morton order, so the layout is deterministic
+  // (the graph does not depend on it: candidates are ranked by (distance, index)). Going
+  // through the points in Morton order makes the serial counting and filling passes walk
+  // the cell array nearly in order, and a cell's queries come out in Morton order: their
+  // rows (at Morton ranks when relabelled) are then written nearly in sequence.
+  FreshArray<std::uint32_t> cell_of;  // of the point morton_order[s]
+  cell_of.allocate(n, false);
   detail::with_threads(threads, [&] {
     tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 8192), [&](const tbb::blocked_range<std::size_t>& r) {
-      for (std::size_t i = r.begin(); i != r.end(); ++i) {
-        const auto p = points.col(static_cast<Eigen::Index>(i));
-        cell_of[i] = static_cast<std::uint32_t>(g.cell(g.axis_cell(p.x(), 0), g.axis_cell(p.y(), 1), g.axis_cell(p.z(), 2)));
+      for (std::size_t s = r.begin(); s != r.end(); ++s) {
+        const auto p = points.col(static_cast<Eigen::Index>(morton_order[s]));
+        cell_of[s] = static_cast<std::uint32_t>(g.cell(g.axis_cell(p.x(), 0), g.axis_cell(p.y(), 1), g.axis_cell(p.z(), 2)));
       }
     });
   });
   // Counts, then each cell's end (inclusive prefix sums); filling the cells from their ends
-  // with the points in descending index leaves start[c] at the cell's beginning, no copy of
-  // the offsets needed.
-  resize_fresh(g.start, cells + 1);
-  for (std::size_t i = 0; i < n; ++i) ++g.start[cell_of[i]];
+  // with the points in descending Morton order leaves start[c] at the cell's beginning, no
+  // copy of the offsets needed.
+  g.start.allocate(cells + 1, true);
+  for (std::size_t s = 0; s < n; ++s) ++g.start[cell_of[s]];
   std::uint64_t occupancy = 0;  // Σ over points of how many share their cell
   {
     std::uint32_t total = 0;
@@ -545,11 +584,11 @@ bool grid_knn_graph(const Eigen::Matrix3Xd& points, const std::vector<std::uint3
     g.start[cells] = total;
   }
   if (static_cast<double>(occupancy) / static_cast<double>(n) > kMaxMeanOccupancy * static_cast<double>(k)) return false;
-  resize_fresh(g.id, n);
-  for (std::size_t i = n; i-- > 0;) g.id[--g.start[cell_of[i]]] = static_cast<std::uint32_t>(i);
-  resize_fresh(g.x, n);
-  resize_fresh(g.y, n);
-  resize_fresh(g.z, n);
+  g.id.allocate(n, false);
+  for (std::size_t s = n; s-- > 0;) g.id[--g.start[cell_of[s]]] = morton_order[s];
+  g.x.allocate(n, false);
+  g.y.allocate(n, false);
+  g.z.allocate(n, false);
   detail::with_threads(threads, [&] {
     tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 8192), [&](const tbb::blocked_range<std::size_t>& r) {
       for (std::size_t s = r.begin(); s != r.end(); ++s) {
