@@ -10,6 +10,7 @@
 #include <limits>
 #include <memory>
 #include <new>
+#include <vector>
 
 #include "core/parallel.hpp"
 #include "neighbors/grid_knn_detail.hpp"
@@ -574,14 +575,46 @@ bool grid_knn_graph(const Eigen::Matrix3Xd& points, const std::vector<std::uint3
   for (std::size_t s = 0; s < n; ++s) ++g.start[cell_of[s]];
   std::uint64_t occupancy = 0;  // Σ over points of how many share their cell
   {
-    std::uint32_t total = 0;
-    for (std::size_t c = 0; c < cells; ++c) {
-      const std::uint64_t count = g.start[c];
-      occupancy += count * count;
-      total += g.start[c];
-      g.start[c] = total;
-    }
-    g.start[cells] = total;
+    // Prefix sums in parallel by fixed blocks of cells (block totals, their serial scan,
+    // then each block's own prefix from its offset): integer sums, the same for any
+    // thread count. The cell array is ~8 entries per point, so this was the longest serial
+    // pass of the setup.
+    constexpr std::size_t kBlock = 65536;
+    const std::size_t blocks = (cells + kBlock - 1) / kBlock;
+    std::vector<std::uint32_t> block_total(blocks);
+    std::vector<std::uint64_t> block_occupancy(blocks);
+    detail::with_threads(threads, [&] {
+      tbb::parallel_for(tbb::blocked_range<std::size_t>(0, blocks, 1), [&](const tbb::blocked_range<std::size_t>& r) {
+        for (std::size_t b = r.begin(); b != r.end(); ++b) {
+          std::uint32_t total = 0;
+          std::uint64_t occ = 0;
+          for (std::size_t c = b * kBlock, end = std::min(cells, c + kBlock); c < end; ++c) {
+            const std::uint64_t count = g.start[c];
+            occ += count * count;
+            total += g.start[c];
+          }
+          block_total[b] = total;
+          block_occupancy[b] = occ;
+        }
+      });
+      std::uint32_t total = 0;
+      for (std::size_t b = 0; b < blocks; ++b) {
+        occupancy += block_occupancy[b];
+        const std::uint32_t t = block_total[b];
+        block_total[b] = total;  // the block's offset
+        total += t;
+      }
+      g.start[cells] = total;
+      tbb::parallel_for(tbb::blocked_range<std::size_t>(0, blocks, 1), [&](const tbb::blocked_range<std::size_t>& r) {
+        for (std::size_t b = r.begin(); b != r.end(); ++b) {
+          std::uint32_t run = block_total[b];
+          for (std::size_t c = b * kBlock, end = std::min(cells, c + kBlock); c < end; ++c) {
+            run += g.start[c];
+            g.start[c] = run;
+          }
+        }
+      });
+    });
   }
   if (static_cast<double>(occupancy) / static_cast<double>(n) > kMaxMeanOccupancy * static_cast<double>(k)) return false;
   g.id.allocate(n, false);
