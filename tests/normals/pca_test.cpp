@@ -12,6 +12,7 @@
 #include "normals/analytic.hpp"
 #include "normals/normals_detail.hpp"
 #include "tessera/core/error.hpp"
+#include "tessera/neighbors/knn_index.hpp"
 #include "tessera/normals/normals.hpp"
 
 namespace tessera {
@@ -254,6 +255,38 @@ TEST(PcaNormal, InterleavedSortedEstimationEqualsThePerPointFunction) {
       }
     }
     std::printf("[normals] hemisphere noise %.3f: %zu points equal to pca_normal, %zu took the 2-ring\n", noise, compared, ring);
+  }
+}
+
+// estimate_normals builds its graph without an index (and without distances): equal bit
+// for bit to estimating on knn_graph of a KnnIndex, on a cloud already in Morton order (no
+// sorted copy) and on a shuffled one whose far outliers make the grid decline it (the
+// kd-tree path), for 1 and 2 threads.
+TEST(PcaNormal, EstimateNormalsEqualsTheIndexGraphPath) {
+  std::mt19937_64 rng(37);  // seed 37
+  std::normal_distribution<double> gauss(0.0, 1.0);
+  Eigen::Matrix3Xd sphere(3, 8000);
+  for (Eigen::Index j = 0; j < sphere.cols(); ++j) {
+    Eigen::Vector3d v(gauss(rng), gauss(rng), gauss(rng));
+    sphere.col(j) = v.normalized() * (1.0 + 0.003 * gauss(rng));
+  }
+  PointCloud sorted;
+  const auto order = spatial_order(sphere, 1);
+  sorted.positions.resize(3, sphere.cols());
+  for (std::size_t s = 0; s < order.size(); ++s) sorted.positions.col(static_cast<Eigen::Index>(s)) = sphere.col(order[s]);
+  PointCloud outliers;
+  outliers.positions = sphere;
+  for (Eigen::Index j = 0; j < 4; ++j) outliers.positions.col(j * 1999) *= 1e7;
+  for (const PointCloud* in : {&sorted, &outliers}) {
+    const KnnIndex index(in->positions);
+    const auto given = estimate_normals_with_graph(*in, knn_graph(index, {.k = 15, .threads = 1}), {.k = 15, .threads = 1, .progress = {}});
+    for (int threads : {1, 2}) {
+      const auto fast = estimate_normals(*in, {.k = 15, .threads = threads, .progress = {}});
+      EXPECT_EQ(fast.normals, given.normals) << "threads " << threads;
+      EXPECT_EQ(fast.confidence, given.confidence);
+      EXPECT_EQ(fast.status, given.status);
+      EXPECT_EQ(fast.flagged, given.flagged);
+    }
   }
 }
 
