@@ -133,11 +133,13 @@ std::vector<std::uint32_t> spatial_order(const Eigen::Matrix3Xd& points, int thr
   std::vector<std::uint64_t> key(n), key_next(n);
   std::vector<std::uint32_t> order_next(n);
   std::vector<std::uint64_t> chunk_or(chunks, 0), chunk_and(chunks, ~std::uint64_t{0});
+  std::vector<std::uint8_t> chunk_sorted(chunks, 1);  // codes non-decreasing within the chunk
   std::vector<std::uint32_t> offset(chunks * kBuckets);
   detail::with_threads(threads, [&] {
     tbb::parallel_for(tbb::blocked_range<std::size_t>(0, chunks, 1), [&](const tbb::blocked_range<std::size_t>& r) {
       for (std::size_t c = r.begin(); c != r.end(); ++c) {
-        std::uint64_t any = 0, all = ~std::uint64_t{0};
+        std::uint64_t any = 0, all = ~std::uint64_t{0}, previous = 0;
+        bool sorted = true;
         for (std::size_t i = c * kChunk, end = std::min(n, i + kChunk); i < end; ++i) {
           const Eigen::Vector3d q = (points.col(static_cast<Eigen::Index>(i)) - lo) * scale;
           const auto cx = static_cast<std::uint64_t>(q.x()), cy = static_cast<std::uint64_t>(q.y()),
@@ -146,9 +148,12 @@ std::vector<std::uint32_t> spatial_order(const Eigen::Matrix3Xd& points, int thr
           key[i] = code;
           any |= code;
           all &= code;
+          sorted = sorted && code >= previous;
+          previous = code;
         }
         chunk_or[c] = any;
         chunk_and[c] = all;
+        chunk_sorted[c] = sorted ? 1 : 0;
       }
     });
     std::uint64_t any = 0, all = ~std::uint64_t{0};
@@ -156,7 +161,13 @@ std::vector<std::uint32_t> spatial_order(const Eigen::Matrix3Xd& points, int thr
       any |= chunk_or[c];
       all &= chunk_and[c];
     }
-    const std::uint64_t varying = any ^ all;
+    // Codes already non-decreasing (a cloud in Morton order, as the pipelines hand it
+    // over): the order is the identity, no pass needed.
+    bool in_order = true;
+    for (std::size_t c = 0; c < chunks && in_order; ++c) {
+      in_order = chunk_sorted[c] != 0 && (c == 0 || key[c * kChunk - 1] <= key[c * kChunk]);
+    }
+    const std::uint64_t varying = in_order ? 0 : any ^ all;
     bool first = true;  // order is still the identity (not yet written)
     for (int shift = 0; shift < 64; shift += kDigitBits) {
       if (((varying >> shift) & (kBuckets - 1)) == 0) continue;
@@ -299,7 +310,12 @@ KnnGraph knn_graph_relabelled(const Eigen::Matrix3Xd& points, const std::vector<
   graph.k = k;
   detail::resize_fresh(graph.indices, n * k);
   if (options.distances) detail::resize_fresh(graph.dist_sq, n * k);
-  if (options.use_grid && grid_knn_graph(points, order, k, options.threads, graph, rank.data())) return graph;
+  // The identity (points already in Morton order): no relabelling lookups.
+  bool identity = true;
+  for (std::size_t i = 0; i < n && identity; ++i) identity = rank[i] == i;
+  if (options.use_grid && grid_knn_graph(points, order, k, options.threads, graph, identity ? nullptr : rank.data())) {
+    return graph;
+  }
   // The kd-tree path (uneven spread): an index only now when the caller has none.
   std::unique_ptr<KnnIndex> own;
   if (index == nullptr) {

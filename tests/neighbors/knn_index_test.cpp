@@ -182,6 +182,20 @@ TEST(SpatialOrder, EqualsTheSortByCodeThenIndex) {
   const Eigen::Matrix3Xd same = Eigen::Matrix3Xd::Constant(3, 40000, 1.5);  // every code equal: identity
   EXPECT_EQ(spatial_order(same, 2), brute_spatial_order(same));
   EXPECT_EQ(spatial_order(random_points(1, 44), 1), std::vector<std::uint32_t>{0});
+  // Already in order (the identity, found without sorting), and out of order only across a
+  // chunk boundary or in one pair.
+  Eigen::Matrix3Xd in_order(3, pts.cols());
+  for (std::size_t s = 0; s < expected.size(); ++s) in_order.col(static_cast<Eigen::Index>(s)) = pts.col(expected[s]);
+  std::vector<std::uint32_t> identity(expected.size());
+  for (std::size_t s = 0; s < identity.size(); ++s) identity[s] = static_cast<std::uint32_t>(s);
+  EXPECT_EQ(spatial_order(in_order, 2), identity);
+  for (Eigen::Index at : {Eigen::Index{32767}, Eigen::Index{50001}}) {
+    Eigen::Matrix3Xd swapped = in_order;
+    swapped.col(at).swap(swapped.col(at + 1));
+    const auto order = spatial_order(swapped, 2);
+    EXPECT_EQ(order, brute_spatial_order(swapped));
+    EXPECT_NE(order, identity);
+  }
 }
 
 // Without stored distances: the same indices (grid and kd-tree paths), dist_sq empty; the
