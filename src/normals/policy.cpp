@@ -49,8 +49,7 @@ void estimate_on_sorted_copy(const PointCloud& cloud, const OrientedNormalsOptio
   const std::vector<std::uint32_t> rank = detail::inverse_permutation(order, options.threads);
   report(options.progress, "knn", 0.0);
   KnnGraph sorted_graph =
-      detail::knn_graph_relabelled(*out.index, rank, {.k = std::max(options.k, options.graph_k), .threads = options.threads});
-  if (!options.graph_distances) std::vector<float>().swap(sorted_graph.dist_sq);
+      detail::knn_graph_relabelled(*out.index, rank, {.k = std::max(options.k, options.graph_k), .threads = options.threads, .distances = options.graph_distances});
   report(options.progress, "knn", 1.0);
   PointCloud sorted;
   sorted.positions = detail::permuted_columns(cloud.positions, order, options.threads);
@@ -149,8 +148,7 @@ OrientedNormals compute_oriented_normals(const PointCloud& cloud, const Oriented
     return out;
   }
   report(options.progress, "knn", 0.0);
-  out.graph = knn_graph(*out.index, {.k = std::max(options.k, options.graph_k), .threads = options.threads});
-  if (!options.graph_distances) std::vector<float>().swap(out.graph.dist_sq);
+  out.graph = knn_graph(*out.index, {.k = std::max(options.k, options.graph_k), .threads = options.threads, .distances = options.graph_distances});
   report(options.progress, "knn", 1.0);
   const KnnGraph& graph = out.graph;
   out.estimated = true;

@@ -134,8 +134,8 @@ struct OrientedNormalsOptions {
   std::size_t graph_k = 0;
   /// Keep KnnGraph::dist_sq in the returned graph. Estimation and orientation do not read
   /// the stored distances (they re-evaluate the few they need from the positions), so a
-  /// caller that does not need them either (LDT) passes false: they are then never kept
-  /// past the kNN stage (a third of the graph's memory at k = 32).
+  /// caller that does not need them either (LDT) passes false: the kNN search then does not
+  /// store them at all (a third of the graph's memory at k = 32).
   bool graph_distances = true;
   int threads = 0;
   ProgressCallback progress;  ///< stages "index", "knn", "pca", "orient"
