@@ -618,8 +618,7 @@ class RingSet {
 
 }  // namespace
 
-NormalResult detail::estimate_on_graph(const PointCloud& cloud, const KnnGraph& graph, const NormalOptions& options,
-                               const std::uint32_t* /*caller*/) {
+NormalResult detail::estimate_on_graph(const PointCloud& cloud, const KnnGraph& graph, const NormalOptions& options) {
   const std::size_t n = cloud.size();
   if (n < 3) {
     throw Error(ErrorCode::kInvalidArgument,
@@ -723,10 +722,7 @@ NormalResult detail::estimate_on_graph(const PointCloud& cloud, const KnnGraph& 
   return result;
 }
 
-namespace {
-
-// The result for the cloud in caller order from the one on its copy sorted by `order`.
-NormalResult map_back(const NormalResult& sorted_result, const std::vector<std::uint32_t>& order, int threads) {
+NormalResult detail::map_back(const NormalResult& sorted_result, const std::vector<std::uint32_t>& order, int threads) {
   const std::size_t n = order.size();
   NormalResult result;
   result.normals.resize(3, static_cast<Eigen::Index>(n));
@@ -749,13 +745,12 @@ NormalResult map_back(const NormalResult& sorted_result, const std::vector<std::
   return result;
 }
 
-}  // namespace
 
 NormalResult estimate_normals_with_graph(const PointCloud& cloud, const KnnGraph& graph, const NormalOptions& options) {
   const std::size_t n = cloud.size();
   const std::size_t k = std::min(options.k, graph.k);
   if (n < 3 || graph.size() != n || k < 2 || graph.order.size() != n || detail::is_identity(graph.order)) {
-    return detail::estimate_on_graph(cloud, graph, options, nullptr);  // (it throws on bad input)
+    return detail::estimate_on_graph(cloud, graph, options);  // (it throws on bad input)
   }
   // The cloud is not in the graph's spatial order: on a shuffled cloud each point's ~k
   // neighbours lie anywhere in memory, and the gathers (here, in the 2-ring and in the
@@ -782,8 +777,8 @@ NormalResult estimate_normals_with_graph(const PointCloud& cloud, const KnnGraph
   sorted.positions = detail::permuted_columns(cloud.positions, order, options.threads);
   NormalOptions sorted_options = options;
   sorted_options.k = k;
-  const NormalResult sorted_result = detail::estimate_on_graph(sorted, sorted_graph, sorted_options, order.data());
-  return map_back(sorted_result, order, options.threads);
+  const NormalResult sorted_result = detail::estimate_on_graph(sorted, sorted_graph, sorted_options);
+  return detail::map_back(sorted_result, order, options.threads);
 }
 
 NormalResult estimate_normals(const PointCloud& cloud, const NormalOptions& options) {
@@ -806,7 +801,7 @@ NormalResult estimate_normals(const PointCloud& cloud, const NormalOptions& opti
   if (detail::is_identity(order)) {
     const KnnGraph graph = detail::knn_graph_relabelled(cloud.positions, order, order, graph_options);
     report(options.progress, "knn", 1.0);
-    return detail::estimate_on_graph(cloud, graph, options, nullptr);
+    return detail::estimate_on_graph(cloud, graph, options);
   }
   // Unsorted input: work on the spatially sorted copy, where a point's neighbours lie near
   // it in memory (the PCA gathers ~k of them per point; 2–3× less time on a shuffled
@@ -817,7 +812,7 @@ NormalResult estimate_normals(const PointCloud& cloud, const NormalOptions& opti
   report(options.progress, "knn", 1.0);
   PointCloud sorted;
   sorted.positions = detail::permuted_columns(cloud.positions, order, options.threads);
-  return map_back(detail::estimate_on_graph(sorted, graph, options, order.data()), order, options.threads);
+  return detail::map_back(detail::estimate_on_graph(sorted, graph, options), order, options.threads);
 }
 
 }  // namespace tessera

@@ -56,13 +56,16 @@ bool solve_spd6(const std::array<double, 36>& a, const std::array<double, 6>& b,
 void smallest_eigenvector(const Eigen::Matrix3d& cov, Eigen::Vector3d& vector, Eigen::Vector3d& values,
                           bool& used_fallback, Eigen::Vector3d* major = nullptr);
 
-/// The body of estimate_normals_with_graph. `caller` (nullable) gives each point's index in
-/// the caller's cloud when `cloud` is a permuted copy of it (and `graph` the relabelled
-/// graph, detail::knn_graph_relabelled). It is no longer read: every sum, the 2-ring's
-/// included, runs in the order of the graph's rows, which list the same points in the same
-/// order under any labelling, so the result on the copy is bit-identical anyway.
-NormalResult estimate_on_graph(const PointCloud& cloud, const KnnGraph& graph, const NormalOptions& options,
-                               const std::uint32_t* caller);
+/// The body of estimate_normals_with_graph. Every sum, the 2-ring's included, runs in the
+/// order of the graph's rows, which list the same points in the same order under any
+/// labelling: on a spatially sorted copy with the relabelled graph
+/// (detail::knn_graph_relabelled) the result is bit-identical to the caller's order, and
+/// map_back() returns it there.
+NormalResult estimate_on_graph(const PointCloud& cloud, const KnnGraph& graph, const NormalOptions& options);
+
+/// The result for the cloud in caller order from the one on its copy sorted by `order`
+/// (copy position s holds caller point order[s]).
+NormalResult map_back(const NormalResult& sorted_result, const std::vector<std::uint32_t>& order, int threads);
 
 /// True when order[s] == s for all s (a cloud already in spatial order).
 bool is_identity(const std::vector<std::uint32_t>& order);

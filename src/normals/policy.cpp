@@ -39,7 +39,7 @@ namespace {
 
 // compute_oriented_normals' estimation on an unsorted cloud: everything runs on the
 // spatially sorted copy (neighbours near in memory) and is mapped back. The estimate is
-// bit-identical to the given order's (estimate_on_graph with caller indices); the
+// bit-identical to the given order's (see estimate_on_graph); the
 // orientation is the sorted copy's, which can differ from a run in the given order only in
 // how exact ties (equal float edge weights, equal component sizes) are broken — component
 // ids are re-ranked so that ties still go to the lowest caller index.
@@ -53,13 +53,12 @@ void estimate_on_sorted_copy(const PointCloud& cloud, const OrientedNormalsOptio
   report(options.progress, "knn", 1.0);
   PointCloud sorted;
   sorted.positions = detail::permuted_columns(cloud.positions, order, options.threads);
-  NormalResult est = detail::estimate_on_graph(sorted, sorted_graph, {.k = options.k, .threads = options.threads, .progress = options.progress}, order.data());
+  NormalResult est = detail::estimate_on_graph(sorted, sorted_graph, {.k = options.k, .threads = options.threads, .progress = options.progress});
   sorted.normals = est.normals;
   OrientResult ori = orient_normals_with_graph(sorted, sorted_graph, {.k = options.k, .max_normal_alignment = 0.25, .bridge_factor = 2.0, .threads = options.threads, .progress = options.progress});
 
   out.estimated = true;
-  out.estimate = est;
-  out.estimate.normals = detail::permuted_columns(est.normals, rank, options.threads);
+  out.estimate = detail::map_back(est, order, options.threads);
   out.orientation = ori;
   out.orientation.normals = detail::permuted_columns(ori.normals, rank, options.threads);
   // Component ids by size, ties by the lowest caller index (OrientResult's rule).
@@ -78,11 +77,7 @@ void estimate_on_sorted_copy(const PointCloud& cloud, const OrientedNormalsOptio
   });
   std::vector<std::uint32_t> new_id(comps);
   for (std::uint32_t r = 0; r < comps; ++r) new_id[by_rank[r]] = r;
-  for (std::size_t i = 0; i < n; ++i) {
-    out.estimate.confidence[i] = est.confidence[rank[i]];
-    out.estimate.status[i] = est.status[rank[i]];
-    out.orientation.component[i] = new_id[ori.component[rank[i]]];
-  }
+  for (std::size_t i = 0; i < n; ++i) out.orientation.component[i] = new_id[ori.component[rank[i]]];
   for (auto& c : out.orientation.non_orientable_components) c = new_id[c];
   std::sort(out.orientation.non_orientable_components.begin(), out.orientation.non_orientable_components.end());
   // The graph handed back is over cloud.positions (caller indices), as knn_graph gives it.

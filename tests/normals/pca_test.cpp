@@ -223,7 +223,7 @@ TEST(PcaNormal, InterleavedSortedEstimationEqualsThePerPointFunction) {
     const KnnGraph graph = knn_graph(index, {.k = 15, .threads = 1});
     const NormalOptions plain{.k = 15, .threads = 1, .progress = {}, .replace_outliers = false};
     // In place, in the graph's visiting order (no sorted copy) …
-    const auto in_place = detail::estimate_on_graph(in, graph, plain, nullptr);
+    const auto in_place = detail::estimate_on_graph(in, graph, plain);
     std::size_t compared = 0, ring = 0;
     for (std::uint32_t i = 0; i < in.size(); ++i) {
       const auto one = detail::pca_normal(in.positions, i, graph.indices.data() + std::size_t{i} * graph.k, 15, true);
@@ -244,7 +244,7 @@ TEST(PcaNormal, InterleavedSortedEstimationEqualsThePerPointFunction) {
     for (bool outliers : {false, true}) {
       NormalOptions options = plain;
       options.replace_outliers = outliers;
-      const auto reference = detail::estimate_on_graph(in, graph, options, nullptr);
+      const auto reference = detail::estimate_on_graph(in, graph, options);
       for (int threads : {1, 2}) {
         options.threads = threads;
         const auto sorted = estimate_normals_with_graph(in, graph, options);
