@@ -81,19 +81,6 @@ Eigen::Vector3d any_perpendicular(const Eigen::Vector3d& dir);
 
 namespace tessera::detail {
 
-/// Sorts orientation edge keys ascending, dropping the all-ones keys (left-out edges):
-/// the same order as std::sort of the kept keys when every key's low 32 bits are distinct
-/// and ascending in input order (the edge index), as orient_normals builds them.
-void sort_edge_keys(std::vector<std::uint64_t>& keys, int threads);
-
-/// Filter-Kruskal's pivot: about `wanted` of `keys` lie below the returned key (estimated
-/// from a fixed sample, so it depends only on the keys); all ones when keys.size() ≤ wanted.
-std::uint64_t light_edge_pivot(const std::vector<std::uint64_t>& keys, std::size_t wanted);
-
-/// Returns the keys < pivot and leaves in `keys` those ≥ pivot except all-ones ones; both
-/// keep their input order.
-std::vector<std::uint64_t> split_light_edge_keys(std::vector<std::uint64_t>& keys, std::uint64_t pivot, int threads);
-
 /// The cloud's normals scaled to unit length; throws Error(kInvalidArgument) naming the
 /// point when one is missing, zero or non-finite.
 Eigen::Matrix3Xd normalized_normals(const PointCloud& cloud, const char* what);

@@ -104,56 +104,6 @@ TEST(Orient, MobiusIsReportedNonOrientable) {
   EXPECT_EQ(torus.largest_seam, 0u);
 }
 
-// The radix sort of the Kruskal keys against std::sort: weights with many ties (a few
-// distinct floats), edge indices ascending in the low bits, some edges left out.
-TEST(Orient, EdgeKeySortMatchesStdSort) {
-  std::mt19937_64 rng(61);  // seed 61
-  for (std::size_t m : {std::size_t{0}, std::size_t{1}, std::size_t{1000}, std::size_t{300000}}) {
-    std::vector<std::uint64_t> keys(m);
-    for (std::size_t e = 0; e < m; ++e) {
-      const float w = (rng() % 4 == 0) ? static_cast<float>(rng() % 7) * 0.25f
-                                        : std::generate_canonical<float, 24>(rng) * 1.5f;
-      keys[e] = rng() % 10 == 0 ? ~std::uint64_t{0} : (std::uint64_t{std::bit_cast<std::uint32_t>(w)} << 32) | e;
-    }
-    std::vector<std::uint64_t> expected;
-    for (auto k : keys)
-      if (k != ~std::uint64_t{0}) expected.push_back(k);
-    std::sort(expected.begin(), expected.end());
-    for (int threads : {1, 2}) {
-      std::vector<std::uint64_t> got = keys;
-      detail::sort_edge_keys(got, threads);
-      EXPECT_EQ(got, expected) << m << " " << threads;
-    }
-  }
-}
-
-// Filter-Kruskal's split: the light keys (< pivot) and the heavy ones partition the kept
-// keys, each in input order; the pivot leaves about the wanted number below it.
-TEST(Orient, LightHeavySplitPartitionsTheKeysInOrder) {
-  std::mt19937_64 rng(41);  // seed 41
-  constexpr std::uint64_t kDropped = ~std::uint64_t{0};
-  std::vector<std::uint64_t> keys(200000);
-  for (std::size_t e = 0; e < keys.size(); ++e) {
-    keys[e] = rng() % 7 == 0 ? kDropped : ((rng() % 5000) << 32 | e);  // many equal weights
-  }
-  const std::uint64_t pivot = detail::light_edge_pivot(keys, 40000);
-  std::size_t below = 0;
-  for (std::uint64_t key : keys) below += key < pivot ? 1 : 0;
-  EXPECT_NEAR(static_cast<double>(below), 40000.0, 4000.0);
-  std::vector<std::uint64_t> light_ref, heavy_ref;
-  for (std::uint64_t key : keys) {
-    if (key < pivot) light_ref.push_back(key);
-    else if (key != kDropped) heavy_ref.push_back(key);
-  }
-  for (int threads : {1, 2}) {
-    std::vector<std::uint64_t> heavy = keys;
-    const auto light = detail::split_light_edge_keys(heavy, pivot, threads);
-    EXPECT_EQ(light, light_ref);
-    EXPECT_EQ(heavy, heavy_ref);
-  }
-  EXPECT_EQ(detail::light_edge_pivot(keys, keys.size()), kDropped);  // everything is light
-}
-
 // Kruskal's scan of the sorted keys and a breadth-first walk of its forest from each
 // component's lowest point: the oracle for the parallel Borůvka forest and its parity signs.
 struct ForestOracle {
