@@ -107,10 +107,9 @@ inline double row_dist_sq(const Eigen::Matrix3Xd& P, std::size_t p, std::uint32_
   return knn_dist_sq(P.col(static_cast<Eigen::Index>(p)).data(), P.col(q).data());
 }
 
-/// The far corners (b, c) of a fan triangle (p, b, c), counter-clockwise at p.
-struct FanEdge {
-  std::uint32_t b, c;
-};
+/// In a stored fan (its Delaunay neighbours, counter-clockwise), marks a neighbour that spans
+/// no triangle with the next one (ids are below 2^31, reconstruct_ldt refuses larger clouds).
+constexpr std::uint32_t kNoTriangle = 1u << 31;
 
 /// Squared radius, in squared spacings L_p², of the near candidates the fan is first built
 /// from (steps 3–5); measured on blue-noise and uniform tori and the bunny.
@@ -171,15 +170,15 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
   std::vector<std::uint32_t> cand_count(n, 0);
   std::vector<std::uint8_t> truncated(n, 0);
   detail::CandidateGraph graph;
-  // Fan triangles (p, b, c): per block of points, p's at fan_ref[p] in its block's list.
-  std::vector<std::vector<FanEdge>> block_fans;
+  // Fans: per block of points, p's neighbours at fan_ref[p] in its block's list.
+  std::vector<std::vector<std::uint32_t>> block_fans;
   // Where p's fan triangles are in its block's list, and how many (one load for both: the
   // consistency rule looks up two or three other samples' fans per triangle).
   struct FanRef {
     std::uint32_t local = 0, count = 0;
   };
   std::vector<FanRef> fan_ref(n);
-  std::vector<detail::FanTriangle, UninitializedAllocator<detail::FanTriangle>> tris;
+  detail::CandidateTriangles tris;
   std::vector<std::uint32_t> conflict(n, 0);
 
   detail::with_threads(options.threads, [&] {
@@ -420,9 +419,11 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
     clock.end();
 
     // ---- steps 3–5: rotation projection, angular order, Delaunay neighbours ---------------
-    // Each point's fan triangles (p, b, c) go to its block's list and stay there (about six
-    // per point; rows sized like the candidate rows cost 8 bytes per candidate, a joined copy
-    // the lists' size again).
+    // Each point's fan goes to its block's list and stays there: its neighbours in order, one
+    // id each (about six per point), kNoTriangle on a neighbour whose gap to the next spans no
+    // triangle. The fan triangles (p, b, c) are the unmarked b and their successors c: half
+    // the bytes of storing each triangle's two far corners. (Rows sized like the candidate
+    // rows cost 8 bytes per candidate, a joined copy the lists' size again.)
     clock.begin("ldt.fans");
     block_fans.resize(blocks);
     tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t blk) {
@@ -539,40 +540,40 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
           solve(static_cast<std::uint32_t>(p));
         }
         if (fan.open) flags[p] |= kFlagOpen;
-        std::uint32_t c = 0;
         fan_ref[p].local = static_cast<std::uint32_t>(fans_out.size());
         const std::size_t kk = fan.neighbors.size();
-        for (std::size_t i = 0; i < kk; ++i) {
-          if (!fan.closes[i]) continue;
-          fans_out.push_back({ids[fan.neighbors[i]], ids[fan.neighbors[i + 1 == kk ? 0 : i + 1]]});
-          ++c;
-        }
-        fan_ref[p].count = c;
+        for (std::size_t i = 0; i < kk; ++i) fans_out.push_back(ids[fan.neighbors[i]] | (fan.closes[i] ? 0u : kNoTriangle));
+        fan_ref[p].count = static_cast<std::uint32_t>(kk);
       }
     });
     clock.end();
 
     // ---- step 6: the consistency rule (§4.6) --------------------------------------------
     clock.begin("ldt.triangles");
+    // Whether x's fan holds the triangle (x, b, c): b unmarked (ids occur once in a fan, and
+    // a marked one never equals an id), c next.
     auto fan_has = [&](std::uint32_t x, std::uint32_t b, std::uint32_t c) {
       const FanRef ref = fan_ref[x];
-      const FanEdge* f = block_fans[x / kBlock].data() + ref.local;
+      const std::uint32_t* f = block_fans[x / kBlock].data() + ref.local;
       for (std::uint32_t j = 0; j < ref.count; ++j) {
-        if (f[j].b == b && f[j].c == c) return true;
+        if (f[j] == b) return (f[j + 1 == ref.count ? 0 : j + 1] & ~kNoTriangle) == c;
       }
       return false;
     };
     // Each triangle is emitted once, by its lowest corner among those that see it; blocks
     // are joined in order, so the list is the serial one.
-    std::vector<std::vector<detail::FanTriangle>> block_tris(blocks);
+    // Per block: the triangles (for the repair, which adopts their joined list as its faces)
+    // and how many corners saw each.
+    std::vector<detail::CandidateTriangles> block_tris(blocks);
     tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t blk) {
       auto& tris_out = block_tris[blk];
       for (std::size_t p = blk * kBlock; p < std::min(n, (blk + 1) * kBlock); ++p) {
         const auto pu = static_cast<std::uint32_t>(p);
         const FanRef ref = fan_ref[p];
-        const FanEdge* f = block_fans[blk].data() + ref.local;
+        const std::uint32_t* f = block_fans[blk].data() + ref.local;
         for (std::uint32_t j = 0; j < ref.count; ++j) {
-          const std::uint32_t b = f[j].b, c = f[j].c;
+          if (f[j] & kNoTriangle) continue;
+          const std::uint32_t b = f[j], c = f[j + 1 == ref.count ? 0 : j + 1] & ~kNoTriangle;
           // (p, b, c) counter-clockwise at p is (b, c, p) at b and (c, p, b) at c. A lower
           // corner that sees it emits it, so that corner is asked first and p stops there
           // (a third fewer fan lookups; the outcome is the same).
@@ -591,20 +592,29 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
           std::uint32_t owner = pu;
           if (seen_b) owner = std::min(owner, b);
           if (seen_c) owner = std::min(owner, c);
-          if (owner == pu) tris_out.push_back({pu, b, c, static_cast<std::uint8_t>(1 + (seen_b ? 1 : 0) + (seen_c ? 1 : 0))});
+          if (owner == pu) {
+            tris_out.faces.push_back({pu, b, c});
+            tris_out.seen.push_back(static_cast<std::uint8_t>(1 + (seen_b ? 1 : 0) + (seen_c ? 1 : 0)));
+          }
         }
       }
     });
+    // The fans are read for the last time: free them before the joined copy is made.
+    std::vector<std::vector<std::uint32_t>>().swap(block_fans);
+    std::vector<FanRef>().swap(fan_ref);
     // Joined in block order, each block copied in parallel to its place.
     std::vector<std::size_t> first(blocks + 1, 0);
-    for (std::size_t blk = 0; blk < blocks; ++blk) first[blk + 1] = first[blk] + block_tris[blk].size();
-    tris.resize(first[blocks]);
+    for (std::size_t blk = 0; blk < blocks; ++blk) first[blk + 1] = first[blk] + block_tris[blk].faces.size();
+    tris.faces.reserve(detail::candidate_capacity(first[blocks]));
+    tris.faces.resize(first[blocks]);
+    tris.seen.resize(first[blocks]);
     std::vector<std::array<std::size_t, 3>> seen_counts(blocks, {0, 0, 0});
     tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t blk) {
       auto& list = block_tris[blk];
-      for (const detail::FanTriangle& t : list) ++seen_counts[blk][t.seen - 1];
-      std::copy(list.begin(), list.end(), tris.begin() + static_cast<std::ptrdiff_t>(first[blk]));
-      std::vector<detail::FanTriangle>().swap(list);
+      for (const std::uint8_t s : list.seen) ++seen_counts[blk][s - 1];
+      std::copy(list.faces.begin(), list.faces.end(), tris.faces.begin() + static_cast<std::ptrdiff_t>(first[blk]));
+      std::copy(list.seen.begin(), list.seen.end(), tris.seen.begin() + static_cast<std::ptrdiff_t>(first[blk]));
+      list = detail::CandidateTriangles{};
     });
     for (const auto& c : seen_counts) {
       result.stats.triangles_seen_by_1 += c[0];
@@ -612,8 +622,6 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
       result.stats.triangles_seen_by_3 += c[2];
     }
   });
-  std::vector<std::vector<FanEdge>>().swap(block_fans);
-  std::vector<FanRef>().swap(fan_ref);
   clock.end();
 
   // ---- reconciliation: oriented 2-manifold (repair.cpp) ----------------------------------
@@ -622,7 +630,7 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
   for (std::size_t p = 0; p < n; ++p) open_cell[p] = (flags[p] & kFlagOpen) ? 1 : 0;
   detail::RepairOutcome rep_out;
   detail::with_threads(options.threads, [&] {
-    rep_out = detail::repair_mesh(graph, tris, P, N, open_cell,
+    rep_out = detail::repair_mesh(graph, std::move(tris), P, N, open_cell,
                                   {.add_back = options.repair, .max_hole_edges = options.max_hole_edges, .remove_debris = options.smoothing_iterations > 0});
   });
   clock.end();

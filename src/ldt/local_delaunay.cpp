@@ -45,7 +45,8 @@ void local_delaunay(std::span<const Eigen::Vector2d> points, LocalFanScratch& sc
   };
   if (n <= 48) {
     // Insertion sort: for the usual ~20 candidates std::sort's set-up costs more than it
-    // saves. The same strict order, so the same result.
+    // saves. The same strict order, so the same result. (A branch-free rank sort measured
+    // no faster here: its n² comparisons cost what the mispredictions did.)
     for (std::size_t i = 0; i < n; ++i) {
       const auto e = static_cast<std::uint32_t>(i);
       std::size_t j = i;
@@ -145,7 +146,8 @@ void local_delaunay(std::span<const Eigen::Vector2d> points, LocalFanScratch& sc
   if (gap < m) {
     out.open = true;
     stack.push_back(origin);
-    for (std::size_t t = 1; t <= m; ++t) push(static_cast<std::uint32_t>((gap + t) % m));
+    // (gap + t) mod m without a division per step.
+    for (std::size_t t = 1, at = gap + 1; t <= m; ++t, ++at) push(static_cast<std::uint32_t>(at >= m ? at - m : at));
     push(origin);
     for (std::size_t t = 1; t + 1 < stack.size(); ++t) out.neighbors.push_back(stack[t]);
   } else {
@@ -156,7 +158,7 @@ void local_delaunay(std::span<const Eigen::Vector2d> points, LocalFanScratch& sc
       if (R[k] < R[start]) start = k;
     }
     stack.push_back(static_cast<std::uint32_t>(start));
-    for (std::size_t t = 1; t <= m; ++t) push(static_cast<std::uint32_t>((start + t) % m));
+    for (std::size_t t = 1, at = start + 1; t <= m; ++t, ++at) push(static_cast<std::uint32_t>(at >= m ? at - m : at));
     for (std::size_t t = 0; t + 1 < stack.size(); ++t) out.neighbors.push_back(stack[t]);
   }
 

@@ -73,6 +73,7 @@
 #include <cassert>
 #include <cmath>
 #include <cstdint>
+#include <cstring>
 #include <limits>
 #include <unordered_map>
 #include <unordered_set>
@@ -316,14 +317,28 @@ class Repair {
     return true;
   }
 
+  /// Takes the candidate list (candidate i is faces_[i] until add_consistent() decides).
+  void adopt(CandidateTriangles&& cand) {
+    faces_ = std::move(cand.faces);
+    seen_ = std::move(cand.seen);
+  }
+
+  /// The candidate triangle i (step A leaves faces_[i] = candidate i for every i < count).
+  Triangle candidate(std::uint32_t i) const { return serial_candidates_.empty() ? faces_[i] : serial_candidates_[i]; }
+
   /// Step A, the reference: try_add(strict = false) of every triangle seen by all three
   /// vertices, one by one in candidate order. add_consistent() must give the same mesh.
-  void add_consistent_serial(std::span<const FanTriangle> cand) {
-    for (std::uint32_t i = 0; i < cand.size(); ++i) {
-      const FanTriangle& t = cand[i];
-      if (t.seen == 3) try_add(t.a, t.b, t.c, false);
-      else if (t.seen > 0) add_back_[t.seen - 1].push_back(i);
+  void add_consistent_serial() {
+    // Faces are numbered as they are added here, so the candidates move to a list of their own.
+    serial_candidates_ = std::move(faces_);
+    faces_ = {};
+    faces_.reserve(candidate_capacity(serial_candidates_.size()));
+    for (std::uint32_t i = 0; i < serial_candidates_.size(); ++i) {
+      const Triangle t = serial_candidates_[i];
+      if (seen_[i] == 3) try_add(t[0], t[1], t[2], false);
+      else if (seen_[i] > 0) add_back_[seen_[i] - 1].push_back(i);
     }
+    std::vector<std::uint8_t>().swap(seen_);
   }
 
   /// Candidates seen by one (index 0) and by two vertices, in candidate order (steps B/C).
@@ -333,30 +348,28 @@ class Repair {
   /// add_consistent_serial(). Face ids are candidate indices (a rejected candidate is a dead
   /// face), so they order the faces as the serial pass numbers them. Leaves in dirty_ the
   /// vertices whose faces do not form one fan, the only ones the first step E must visit.
-  void add_consistent(std::span<const FanTriangle> cand) {
+  void add_consistent() {
     constexpr std::uint8_t kAddBack = 2;  // `valid` of a triangle seen by fewer than three
     const std::size_t n = g_.size();
-    const std::size_t count = cand.size();
-    assert(faces_.empty() && count < (std::size_t{1} << 31));
+    const std::size_t count = faces_.size();
+    assert(seen_.size() == count && count < (std::size_t{1} << 31));
     // Room for the faces the later steps add, so that they do not copy the array (the
-    // reserved tail is not touched until used).
-    faces_.reserve(count + count / 16 + 4096);
+    // reserved tail is not touched until used; the producer reserved it already).
+    if (faces_.capacity() < candidate_capacity(count)) faces_.reserve(candidate_capacity(count));
     alive_.reserve(faces_.capacity());
-    faces_.resize(count);
     alive_.assign(count, 0);
     std::vector<std::uint8_t> valid(count, 0), bad(n, 0), good(n, 0);
     // A1: the tests of try_add that do not depend on the order, and a claim of each directed
     // edge; an edge claimed twice, and its two vertices, are marked.
     tbb::parallel_for(tbb::blocked_range<std::size_t>(0, count, kGrain), [&](const auto& range) {
       for (std::size_t i = range.begin(); i != range.end(); ++i) {
-        const FanTriangle& t = cand[i];
-        faces_[i] = {t.a, t.b, t.c};
-        if (t.seen != 3) {
+        const Triangle& t = faces_[i];
+        if (seen_[i] != 3) {
           valid[i] = kAddBack;
           continue;
         }
-        if (t.a == t.b || t.b == t.c || t.c == t.a || zero_area(t.a, t.b, t.c)) continue;
-        const std::uint32_t v[3] = {t.a, t.b, t.c};
+        if (t[0] == t[1] || t[1] == t[2] || t[2] == t[0] || zero_area(t[0], t[1], t[2])) continue;
+        const std::uint32_t v[3] = {t[0], t[1], t[2]};
         std::uint64_t s[3];
         bool slots = true;
         for (int k = 0; k < 3 && slots; ++k) {
@@ -411,11 +424,12 @@ class Repair {
     std::vector<std::uint32_t> rest;
     for (std::uint32_t i : collect_if(count, [&](std::size_t i) { return valid[i] != 0 && !alive_[i]; })) {
       if (valid[i] == kAddBack) {
-        if (cand[i].seen > 0) add_back_[cand[i].seen - 1].push_back(i);
+        if (seen_[i] > 0) add_back_[seen_[i] - 1].push_back(i);
       } else {
         rest.push_back(i);
       }
     }
+    std::vector<std::uint8_t>().swap(seen_);
     for (std::uint32_t f : rest) replay_add(f, good);
     // A5: counts at the vertices of replayed triangles, from the final faces.
     std::vector<std::uint32_t> redo;
@@ -1059,23 +1073,29 @@ class Repair {
   }
 
   RepairOutcome finish(RepairOutcome out) {
-    // Live faces in id order: counted per block, then copied in parallel.
+    // Live faces in id order, compacted in place (a separate output list was a second copy of
+    // the mesh at the repair's peak): each block packs its own live faces at its start in
+    // parallel, then the packed runs move down in block order (each run's target lies below
+    // its source, and below the later runs' sources too only after they moved: in order).
     constexpr std::size_t kBlock = 1 << 16;
     const std::size_t blocks = (faces_.size() + kBlock - 1) / kBlock;
-    std::vector<std::size_t> first(blocks + 1, 0);
+    std::vector<std::size_t> live(blocks, 0);
     tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t b) {
-      const auto begin = alive_.begin() + static_cast<std::ptrdiff_t>(b * kBlock);
-      const auto end = alive_.begin() + static_cast<std::ptrdiff_t>(std::min(faces_.size(), (b + 1) * kBlock));
-      first[b + 1] = static_cast<std::size_t>(std::count(begin, end, std::uint8_t{1}));
-    });
-    for (std::size_t b = 0; b < blocks; ++b) first[b + 1] += first[b];
-    out.triangles.resize(first[blocks]);
-    tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t b) {
-      std::size_t at = first[b];
+      std::size_t at = b * kBlock;
       for (std::size_t f = b * kBlock, end = std::min(faces_.size(), (b + 1) * kBlock); f < end; ++f) {
-        if (alive_[f]) out.triangles[at++] = faces_[f];
+        if (alive_[f]) faces_[at++] = faces_[f];
       }
+      live[b] = at - b * kBlock;
     });
+    std::size_t at = 0;
+    for (std::size_t b = 0; b < blocks; ++b) {
+      if (at != b * kBlock) {
+        std::memmove(faces_.data() + at, faces_.data() + b * kBlock, live[b] * sizeof(Triangle));
+      }
+      at += live[b];
+    }
+    faces_.resize(at);
+    out.triangles = std::move(faces_);
     out.vertex_faces = std::move(vface_);
     out.vertex_open = std::move(vopen_);
     return out;
@@ -1088,6 +1108,8 @@ class Repair {
   std::span<const std::uint8_t> open_cell_;
   std::vector<std::uint32_t, UninitializedAllocator<std::uint32_t>> slot_face_;
   std::vector<Triangle> faces_;
+  std::vector<std::uint8_t> seen_;               ///< per candidate, until step A is done
+  std::vector<Triangle> serial_candidates_;      ///< the candidates, with serial_step_a only
   std::vector<std::uint8_t> alive_;
   std::vector<std::uint32_t> vface_, vopen_;
   std::vector<std::uint32_t> fan_faces_, fan_id_, fan_size_;
@@ -1106,21 +1128,36 @@ class Repair {
 RepairOutcome repair_mesh(const CandidateGraph& graph, std::span<const FanTriangle> candidates,
                           const Eigen::Matrix3Xd& positions, const Eigen::Matrix3Xd& normals,
                           std::span<const std::uint8_t> open_cell, const RepairSettings& settings) {
+  CandidateTriangles list;
+  list.faces.reserve(candidate_capacity(candidates.size()));
+  list.seen.reserve(candidates.size());
+  for (const FanTriangle& t : candidates) {
+    list.faces.push_back({t.a, t.b, t.c});
+    list.seen.push_back(t.seen);
+  }
+  return repair_mesh(graph, std::move(list), positions, normals, open_cell, settings);
+}
+
+RepairOutcome repair_mesh(const CandidateGraph& graph, CandidateTriangles&& candidates,
+                          const Eigen::Matrix3Xd& positions, const Eigen::Matrix3Xd& normals,
+                          std::span<const std::uint8_t> open_cell, const RepairSettings& settings) {
   Repair r(graph, positions, normals, open_cell);
   RepairOutcome out;
+  const std::size_t count = candidates.faces.size();
+  r.adopt(std::move(candidates));
   // Face ids are candidate indices; gather_link reads them as non-negative 32-bit integers.
-  if (settings.serial_step_a || candidates.size() >= (std::size_t{1} << 31)) {
-    r.add_consistent_serial(candidates);
+  if (settings.serial_step_a || count >= (std::size_t{1} << 31)) {
+    r.add_consistent_serial();
   } else {
-    r.add_consistent(candidates);
+    r.add_consistent();
   }
   out.removed_nonmanifold += r.fix_dirty_vertices();
   if (settings.add_back) {
     for (int round = 0; round < 3; ++round) {
       for (int want : {2, 1}) {
         for (std::uint32_t i : r.add_back(want)) {
-          const FanTriangle& t = candidates[i];
-          if (r.try_add(t.a, t.b, t.c, true)) ++out.added_back;
+          const Triangle t = r.candidate(i);  // by value: try_add may move the face list
+          if (r.try_add(t[0], t[1], t[2], true)) ++out.added_back;
         }
       }
       out.bridges += r.bridge_strips();

@@ -22,6 +22,17 @@ struct FanTriangle {
   std::uint8_t seen;
 };
 
+/// The candidates as the repair consumes them: FanTriangle's fields as two arrays, so that the
+/// repair adopts `faces` as its own face list (face i is candidate i) instead of copying it.
+struct CandidateTriangles {
+  std::vector<Triangle> faces;
+  std::vector<std::uint8_t> seen;  ///< 1–3 (0: ignored), one per face
+};
+
+/// Capacity to give CandidateTriangles::faces of `count` candidates: room for the faces the
+/// repair adds after them, so that it never moves the array (the tail stays untouched).
+inline std::size_t candidate_capacity(std::size_t count) { return count + count / 16 + 4096; }
+
 /// Symmetric candidate graph in CSR form; every row sorted by index. All mesh edges the
 /// repair may create are edges of this graph.
 struct CandidateGraph {
@@ -59,6 +70,11 @@ struct RepairOutcome {
 /// `candidates` in the order they were produced (by lowest seeing vertex, then fan order).
 /// `open_cell[v]` marks samples whose local Voronoi cell was open (boundary samples).
 RepairOutcome repair_mesh(const CandidateGraph& graph, std::span<const FanTriangle> candidates,
+                          const Eigen::Matrix3Xd& positions, const Eigen::Matrix3Xd& normals,
+                          std::span<const std::uint8_t> open_cell, const RepairSettings& settings);
+
+/// The same on candidates given as two arrays, which it consumes (no copy of the list).
+RepairOutcome repair_mesh(const CandidateGraph& graph, CandidateTriangles&& candidates,
                           const Eigen::Matrix3Xd& positions, const Eigen::Matrix3Xd& normals,
                           std::span<const std::uint8_t> open_cell, const RepairSettings& settings);
 
