@@ -425,6 +425,7 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
     // the bytes of storing each triangle's two far corners. (Rows sized like the candidate
     // rows cost 8 bytes per candidate, a joined copy the lists' size again.)
     clock.begin("ldt.fans");
+    detail::release_free_memory();  // what the candidate stage freed (repair.hpp)
     block_fans.resize(blocks);
     tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t blk) {
       struct Valid {
@@ -608,6 +609,7 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
     tris.faces.reserve(detail::candidate_capacity(first[blocks]));
     tris.faces.resize(first[blocks]);
     tris.seen.resize(first[blocks]);
+    tris.unique_directed_edges = true;  // see CandidateTriangles
     std::vector<std::array<std::size_t, 3>> seen_counts(blocks, {0, 0, 0});
     tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t blk) {
       auto& list = block_tris[blk];

@@ -82,6 +82,9 @@
 #if defined(__SSE2__)
 #include <emmintrin.h>
 #endif
+#if defined(__GLIBC__)
+#include <malloc.h>
+#endif
 
 namespace tessera::detail {
 namespace {
@@ -321,6 +324,7 @@ class Repair {
   void adopt(CandidateTriangles&& cand) {
     faces_ = std::move(cand.faces);
     seen_ = std::move(cand.seen);
+    unique_edges_ = cand.unique_directed_edges;
   }
 
   /// The candidate triangle i (step A leaves faces_[i] = candidate i for every i < count).
@@ -380,6 +384,15 @@ class Repair {
         }
         if (!slots) continue;
         valid[i] = 1;
+        if (unique_edges_) {
+          // No other candidate seen by three claims these slots: plain stores, the outcome of
+          // the claims below (lock cmpxchg was three quarters of this loop's time).
+          for (int k = 0; k < 3; ++k) {
+            assert(slot_face_[s[k]] == kNone);
+            std::atomic_ref<std::uint32_t>(slot_face_[s[k]]).store(static_cast<std::uint32_t>(i), std::memory_order_relaxed);
+          }
+          continue;
+        }
         for (int k = 0; k < 3; ++k) {
           std::atomic_ref<std::uint32_t> claim(slot_face_[s[k]]);
           std::uint32_t expected = kNone;
@@ -1109,6 +1122,7 @@ class Repair {
   std::vector<std::uint32_t, UninitializedAllocator<std::uint32_t>> slot_face_;
   std::vector<Triangle> faces_;
   std::vector<std::uint8_t> seen_;               ///< per candidate, until step A is done
+  bool unique_edges_ = false;                    ///< CandidateTriangles::unique_directed_edges
   std::vector<Triangle> serial_candidates_;      ///< the candidates, with serial_step_a only
   std::vector<std::uint8_t> alive_;
   std::vector<std::uint32_t> vface_, vopen_;
@@ -1178,6 +1192,12 @@ RepairOutcome repair_mesh(const CandidateGraph& graph, CandidateTriangles&& cand
   }
   if (settings.add_back && settings.remove_debris) out.removed_debris = r.remove_debris();
   return r.finish(std::move(out));
+}
+
+void release_free_memory() {
+#if defined(__GLIBC__)
+  malloc_trim(0);
+#endif
 }
 
 }  // namespace tessera::detail

@@ -27,6 +27,11 @@ struct FanTriangle {
 struct CandidateTriangles {
   std::vector<Triangle> faces;
   std::vector<std::uint8_t> seen;  ///< 1–3 (0: ignored), one per face
+  /// The producer guarantees that no directed edge is in two candidates seen by three. LDT's
+  /// are: such a triangle (p, b, c) is in p's fan as b followed by c, and a fan holds each
+  /// neighbour once, so a second one through p→b would be the same triangle, which the
+  /// consistency rule emits once. Step A then claims edges without atomic read-modify-writes.
+  bool unique_directed_edges = false;
 };
 
 /// Capacity to give CandidateTriangles::faces of `count` candidates: room for the faces the
@@ -77,5 +82,10 @@ RepairOutcome repair_mesh(const CandidateGraph& graph, std::span<const FanTriang
 RepairOutcome repair_mesh(const CandidateGraph& graph, CandidateTriangles&& candidates,
                           const Eigen::Matrix3Xd& positions, const Eigen::Matrix3Xd& normals,
                           std::span<const std::uint8_t> open_cell, const RepairSettings& settings);
+
+/// Hands the heap's free pages back to the system (glibc: malloc_trim; elsewhere nothing).
+/// The per-block lists of the candidate stage are freed in the middle of the heap, where
+/// free() keeps their pages: at 1M points ~150 MB stayed resident under the stages after it.
+void release_free_memory();
 
 }  // namespace tessera::detail
