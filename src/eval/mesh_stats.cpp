@@ -411,17 +411,21 @@ void topology_general(const TriangleMesh& mesh, std::span<const std::uint8_t> st
 /// Vertex ids renumbered by first use, as in the general path: the faces come in spatial
 /// order, so a vertex's faces are then close together in memory. The same serial pass counts
 /// the faces at each vertex. It runs while the angle pass runs on the other threads.
+/// The same pass then lists the corners at each vertex (a second serial pass, while the angle
+/// pass still runs: filling them in parallel with atomic cursors took longer than that).
 struct Renumbered {
   std::vector<std::uint32_t> old_id;
   std::vector<Triangle> tris;
-  std::vector<std::uint32_t> first;  ///< first[v + 1] = faces at new vertex v
+  std::vector<std::uint32_t> first;  ///< offsets of the corner lists: corners at new vertex v from first[v]
+  std::unique_ptr<std::uint32_t[]> corners;  ///< corners 3f + k, by vertex, ascending within one
+  std::uint32_t max_degree = 0;              ///< longest corner list
 };
 
 Renumbered renumber(const TriangleMesh& mesh) {
   const std::size_t nv = mesh.num_vertices();
   const std::size_t nf = mesh.num_triangles();
   Renumbered r{.old_id = std::vector<std::uint32_t>(nv), .tris = std::vector<Triangle>(nf),
-               .first = std::vector<std::uint32_t>(nv + 1, 0)};
+               .first = std::vector<std::uint32_t>(nv + 1, 0), .corners = nullptr, .max_degree = 0};
   std::vector<std::uint32_t>& old_id = r.old_id;
   std::vector<Triangle>& tris = r.tris;
   std::vector<std::uint32_t>& first = r.first;
@@ -446,6 +450,15 @@ Renumbered renumber(const TriangleMesh& mesh) {
       if (new_id[v] == kNone) old_id[next++] = static_cast<std::uint32_t>(v);
     }
   }
+  for (std::size_t v = 0; v < nv; ++v) {
+    r.max_degree = std::max(r.max_degree, first[v + 1]);
+    first[v + 1] += first[v];
+  }
+  r.corners.reset(new std::uint32_t[3 * nf]);
+  std::vector<std::uint32_t> cursor(first.begin(), first.end() - 1);
+  for (std::size_t f = 0; f < nf; ++f) {
+    for (std::uint32_t k = 0; k < 3; ++k) r.corners[cursor[tris[f][k]]++] = static_cast<std::uint32_t>(3 * f + k);
+  }
   return r;
 }
 
@@ -456,29 +469,11 @@ bool topology_clean(const TriangleMesh& mesh, std::span<const std::uint8_t> stat
   if (std::find(status.begin(), status.end(), kRepeatedIndex) != status.end()) return false;
   const std::vector<std::uint32_t> old_id = std::move(renumbered.old_id);
   const std::vector<Triangle> tris = std::move(renumbered.tris);
-  std::vector<std::uint32_t> first = std::move(renumbered.first);  // then: offsets of the corner lists
+  // Vertex → corner (3f + k) lists, from renumber().
+  const std::vector<std::uint32_t> first = std::move(renumbered.first);
+  const std::unique_ptr<std::uint32_t[]> corners = std::move(renumbered.corners);
+  const std::uint32_t max_degree = renumbered.max_degree;
   constexpr std::size_t kGrain = 1 << 14;
-
-  // ---- vertex → corner (3f + k) lists, filled with atomic cursors ----
-  std::unique_ptr<std::uint32_t[]> corners(new std::uint32_t[3 * nf]);  // first touched in parallel
-  std::vector<std::uint32_t> cursor;
-  std::uint32_t max_degree = 0;
-  for (std::size_t v = 0; v < nv; ++v) {
-    max_degree = std::max(max_degree, first[v + 1]);
-    first[v + 1] += first[v];
-  }
-  cursor.assign(first.begin(), first.end() - 1);
-  detail::with_threads(options.threads, [&] {
-    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, nf, kGrain), [&](const auto& range) {
-      for (std::size_t f = range.begin(); f != range.end(); ++f) {
-        for (std::uint32_t k = 0; k < 3; ++k) {
-          const std::uint32_t at = std::atomic_ref<std::uint32_t>(cursor[tris[f][k]]).fetch_add(1, std::memory_order_relaxed);
-          corners[at] = static_cast<std::uint32_t>(3 * f + k);
-        }
-      }
-    });
-  });
-  cursor = {};
 
   // ---- per vertex: link shape, edges at their lower endpoint, boundary pairs ----
   std::atomic<bool> clean{true};
@@ -780,11 +775,21 @@ MeshStats mesh_stats_impl(const TriangleMesh& mesh, const MeshStatsOptions& opti
     std::size_t rank = static_cast<std::size_t>(0.01 * static_cast<double>(all.good - 1));
     std::size_t bin = 0;
     while (rank >= all.bins[bin]) rank -= all.bins[bin++];
+    // The bin's values, gathered in parallel by blocks of faces (the selected value does not
+    // depend on their order).
+    constexpr std::size_t kScan = 1 << 16;
+    const std::size_t scan_blocks = (nf + kScan - 1) / kScan;
+    std::vector<std::vector<double>> parts(scan_blocks);
+    detail::with_threads(options.threads, [&] {
+      tbb::parallel_for(std::size_t{0}, scan_blocks, [&](std::size_t b) {
+        for (std::size_t f = b * kScan, end = std::min(nf, (b + 1) * kScan); f < end; ++f) {
+          if (status[f] == kGood && top_bits(min_angle_tan[f]) == bin) parts[b].push_back(min_angle_tan[f]);
+        }
+      });
+    });
     std::vector<double> in_bin;
     in_bin.reserve(all.bins[bin]);
-    for (std::size_t f = 0; f < nf; ++f) {
-      if (status[f] == kGood && top_bits(min_angle_tan[f]) == bin) in_bin.push_back(min_angle_tan[f]);
-    }
+    for (const auto& part : parts) in_bin.insert(in_bin.end(), part.begin(), part.end());
     std::nth_element(in_bin.begin(), in_bin.begin() + static_cast<std::ptrdiff_t>(rank), in_bin.end());
     stats.min_angle_p01_deg = std::atan(in_bin[rank]) * kRadToDeg;
   }
