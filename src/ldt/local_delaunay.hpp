@@ -7,6 +7,9 @@
 #include <cstdint>
 #include <span>
 #include <vector>
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
 
 namespace tessera::detail {
 
@@ -34,9 +37,26 @@ struct LocalFanScratch {
 /// Diamond pseudo-angle in [0, 4): monotone in the polar angle of (x, y), (x, y) ≠ 0.
 /// Piecewise-rational, no trig — the same idea as the dissertation's per-quadrant sin²
 /// ordering (§4.4). Inline: it runs once per candidate of every sample.
+/// Written as base + n / d with n, d, base picked by masks instead of branches (the quadrant
+/// of a candidate is a coin flip, so the branches mispredicted): the same roundings as
+/// y / (x + y), 1 − x / (y − x), 2 − y / (−x − y), 3 + x / (x − y), bit for bit.
 inline double pseudo_angle(double x, double y) {
+#if defined(__SSE2__)
+  const __m128d vx = _mm_set_sd(x), vy = _mm_set_sd(y), zero = _mm_setzero_pd();
+  const __m128d up = _mm_cmpge_sd(vy, zero), right = _mm_cmpge_sd(vx, zero);
+  auto pick = [](__m128d mask, __m128d a, __m128d b) { return _mm_or_pd(_mm_and_pd(mask, a), _mm_andnot_pd(mask, b)); };
+  const __m128d nx = _mm_sub_sd(zero, vx), ny = _mm_sub_sd(zero, vy);  // −x, −y (exact; the sign of a zero is never read)
+  const __m128d n = pick(up, pick(right, vy, nx), pick(right, vx, ny));
+  const __m128d d = pick(up, pick(right, _mm_add_sd(vx, vy), _mm_sub_sd(vy, vx)),
+                         pick(right, _mm_sub_sd(vx, vy), _mm_sub_sd(nx, vy)));
+  const __m128d base = pick(up, pick(right, zero, _mm_set_sd(1.0)), pick(right, _mm_set_sd(3.0), _mm_set_sd(2.0)));
+  const __m128d q = _mm_div_sd(n, d);
+  // q itself in the first quadrant (0 + q would turn a −0 into +0).
+  return _mm_cvtsd_f64(pick(_mm_and_pd(up, right), q, _mm_add_sd(base, q)));
+#else
   if (y >= 0.0) return x >= 0.0 ? y / (x + y) : 1.0 - x / (-x + y);
   return x < 0.0 ? 2.0 - y / (-x - y) : 3.0 + x / (x - y);
+#endif
 }
 
 /// Delaunay neighbours of the origin among `points` (none at the origin). Points in the same
