@@ -546,6 +546,8 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
         for (std::size_t i = 0; i < kk; ++i) fans_out.push_back(ids[fan.neighbors[i]] | (fan.closes[i] ? 0u : kNoTriangle));
         fan_ref[p].count = static_cast<std::uint32_t>(kk);
       }
+      // Padding after the last fan: the lookups below read four ids at a time.
+      fans_out.insert(fans_out.end(), 4, ~0u);
     });
     clock.end();
 
@@ -553,13 +555,29 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
     clock.begin("ldt.triangles");
     // Whether x's fan holds the triangle (x, b, c): b unmarked (ids occur once in a fan, and
     // a marked one never equals an id), c next.
+    // Four ids at a time without a branch per id (the match position is unpredictable); lanes
+    // past the fan (the next fan's ids, or the padding) are masked off.
     auto fan_has = [&](std::uint32_t x, std::uint32_t b, std::uint32_t c) {
       const FanRef ref = fan_ref[x];
       const std::uint32_t* f = block_fans[x / kBlock].data() + ref.local;
+#if defined(__SSE2__)
+      const __m128i key = _mm_set1_epi32(static_cast<int>(b));
+      for (std::uint32_t j = 0; j < ref.count; j += 4) {
+        const __m128i v = _mm_loadu_si128(reinterpret_cast<const __m128i*>(f + j));
+        const std::uint32_t left = ref.count - j;
+        const int hit = _mm_movemask_ps(_mm_castsi128_ps(_mm_cmpeq_epi32(v, key))) & (left >= 4 ? 0xf : (1 << left) - 1);
+        if (hit != 0) {
+          const std::uint32_t at = j + static_cast<std::uint32_t>(__builtin_ctz(static_cast<unsigned>(hit)));
+          return (f[at + 1 == ref.count ? 0 : at + 1] & ~kNoTriangle) == c;
+        }
+      }
+      return false;
+#else
       for (std::uint32_t j = 0; j < ref.count; ++j) {
         if (f[j] == b) return (f[j + 1 == ref.count ? 0 : j + 1] & ~kNoTriangle) == c;
       }
       return false;
+#endif
     };
     // Each triangle is emitted once, by its lowest corner among those that see it; blocks
     // are joined in order, so the list is the serial one.
