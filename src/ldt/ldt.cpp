@@ -551,6 +551,10 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
     });
     clock.end();
 
+    // Nothing after the fans reads the spacings or the one-sided row lengths.
+    std::vector<double>().swap(spacing_sq);
+    std::vector<std::uint32_t>().swap(cand_count);
+
     // ---- step 6: the consistency rule (§4.6) --------------------------------------------
     clock.begin("ldt.triangles");
     // Whether x's fan holds the triangle (x, b, c): b unmarked (ids occur once in a fan, and
@@ -618,9 +622,11 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
         }
       }
     });
-    // The fans are read for the last time: free them before the joined copy is made.
+    // The fans are read for the last time: free them (and hand their pages back, they are
+    // per-block lists in the heap) before the joined copy is made.
     std::vector<std::vector<std::uint32_t>>().swap(block_fans);
     std::vector<FanRef>().swap(fan_ref);
+    detail::release_free_memory();
     // Joined in block order, each block copied in parallel to its place.
     std::vector<std::size_t> first(blocks + 1, 0);
     for (std::size_t blk = 0; blk < blocks; ++blk) first[blk + 1] = first[blk] + block_tris[blk].faces.size();
@@ -646,6 +652,7 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
 
   // ---- reconciliation: oriented 2-manifold (repair.cpp) ----------------------------------
   clock.begin("ldt.repair");
+  detail::release_free_memory();  // the triangle stage's per-block lists
   std::vector<std::uint8_t> open_cell(n);
   for (std::size_t p = 0; p < n; ++p) open_cell[p] = (flags[p] & kFlagOpen) ? 1 : 0;
   detail::RepairOutcome rep_out;
