@@ -8,6 +8,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
+#include <cstring>
 #include <random>
 #include <vector>
 
@@ -71,6 +72,34 @@ TEST(LocalDelaunay, PseudoAngleIsMonotone) {
     EXPECT_GE(key, 0.0);
     EXPECT_LT(key, 4.0);
     prev = key;
+  }
+}
+
+// pseudo_angle picks its quadrant's formula with masks: it must equal the branching
+// reference bit for bit (the angular order, the ties and the gap widths all come from it),
+// including points on the axes and signed zeros.
+TEST(LocalDelaunay, PseudoAngleEqualsTheBranchingFormulaBitForBit) {
+  auto reference = [](double x, double y) {
+    if (y >= 0.0) return x >= 0.0 ? y / (x + y) : 1.0 - x / (-x + y);
+    return x < 0.0 ? 2.0 - y / (-x - y) : 3.0 + x / (x - y);
+  };
+  auto same_bits = [](double a, double b) { return std::memcmp(&a, &b, sizeof a) == 0; };
+  const std::uint64_t seed = 20261215;
+  std::printf("seed %llu\n", static_cast<unsigned long long>(seed));
+  std::mt19937_64 rng(seed);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  std::vector<std::pair<double, double>> points;
+  for (double a : {0.0, -0.0, 1.0, -1.0, 1e-300, -1e-300, 3.5e7, -2.25}) {
+    for (double b : {0.0, -0.0, 1.0, -1.0, 1e-300, -1e-300, 3.5e7, -2.25}) {
+      if (a != 0.0 || b != 0.0) points.emplace_back(a, b);
+    }
+  }
+  for (int i = 0; i < 200000; ++i) {
+    const double scale = std::ldexp(1.0, static_cast<int>(rng() % 80) - 40);
+    points.emplace_back(scale * u(rng), scale * u(rng));
+  }
+  for (const auto& [x, y] : points) {
+    ASSERT_TRUE(same_bits(pseudo_angle(x, y), reference(x, y))) << "at (" << x << ", " << y << ")";
   }
 }
 

@@ -162,6 +162,47 @@ TEST(RepairPaths, CleanTorusIsClosedAndBothPathsAgree) {
   expect_paths_agree(in, "clean torus");
 }
 
+// The LDT producer hands over CandidateTriangles with unique_directed_edges (step A then
+// claims without atomic read-modify-writes): on inputs that keep that promise the outcome is
+// the FanTriangle path's, serial oracle included, for 1 and 2 threads.
+TEST(RepairPaths, UniqueEdgeClaimsEqualTheAtomicClaims) {
+  for (int variant = 0; variant < 3; ++variant) {
+    Input in = torus_input(40 + variant, 24 + 2 * variant);
+    if (variant > 0) {
+      // Lower how many vertices saw some triangles (they go to the add-back steps), and drop
+      // a few (holes): seen-by-three triangles still never share a directed edge.
+      std::mt19937 rng(static_cast<unsigned>(17 + variant));
+      std::vector<FanTriangle> kept;
+      for (FanTriangle t : in.candidates) {
+        const unsigned r = rng() % 100;
+        if (r < 3) continue;
+        if (r < 10) t.seen = static_cast<std::uint8_t>(1 + rng() % 2);
+        kept.push_back(t);
+      }
+      in.candidates = std::move(kept);
+    }
+    for (bool add_back : {true, false}) {
+      RepairSettings s{.add_back = add_back, .max_hole_edges = 40, .remove_debris = false};
+      s.serial_step_a = true;
+      const RepairOutcome oracle = run(in, s, 1);
+      s.serial_step_a = false;
+      for (int threads : {1, 2}) {
+        CandidateTriangles list;
+        for (const FanTriangle& t : in.candidates) {
+          list.faces.push_back({t.a, t.b, t.c});
+          list.seen.push_back(t.seen);
+        }
+        list.unique_directed_edges = true;
+        RepairOutcome got;
+        tbb::task_arena arena(threads);
+        arena.execute([&] { got = repair_mesh(in.graph, std::move(list), in.positions, in.normals, in.open_cell, s); });
+        expect_same(got, oracle, "variant " + std::to_string(variant) + (add_back ? ", add-back, " : ", no add-back, ") +
+                                     std::to_string(threads) + " threads");
+      }
+    }
+  }
+}
+
 TEST(RepairPaths, DamagedInputs) {
   for (unsigned seed = 1; seed <= 24; ++seed) {
     const Input in = damaged(seed, 36 + static_cast<int>(seed % 5), 20 + static_cast<int>(seed % 7));
