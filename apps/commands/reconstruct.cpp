@@ -143,7 +143,7 @@ int run_reconstruct(const ReconstructOptions& opts, const GlobalOptions& global)
     mesh = std::move(r.mesh);
   }
   progress.stage("stats", 0.0);
-  const MeshStats ms = mesh_stats(mesh);
+  const MeshStats ms = mesh_stats(mesh, {.threads = global.threads});
   progress.stage("stats", 1.0);
   write_mesh(mesh, opts.output, WriteOptions{.format = out_format, .progress = progress.callback()});
 
