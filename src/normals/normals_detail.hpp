@@ -91,15 +91,17 @@ Eigen::Matrix3Xd normalized_normals(const PointCloud& cloud, const char* what);
 
 namespace tessera::detail {
 
-/// The minimum spanning forest of `edges` under `keys` (keys[e] = float weight bits << 32 |
-/// e; all ones = left out) as orient_normals grows it (parallel Borůvka rounds over the
-/// lightest ~`light` keys, then over the rest): in_tree[e] = 1 for its edges, exactly
+/// The minimum spanning forest of `edges` under `keys` (keys[e] = non-negative float weight
+/// bits << 32 | e; all ones = left out) as orient_normals grows it (filter rounds of parallel
+/// Borůvka, each over the ~`light` lightest keys still joining two trees; 0 = as few as
+/// possible per round): in_tree[e] = 1 for its edges, exactly
 /// Kruskal's forest for any thread count. `sign` gets Hoppe's propagation from each
 /// component's lowest point (+1; a child keeps its parent's sign when n_p·n_c > 0, else
 /// flips), `component` the components numbered by their lowest point. Returns false,
 /// leaving sign and component unset, when a tree edge's normals are exactly perpendicular
 /// (orient_normals then walks the tree). `normals` 3 × n, unit; n < 2^31, else
-/// Error(kInvalidArgument), also when keys.size() != edges.size().
+/// Error(kInvalidArgument), also when keys.size() != edges.size() or a key's weight bits are
+/// negative.
 bool spanning_forest_signs(const UndirectedEdges& edges, const std::vector<std::uint64_t>& keys,
                            const Eigen::Matrix3Xd& normals, std::size_t light, int threads, std::vector<std::uint8_t>& in_tree,
                            std::vector<std::int8_t>& sign, std::vector<std::uint32_t>& component);

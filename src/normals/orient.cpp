@@ -1,6 +1,12 @@
 // Normal orientation (DESIGN.md §1; Hoppe, DeRose, Duchamp, McDonald, Stuetzle 1992, §3.3):
 // propagate a sign along a minimum spanning tree of the symmetrised kNN graph, one root per
 // connected component, then turn each component outward by a global vote.
+//
+// Memory: the symmetrised graph is never materialised. Its edges are the kNN rows' entries
+// that symmetric_edge_mask() marks (2 bytes per point at k = 15), named by their slot (row
+// position << rank bits | rank), which orders them exactly as symmetric_edges() lists them;
+// weights are re-evaluated from the points where needed. Only the spanning tree's candidate
+// arcs (8-byte keys, a bounded share per filter round) and per-point arrays are stored.
 
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
@@ -26,10 +32,27 @@ namespace tessera {
 namespace {
 
 constexpr std::uint64_t kNoKey = std::numeric_limits<std::uint64_t>::max();
-// Per-edge float weight bits (non-negative floats order like their bits); all ones (a NaN
-// pattern no weight takes) marks an edge left out of the spanning tree.
+constexpr std::uint32_t kNone = std::numeric_limits<std::uint32_t>::max();
+// Per-edge float weight bits (non-negative floats order like their bits, and their top bit
+// is clear); all ones marks an edge left out of the spanning tree (spanning_forest_signs).
 constexpr std::uint32_t kNoWeight = std::numeric_limits<std::uint32_t>::max();
-using EdgeWeights = std::vector<std::uint32_t, UninitializedAllocator<std::uint32_t>>;
+// A Kruskal key: the 31 weight bits above a 33-bit edge slot. Slots increase in the order
+// symmetric_edges() lists the edges, so (weight, slot) is the same strict order as the
+// (weight, edge index) of an edge list.
+constexpr int kSlotBits = 33;
+constexpr std::uint64_t kSlotMask = (std::uint64_t{1} << kSlotBits) - 1;
+inline std::uint64_t make_key(std::uint32_t weight_bits, std::uint64_t slot) {
+  return std::uint64_t{weight_bits} << kSlotBits | slot;
+}
+
+using Bits = std::vector<std::uint64_t>;
+inline bool test_bit(const Bits& bits, std::size_t i) { return (bits[i >> 6] >> (i & 63)) & 1u; }
+inline void set_bit(Bits& bits, std::size_t i) { bits[i >> 6] |= std::uint64_t{1} << (i & 63); }
+inline void set_bit_atomic(Bits& bits, std::size_t i) {
+  std::atomic_ref<std::uint64_t>(bits[i >> 6]).fetch_or(std::uint64_t{1} << (i & 63), std::memory_order_relaxed);
+}
+
+using Keys = std::vector<std::uint64_t, UninitializedAllocator<std::uint64_t>>;
 
 // Union–find with path halving and union by size; merges are applied in a fixed order by
 // the caller, so the resulting forest is deterministic.
@@ -112,46 +135,15 @@ class ConcurrentSets {
   std::vector<std::uint32_t> parent_;
 };
 
-// Keeps the keys for which keep(key) holds, in their order (block-wise parallel compaction
-// into an array of the survivors' size, so the input's memory is released). Call inside
-// an arena (detail::with_threads).
-template <class Keep>
-void compact_keys(std::vector<std::uint64_t>& keys, Keep keep) {
-  constexpr std::size_t kBlock = 1 << 14;
-  const std::size_t m = keys.size();
-  const std::size_t blocks = (m + kBlock - 1) / kBlock;
-  std::vector<std::size_t> at(blocks + 1, 0);
-  tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t b) {
-    std::size_t c = 0;
-    for (std::size_t t = b * kBlock; t < std::min(m, (b + 1) * kBlock); ++t) c += keep(keys[t]) ? 1 : 0;
-    at[b + 1] = c;
-  });
-  for (std::size_t b = 0; b < blocks; ++b) at[b + 1] += at[b];
-  std::vector<std::uint64_t> out(at[blocks]);
-  tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t b) {
-    std::size_t o = at[b];
-    for (std::size_t t = b * kBlock; t < std::min(m, (b + 1) * kBlock); ++t) {
-      if (keep(keys[t])) out[o++] = keys[t];
-    }
-  });
-  keys.swap(out);
+// |n_i·ê|·|n_j·ê|: near 1 when the edge runs along both normals (two facing sheets),
+// near 0 when it lies in both tangent planes (a walk along one surface).
+double normal_alignment(const Eigen::Vector3d& pi, const Eigen::Vector3d& pj, const Eigen::Vector3d& ni,
+                        const Eigen::Vector3d& nj) {
+  const Eigen::Vector3d e = pj - pi;
+  const double len_sq = e.squaredNorm();
+  if (!(len_sq > 0.0)) return 0.0;
+  return std::abs(ni.dot(e)) * std::abs(nj.dot(e)) / len_sq;
 }
-
-// The spanning forest grown so far, with Hoppe's sign propagation folded in: comp[i] is
-// the representative of i's tree and parity[i] = 1 when propagation along the tree gives i
-// the sign opposite to its representative's. Propagation across an edge keeps the sign when
-// n_u·n_v > 0 and flips it when < 0, a relation symmetric in u, v, so the signs do not
-// depend on which end is nearer the root; exactly perpendicular normals (n_u·n_v = 0) make
-// the child +1 whatever its parent, which is not a parity: `zero_dot` then asks for the
-// tree walk instead.
-struct SpanningForest {
-  std::vector<std::uint32_t> comp;
-  std::vector<std::uint8_t> parity;
-  std::vector<std::uint32_t> up;  // hook words (target | parity bit) of Borůvka's rounds
-  std::vector<std::uint8_t> in_tree;  // per edge
-  std::size_t tree_edges = 0;
-  bool zero_dot = false;
-};
 
 // 1 when the propagated sign flips across (a, b), 0 when it is kept; `zero` set when the
 // normals are exactly perpendicular (or the product is not a number).
@@ -162,122 +154,330 @@ inline std::uint8_t flips_across(const Eigen::Matrix3Xd& normals, std::uint32_t 
   return d < 0.0 ? 1 : 0;
 }
 
-// One candidate edge between two trees: its Kruskal key, the trees' current
-// representatives a and b, in b's top bit whether the propagated sign flips from a's
-// representative to b's across it, and in a's top bit whether its normals are exactly
-// perpendicular (see SpanningForest).
-struct Arc {
-  std::uint64_t key;
-  std::uint32_t a_zero;
-  std::uint32_t b_rel;
+// The edges of the symmetrised kNN graph read off the rows (see the file comment): row
+// position s holds point row(s); its rank-t entry is an edge when the mask says so, and
+// `kept` (alignment ≤ max_normal_alignment) says whether it may enter the spanning tree.
+// Slot s << shift | t names the edge; bit s·k + t indexes per-edge bit arrays.
+class GraphEdges {
+ public:
+  GraphEdges(const KnnGraph& graph, std::size_t k, const Eigen::Matrix3Xd& positions, const Eigen::Matrix3Xd& normals,
+             double max_alignment, int threads)
+      : graph_(graph), pos_(positions), normals_(normals), n_(graph.size()), k_(k), stride_(graph.k), threads_(threads),
+        max_alignment_(max_alignment) {
+    shift_ = k_ <= 1 ? 0 : std::bit_width(k_ - 1);
+    if (n_ > 0 && ((std::uint64_t{n_ - 1} << shift_) | (k_ == 0 ? 0 : k_ - 1)) > kSlotMask) {
+      throw Error(ErrorCode::kInvalidArgument, "orient_normals: " + std::to_string(n_) + " points × k = " + std::to_string(k_) +
+                                                   " exceed the orientation's edge slots");
+    }
+    if (graph.order.size() == n_ && !detail::is_identity(graph.order)) {
+      order_ = &graph.order;
+      position_ = detail::inverse_permutation(graph.order, threads);
+    }
+    mask_ = symmetric_edge_mask(graph, {.threads = threads, .k = k_, .positions = &positions, .one_sided = true});
+    kept_.assign(mask_.emit.size(), 0);  // filled by first_scan
+  }
+
+  std::size_t size() const noexcept { return n_; }
+  std::size_t k() const noexcept { return k_; }
+  std::uint32_t row(std::size_t s) const noexcept { return order_ ? (*order_)[s] : static_cast<std::uint32_t>(s); }
+  std::size_t position(std::uint32_t i) const noexcept { return position_.empty() ? i : position_[i]; }
+  std::uint32_t neighbour(std::uint32_t i, std::size_t t) const noexcept { return graph_.indices[i * stride_ + t]; }
+  bool kept_bit(std::size_t bit) const noexcept { return test_bit(kept_, bit); }
+
+  // Spanning-forest source interface (see grow_forest): units are row positions.
+  std::size_t units() const noexcept { return n_; }
+  static constexpr std::size_t block_units() { return 1024; }
+  std::size_t bit_count() const noexcept { return n_ * k_; }
+  std::size_t bit_of(std::uint64_t slot) const noexcept {
+    return static_cast<std::size_t>(slot >> shift_) * k_ + static_cast<std::size_t>(slot & ((std::uint64_t{1} << shift_) - 1));
+  }
+  void endpoints(std::uint64_t slot, std::uint32_t& u, std::uint32_t& v) const noexcept {
+    const std::uint32_t i = row(static_cast<std::size_t>(slot >> shift_));
+    const std::uint32_t j = neighbour(i, static_cast<std::size_t>(slot & ((std::uint64_t{1} << shift_) - 1)));
+    u = std::min(i, j);
+    v = std::max(i, j);
+  }
+  // Kruskal weight bits of edge (u, v), u < v: Hoppe's 1 − |n_u·n_v| plus the alignment
+  // penalty, so that walks along a sheet are preferred to hops between sheets.
+  std::uint32_t weight_bits(std::uint32_t u, std::uint32_t v) const {
+    const Eigen::Vector3d nu = normals_.col(u), nv = normals_.col(v);
+    const double align = normal_alignment(pos_.col(u), pos_.col(v), nu, nv);
+    const double w = std::max(0.0, 1.0 - std::abs(nu.dot(nv)) + align);
+    return std::bit_cast<std::uint32_t>(static_cast<float>(w));
+  }
+  /// The first filter round (every point its own tree): decides which edges are kept and
+  /// calls f(key) for them, rows [s0, s1) in slot order, evaluating each edge once. With
+  /// `record`, the kept bits are written (s0 a multiple of 64: whole words per call).
+  template <class F>
+  void first_scan(std::size_t s0, std::size_t s1, bool record, F&& f) const {
+    for_edges(s0, s1, false, [&](std::uint64_t slot, std::uint32_t u, std::uint32_t v, std::size_t bit) {
+      const Eigen::Vector3d nu = normals_.col(u), nv = normals_.col(v);
+      const double align = normal_alignment(pos_.col(u), pos_.col(v), nu, nv);
+      if (!(align <= max_alignment_)) return;
+      if (record) set_bit(kept_, bit);
+      const double w = std::max(0.0, 1.0 - std::abs(nu.dot(nv)) + align);
+      f(make_key(std::bit_cast<std::uint32_t>(static_cast<float>(w)), slot));
+    });
+  }
+  /// Calls f(key) for the kept edges of row positions [s0, s1) with pred(u, v), in slot order.
+  template <class Pred, class F>
+  void scan(std::size_t s0, std::size_t s1, Pred&& pred, F&& f) const {
+    for_edges(s0, s1, true, [&](std::uint64_t slot, std::uint32_t u, std::uint32_t v, std::size_t) {
+      if (pred(u, v)) f(make_key(weight_bits(u, v), slot));
+    });
+  }
+
+  /// Calls f(slot, u, v, bit) for the edges (only the kept ones with `kept_only`) of row
+  /// positions [s0, s1), in slot order; u < v.
+  template <class F>
+  void for_edges(std::size_t s0, std::size_t s1, bool kept_only, F&& f) const {
+    for_set_bits(kept_only ? kept_ : mask_.emit, s0, s1, [&](std::size_t s, std::uint32_t i, std::size_t t, std::size_t bit) {
+      const std::uint32_t j = neighbour(i, t);
+      f(std::uint64_t{s} << shift_ | t, std::min(i, j), std::max(i, j), bit);
+    });
+  }
+  /// f(s, row(s), t, bit) for the set bits of rows [s0, s1), in order. A row's k bits are
+  /// taken as one word and walked by their lowest set bit (no branch per entry).
+  template <class F>
+  void for_set_bits(const Bits& bits, std::size_t s0, std::size_t s1, F&& f) const {
+    const std::uint64_t* w = bits.data();
+    const std::size_t k = k_;
+    for (std::size_t s = s0; s < s1; ++s) {
+      const std::uint32_t i = row(s);
+      const std::size_t base = s * k;
+      for (std::size_t t0 = 0; t0 < k; t0 += 64) {
+        const std::size_t len = std::min<std::size_t>(64, k - t0), at = base + t0;
+        std::uint64_t word = w[at >> 6] >> (at & 63);
+        if ((at & 63) + len > 64) word |= w[(at >> 6) + 1] << (64 - (at & 63));
+        if (len < 64) word &= (std::uint64_t{1} << len) - 1;
+        while (word != 0) {
+          const auto t = t0 + static_cast<std::size_t>(std::countr_zero(word));
+          word &= word - 1;
+          f(s, i, t, base + t);
+        }
+      }
+    }
+  }
+  /// body(s0, s1) over all row positions by blocks of 64·64 rows, in parallel.
+  template <class Body>
+  void for_blocks(Body&& body) const {
+    constexpr std::size_t kRows = 64 * 64;
+    detail::with_threads(threads_, [&] {
+      tbb::parallel_for(std::size_t{0}, (n_ + kRows - 1) / kRows, [&](std::size_t b) { body(b * kRows, std::min(n_, (b + 1) * kRows)); });
+    });
+  }
+  std::size_t block_count() const noexcept { return (n_ + 64 * 64 - 1) / (64 * 64); }
+  /// body(b, s0, s1) for block b of for_blocks, in parallel.
+  template <class Body>
+  void for_blocks_indexed(Body&& body) const {
+    constexpr std::size_t kRows = 64 * 64;
+    detail::with_threads(threads_, [&] {
+      tbb::parallel_for(std::size_t{0}, block_count(), [&](std::size_t b) { body(b, b * kRows, std::min(n_, (b + 1) * kRows)); });
+    });
+  }
+  /// Sum of reduce(s0, s1) over the blocks of for_blocks.
+  template <class Reduce>
+  std::size_t count_blocks(Reduce&& reduce) const {
+    constexpr std::size_t kRows = 64 * 64;
+    std::size_t total = 0;
+    detail::with_threads(threads_, [&] {
+      total = tbb::parallel_reduce(
+          tbb::blocked_range<std::size_t>(0, (n_ + kRows - 1) / kRows, 1), std::size_t{0},
+          [&](const tbb::blocked_range<std::size_t>& r, std::size_t acc) {
+            for (std::size_t b = r.begin(); b != r.end(); ++b) acc += reduce(b * kRows, std::min(n_, (b + 1) * kRows));
+            return acc;
+          },
+          std::plus<>());
+    });
+    return total;
+  }
+
+  /// The edges {i, j} that only row j lists (i ∉ its own row's first k): the one direction a
+  /// point cannot find from its own row. CSR over i; call before for_each_incidence.
+  void build_reverse() {
+    rev_offset_.assign(n_ + 1, 0);
+    auto each = [&](auto&& body) {
+      for_blocks([&](std::size_t s0, std::size_t s1) {
+        for_set_bits(mask_.one_sided, s0, s1, [&](std::size_t, std::uint32_t i, std::size_t t, std::size_t) { body(i, neighbour(i, t)); });
+      });
+    };
+    each([&](std::uint32_t, std::uint32_t j) { std::atomic_ref<std::uint32_t>(rev_offset_[j + 1]).fetch_add(1, std::memory_order_relaxed); });
+    for (std::size_t i = 0; i < n_; ++i) rev_offset_[i + 1] += rev_offset_[i];
+    rev_.resize(rev_offset_[n_]);
+    std::vector<std::uint32_t> fill(rev_offset_.begin(), rev_offset_.end() - 1);
+    // Entries of a list land in any order: for_each_incidence orders them by row itself.
+    each([&](std::uint32_t i, std::uint32_t j) {
+      rev_[std::atomic_ref<std::uint32_t>(fill[j]).fetch_add(1, std::memory_order_relaxed)] = i;
+    });
+  }
+  void drop_reverse() {
+    std::vector<std::uint32_t>().swap(rev_offset_);
+    IndexArray().swap(rev_);
+    Bits().swap(mask_.one_sided);
+  }
+  /// Calls f(order, j) for every edge {i, j}, where `order` sorts the edges of i as
+  /// symmetric_edges() lists them (ascending; equal only for one edge).
+  template <class F>
+  void for_each_incidence(std::uint32_t i, F&& f) const {
+    const std::size_t s = position(i);
+    for (std::size_t t = 0; t < k_; ++t) {
+      const std::uint32_t j = neighbour(i, t);
+      if (j == i) continue;
+      // Not emitted here: row j lists i and emits the pair (symmetric_edges' rule).
+      if (test_bit(mask_.emit, s * k_ + t)) {
+        f(std::uint64_t{s} << shift_ | t, j);
+      } else {
+        f(std::uint64_t{position(j)} << shift_, j);
+      }
+    }
+    for (std::uint32_t a = rev_offset_[i]; a < rev_offset_[i + 1]; ++a) f(std::uint64_t{position(rev_[a])} << shift_, rev_[a]);
+  }
+
+ private:
+  const KnnGraph& graph_;
+  const Eigen::Matrix3Xd& pos_;
+  const Eigen::Matrix3Xd& normals_;
+  std::size_t n_, k_, stride_;
+  int threads_;
+  double max_alignment_;
+  int shift_ = 0;
+  const std::vector<std::uint32_t>* order_ = nullptr;
+  std::vector<std::uint32_t> position_;
+  SymmetricEdgeMask mask_;
+  mutable Bits kept_;
+  std::vector<std::uint32_t> rev_offset_;
+  IndexArray rev_;
+};
+
+// An explicit edge list with given keys (spanning_forest_signs): units are edges, a slot
+// is the edge index.
+class EdgeListSource {
+ public:
+  EdgeListSource(const UndirectedEdges& edges, const std::vector<std::uint32_t>& weight) : edges_(edges), weight_(weight) {}
+  std::size_t units() const noexcept { return edges_.size(); }
+  static constexpr std::size_t block_units() { return 1 << 14; }
+  std::size_t bit_count() const noexcept { return edges_.size(); }
+  std::size_t bit_of(std::uint64_t slot) const noexcept { return static_cast<std::size_t>(slot); }
+  void endpoints(std::uint64_t slot, std::uint32_t& u, std::uint32_t& v) const noexcept {
+    u = edges_.u[static_cast<std::size_t>(slot)];
+    v = edges_.v[static_cast<std::size_t>(slot)];
+  }
+  template <class F>
+  void first_scan(std::size_t e0, std::size_t e1, bool, F&& f) const {
+    scan(e0, e1, [](std::uint32_t, std::uint32_t) { return true; }, f);
+  }
+  template <class Pred, class F>
+  void scan(std::size_t e0, std::size_t e1, Pred&& pred, F&& f) const {
+    for (std::size_t e = e0; e < e1; ++e) {
+      if (weight_[e] != kNoWeight && pred(edges_.u[e], edges_.v[e])) f(make_key(weight_[e], e));
+    }
+  }
+
+ private:
+  const UndirectedEdges& edges_;
+  const std::vector<std::uint32_t>& weight_;
+};
+
+// The spanning forest grown so far, with Hoppe's sign propagation folded in: comp[i] is
+// the root of i's tree and parity[i] = 1 when propagation along the tree gives i the sign
+// opposite to its root's. Propagation across an edge keeps the sign when n_u·n_v > 0 and
+// flips it when < 0, a relation symmetric in u, v, so the signs do not depend on which end
+// is nearer the root; exactly perpendicular normals (n_u·n_v = 0) make the child +1 whatever
+// its parent, which is not a parity: `zero_dot` then asks for the tree walk instead.
+struct SpanningForest {
+  std::vector<std::uint32_t> comp;
+  std::vector<std::uint8_t> parity;
+  Bits in_tree;  // per edge bit (the source's bit_of)
+  std::size_t tree_edges = 0;
+  bool zero_dot = false;
 };
 
 constexpr std::uint32_t kParityBit = 1u << 31;  // n < 2^31 (checked by the caller)
 constexpr std::uint32_t kIndexMask = kParityBit - 1;
 
-// Walks i's hook chain to its root, composing the parities (hook word: target | parity).
-inline std::uint32_t chain_root(const std::vector<std::uint32_t>& up, std::uint32_t i, std::uint8_t& parity) {
-  std::uint32_t p = 0;
-  for (std::uint32_t h = up[i]; (h & kIndexMask) != i; h = up[i]) {
-    p ^= h;
-    i = h & kIndexMask;
+// The state of the forest while it grows: word[i] = r | parity << 31, r a root of i's tree
+// (as of some round) and parity i's sign relative to r's; up[r] = the same for a root r once
+// it is hooked (r's own index while a root). Following up from word[i] gives i's current
+// root and parity; a point's word is refreshed whenever an arc through it is looked at.
+struct GrowingForest {
+  std::vector<std::uint32_t> word, up;
+  std::vector<std::uint64_t> best;  // per root: the lightest arc's key (kNoKey: none)
+  Bits in_tree;
+  std::size_t tree_edges = 0;
+  bool zero_dot = false;
+  std::uint32_t root_word(std::uint32_t i) const {
+    std::uint32_t w = word[i];
+    for (std::uint32_t h = up[w & kIndexMask]; (h & kIndexMask) != (w & kIndexMask); h = up[w & kIndexMask]) {
+      w = (h & kIndexMask) | ((w ^ h) & kParityBit);
+    }
+    return w;
   }
-  parity = static_cast<std::uint8_t>(p >> 31);
-  return i;
-}
+};
 
-// Adds to `forest` the minimum spanning forest edges among the keys with lo ≤ key < hi
-// (Kruskal keys: weight bits << 32 | edge index, all distinct; keys[e] is edge e's) by
+// Adds to the forest the minimum spanning forest edges among `arcs` (Kruskal keys,
+// distinct, each joining two different trees; every point's word holds its current root) by
 // Borůvka's rounds (Borůvka 1926; the parallel form of Chung & Condon 1996): every tree
-// takes its lightest outgoing edge, all those are added at once and the trees they join are
-// merged by pointer jumping. With distinct keys the minimum spanning forest is unique, so
-// this is exactly the forest Kruskal's scan of the sorted keys gives, for any thread count;
-// called for the light keys and then the heavy ones it is filter-Kruskal's forest (edges
-// inside a tree of the light forest are dropped first). Only the current trees and the
-// arcs between them are visited in a round (arcs carry their trees' representatives), so
-// the rounds shrink with the forest.
-void boruvka(const EdgeWeights& weight, std::uint64_t lo, std::uint64_t hi, const UndirectedEdges& edges,
-             const Eigen::Matrix3Xd& normals, SpanningForest& forest, int threads) {
-  const std::size_t n = forest.comp.size();
-  std::vector<std::uint32_t>& comp = forest.comp;
-  std::vector<std::uint8_t>& parity = forest.parity;
-  std::vector<std::uint32_t>& up = forest.up;
+// takes its lightest arc, all those are added at once and the trees they join are merged by
+// pointer jumping. With distinct keys the minimum spanning forest is unique, so this is
+// exactly the forest Kruskal's scan of the sorted keys gives, for any thread count. The
+// arcs hold keys only (endpoints are read off the source by slot); one pass per round moves
+// their endpoints' words to the new roots (one hook away: every arc endpoint was refreshed
+// the round before), drops the arcs now inside a tree and offers the others for the next
+// round, so the rounds shrink with the forest. On return every word holds its root again.
+template <class Source>
+void boruvka(const Source& src, Keys& arcs, const Eigen::Matrix3Xd& normals, GrowingForest& f, int threads) {
+  const std::size_t n = f.word.size();
   constexpr std::size_t kBlock = 1 << 14;
   std::atomic<bool> zero_dot{false};
-  std::vector<std::uint64_t> best(n, kNoKey);
   // The lightest arc of every tree: an atomic minimum, so independent of the order.
   auto offer = [&](std::uint32_t c, std::uint64_t key) {
-    std::atomic_ref<std::uint64_t> slot(best[c]);
+    std::atomic_ref<std::uint64_t> slot(f.best[c]);
     std::uint64_t cur = slot.load(std::memory_order_relaxed);
     while (key < cur && !slot.compare_exchange_weak(cur, key, std::memory_order_relaxed)) {
     }
   };
+  auto word_of = [&](std::uint32_t i) { return std::atomic_ref<std::uint32_t>(f.word[i]).load(std::memory_order_relaxed); };
   detail::with_threads(threads, [&] {
-    // Arcs between different trees, relabelled to the trees' representatives: counted per
-    // block, then written (no per-block buffers left behind in the heap).
-    std::vector<Arc, UninitializedAllocator<Arc>> arcs;
-    {
-      const std::size_t m = weight.size();
-      const std::size_t blocks = (m + kBlock - 1) / kBlock;
-      std::vector<std::size_t> at(blocks + 1, 0);
-      auto wanted = [&](std::size_t e) {
-        if (weight[e] == kNoWeight) return false;
-        const std::uint64_t key = std::uint64_t{weight[e]} << 32 | e;
-        return key >= lo && key < hi && comp[edges.u[e]] != comp[edges.v[e]];
-      };
-      tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t b) {
-        std::size_t c = 0;
-        for (std::size_t e = b * kBlock; e < std::min(m, (b + 1) * kBlock); ++e) c += wanted(e) ? 1 : 0;
-        at[b + 1] = c;
-      });
-      for (std::size_t b = 0; b < blocks; ++b) at[b + 1] += at[b];
-      arcs.resize(at[blocks]);
-      tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t b) {
-        std::size_t o = at[b];
-        for (std::size_t e = b * kBlock; e < std::min(m, (b + 1) * kBlock); ++e) {
-          if (!wanted(e)) continue;
-          const std::uint64_t key = std::uint64_t{weight[e]} << 32 | e;
-          const std::uint32_t u = edges.u[e], v = edges.v[e];
-          const std::uint32_t cu = comp[u], cv = comp[v];
-          bool zero = false;
-          const std::uint32_t rel = flips_across(normals, u, v, zero) ^ parity[u] ^ parity[v];
-          arcs[o++] = {key, cu | (zero ? kParityBit : 0u), cv | (rel << 31)};
-          offer(cu, key);
-          offer(cv, key);
-        }
-      });
-    }
-    if (arcs.empty()) return;
-    // Trees with an arc, ascending.
-    std::vector<std::uint32_t> reps;
+    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, arcs.size(), 8192), [&](const tbb::blocked_range<std::size_t>& r) {
+      for (std::size_t t = r.begin(); t != r.end(); ++t) {
+        std::uint32_t u = 0, v = 0;
+        src.endpoints(arcs[t] & kSlotMask, u, v);
+        offer(f.word[u] & kIndexMask, arcs[t]);
+        offer(f.word[v] & kIndexMask, arcs[t]);
+      }
+    });
+    std::vector<std::uint32_t> reps;  // trees with an arc, ascending
     for (std::uint32_t c = 0; c < n; ++c) {
-      if (best[c] != kNoKey) reps.push_back(c);
+      if (f.best[c] != kNoKey) reps.push_back(c);
     }
     while (!arcs.empty()) {
-      // Each tree hooks onto the tree across its lightest arc (found by that arc: keys are
-      // distinct); of two trees that chose the same arc the lower one stays a root, so the
-      // hooks form a forest.
+      // Each tree hooks onto the tree across its lightest arc; of two trees that chose the
+      // same arc (keys are distinct) the lower one stays a root, so the hooks form a forest.
       const std::size_t added = tbb::parallel_reduce(
-          tbb::blocked_range<std::size_t>(0, arcs.size(), 8192), std::size_t{0},
+          tbb::blocked_range<std::size_t>(0, reps.size(), 4096), std::size_t{0},
           [&](const tbb::blocked_range<std::size_t>& r, std::size_t acc) {
-            for (std::size_t t = r.begin(); t != r.end(); ++t) {
-              const Arc& arc = arcs[t];
-              const std::uint32_t a = arc.a_zero & kIndexMask, b = arc.b_rel & kIndexMask, rel = arc.b_rel & kParityBit;
-              const bool a_picks = best[a] == arc.key, b_picks = best[b] == arc.key;
-              if (!a_picks && !b_picks) continue;
-              if (a_picks && (!b_picks || a > b)) {
-                up[a] = b | rel;
-              } else {
-                up[b] = a | rel;
-              }
-              forest.in_tree[static_cast<std::size_t>(arc.key & 0xffffffffu)] = 1;
-              if (arc.a_zero & kParityBit) zero_dot.store(true, std::memory_order_relaxed);
+            for (std::size_t s = r.begin(); s != r.end(); ++s) {
+              const std::uint32_t c = reps[s];
+              const std::uint64_t key = f.best[c];
+              if (key == kNoKey) continue;
+              const std::uint64_t slot = key & kSlotMask;
+              std::uint32_t u = 0, v = 0;
+              src.endpoints(slot, u, v);
+              const std::uint32_t wu = word_of(u), wv = word_of(v);
+              const std::uint32_t cu = wu & kIndexMask, cv = wv & kIndexMask;
+              const std::uint32_t other = cu == c ? cv : cu;
+              if (f.best[other] == key && c < other) continue;
+              bool zero = false;
+              const std::uint32_t rel = flips_across(normals, u, v, zero) ^ ((wu ^ wv) >> 31);
+              f.up[c] = other | (rel << 31);
+              set_bit_atomic(f.in_tree, src.bit_of(slot));
+              if (zero) zero_dot.store(true, std::memory_order_relaxed);
               ++acc;
             }
             return acc;
           },
           std::plus<>());
-      forest.tree_edges += added;
+      f.tree_edges += added;
       // Pointer jumping to the hook trees' roots, composing the parities on the way. A hook
       // word holds target and parity together, so any word read is a consistent pair and the
       // in-place updates reach the same fixed point for any interleaving.
@@ -287,11 +487,11 @@ void boruvka(const EdgeWeights& weight, std::uint64_t lo, std::uint64_t hi, cons
             [&](const tbb::blocked_range<std::size_t>& r, bool acc) {
               for (std::size_t s = r.begin(); s != r.end(); ++s) {
                 const std::uint32_t c = reps[s];
-                std::atomic_ref<std::uint32_t> mine(up[c]);
+                std::atomic_ref<std::uint32_t> mine(f.up[c]);
                 const std::uint32_t h = mine.load(std::memory_order_relaxed);
                 const std::uint32_t t = h & kIndexMask;
                 if (t == c) continue;
-                const std::uint32_t ht = std::atomic_ref<std::uint32_t>(up[t]).load(std::memory_order_relaxed);
+                const std::uint32_t ht = std::atomic_ref<std::uint32_t>(f.up[t]).load(std::memory_order_relaxed);
                 if ((ht & kIndexMask) == t) continue;
                 mine.store((ht & kIndexMask) | ((h ^ ht) & kParityBit), std::memory_order_relaxed);
                 acc = true;
@@ -303,27 +503,37 @@ void boruvka(const EdgeWeights& weight, std::uint64_t lo, std::uint64_t hi, cons
       // Trees still roots (one without an arc this round never gets one again).
       std::vector<std::uint32_t> next_reps;
       for (const std::uint32_t c : reps) {
-        if (best[c] != kNoKey && (up[c] & kIndexMask) == c) next_reps.push_back(c);
-        best[c] = kNoKey;
+        if (f.best[c] != kNoKey && (f.up[c] & kIndexMask) == c) next_reps.push_back(c);
+        f.best[c] = kNoKey;
       }
       reps.swap(next_reps);
       if (added == 0) break;
-      // Arcs now inside one tree can never be chosen again; the others move to the roots and
-      // are offered for the next round. Compacted in place per block, then the blocks are
-      // moved down in order (each lands at or below its own start: no second array).
+      // Endpoints to their new roots; arcs now inside one tree can never be chosen again,
+      // the others are offered for the next round. Compacted in place per block, then the
+      // blocks are moved down in order (each lands at or below its own start).
+      auto refresh = [&](std::uint32_t x) {
+        std::atomic_ref<std::uint32_t> wx(f.word[x]);
+        const std::uint32_t w = wx.load(std::memory_order_relaxed);
+        const std::uint32_t h = f.up[w & kIndexMask];
+        if ((h & kIndexMask) == (w & kIndexMask)) return w;
+        const std::uint32_t moved = (h & kIndexMask) | ((w ^ h) & kParityBit);
+        wx.store(moved, std::memory_order_relaxed);
+        return moved;
+      };
       const std::size_t m = arcs.size();
       const std::size_t blocks = (m + kBlock - 1) / kBlock;
       std::vector<std::size_t> at(blocks + 1, 0);
       tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t b) {
         std::size_t o = b * kBlock;
         for (std::size_t t = b * kBlock; t < std::min(m, (b + 1) * kBlock); ++t) {
-          const Arc arc = arcs[t];
-          const std::uint32_t ha = up[arc.a_zero & kIndexMask], hb = up[arc.b_rel & kIndexMask];
-          const std::uint32_t a = ha & kIndexMask, bb = hb & kIndexMask;
-          if (a == bb) continue;
-          arcs[o++] = {arc.key, a | (arc.a_zero & kParityBit), bb | ((arc.b_rel ^ ha ^ hb) & kParityBit)};
-          offer(a, arc.key);
-          offer(bb, arc.key);
+          const std::uint64_t key = arcs[t];
+          std::uint32_t u = 0, v = 0;
+          src.endpoints(key & kSlotMask, u, v);
+          const std::uint32_t cu = refresh(u) & kIndexMask, cv = refresh(v) & kIndexMask;
+          if (cu == cv) continue;
+          arcs[o++] = key;
+          offer(cu, key);
+          offer(cv, key);
         }
         at[b + 1] = o - b * kBlock;
       });
@@ -334,48 +544,97 @@ void boruvka(const EdgeWeights& weight, std::uint64_t lo, std::uint64_t hi, cons
       }
       arcs.resize(at[blocks]);
     }
-  });
-  if (zero_dot.load()) forest.zero_dot = true;
-  // Every point's representative and parity: its hook chain (at most one hop per round).
-  detail::with_threads(threads, [&] {
+    for (const std::uint32_t c : reps) f.best[c] = kNoKey;
+    // Every point's word to its root (a few hooks at most: one per round it was not looked at).
     tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 8192), [&](const tbb::blocked_range<std::size_t>& r) {
-      for (std::size_t i = r.begin(); i != r.end(); ++i) {
-        std::uint8_t p = 0;
-        comp[i] = chain_root(up, static_cast<std::uint32_t>(i), p);
-        parity[i] = p;
-      }
+      for (std::size_t i = r.begin(); i != r.end(); ++i) f.word[i] = f.root_word(static_cast<std::uint32_t>(i));
     });
   });
+  if (zero_dot.load()) f.zero_dot = true;
 }
 
-// The spanning forest of the kept edges (weight[e] = edge e's float weight bits, its key
-// weight << 32 | e; kNoWeight = left out), the lightest ~`light` first (filter-Kruskal's
-// split, see step 2 of orient_normals_with_graph).
-SpanningForest grow_forest(const EdgeWeights& weight, const UndirectedEdges& edges, const Eigen::Matrix3Xd& normals,
-                           std::size_t n, std::size_t light, int threads) {
-  SpanningForest forest;
-  forest.comp.resize(n);
-  std::iota(forest.comp.begin(), forest.comp.end(), 0u);
-  forest.parity.assign(n, 0);
-  forest.up = forest.comp;
-  forest.in_tree.assign(edges.size(), 0);
-  // The pivot from a fixed sample of the keys (left-out ones sort last), so it depends only
-  // on the keys; it only divides the work, the forest does not depend on it.
-  const std::size_t m = weight.size();
-  std::uint64_t pivot = kNoKey;
-  if (m > light) {
-    const std::size_t stride = std::max<std::size_t>(1, m / 8192);
+// The minimum spanning forest of the source's kept edges by filter rounds (Osipov, Sanders,
+// Singler 2009, "The filter-Kruskal minimum spanning tree algorithm"): each round takes the
+// ~`budget` lightest keys still joining two trees (a key bound from a fixed sample of
+// units, so it depends only on the data) and adds their forest by Borůvka's rounds; edges
+// lighter than the bound are then inside a tree, and the next round filters the rest.
+// Any split gives the same (unique) forest; the bound only caps the arcs held at once.
+template <class Source>
+SpanningForest grow_forest(const Source& src, const Eigen::Matrix3Xd& normals, std::size_t n, std::size_t budget,
+                           int threads) {
+  GrowingForest forest;
+  forest.word.resize(n);
+  std::iota(forest.word.begin(), forest.word.end(), 0u);
+  forest.up = forest.word;
+  forest.best.assign(n, kNoKey);
+  forest.in_tree.assign((src.bit_count() + 63) / 64, 0);
+  auto crossing = [&](std::uint32_t u, std::uint32_t v) { return ((forest.word[u] ^ forest.word[v]) & kIndexMask) != 0; };
+  const std::size_t units = src.units(), per = Source::block_units();
+  const std::size_t blocks = (units + per - 1) / per;
+  std::uint64_t lo = 0;
+  // The first round (all points apart) also tells the source which edges are kept; it runs
+  // even for a single point, so that is always settled.
+  for (bool first = true; first || forest.tree_edges + 1 < n; first = false) {
+    const std::size_t stride = std::max<std::size_t>(1, units / 2048);
     std::vector<std::uint64_t> sample;
-    for (std::size_t e = 0; e < m; e += stride) sample.push_back(weight[e] == kNoWeight ? kNoKey : std::uint64_t{weight[e]} << 32 | e);
-    const double share = static_cast<double>(light) / static_cast<double>(m);
-    const auto at = std::min(sample.size() - 1, static_cast<std::size_t>(share * static_cast<double>(sample.size())));
-    std::nth_element(sample.begin(), sample.begin() + static_cast<std::ptrdiff_t>(at), sample.end());
-    pivot = sample[at];
+    for (std::size_t s = 0; s < units; s += stride) {
+      auto take = [&](std::uint64_t key) {
+        if (key >= lo) sample.push_back(key);
+      };
+      if (first) {
+        src.first_scan(s, s + 1, false, take);
+      } else {
+        src.scan(s, s + 1, crossing, take);
+      }
+    }
+    std::uint64_t hi = kNoKey;
+    if (static_cast<double>(sample.size()) * static_cast<double>(stride) > static_cast<double>(budget) && sample.size() >= 2) {
+      const auto at = std::clamp<std::size_t>(budget / stride, 1, sample.size() - 1);
+      std::nth_element(sample.begin(), sample.begin() + static_cast<std::ptrdiff_t>(at), sample.end());
+      hi = sample[at];
+    }
+    // The keys in [lo, hi) still joining two trees, in slot order.
+    std::vector<std::vector<std::uint64_t>> found(blocks);
+    detail::with_threads(threads, [&] {
+      tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t b) {
+        auto take = [&](std::uint64_t key) {
+          if (key >= lo && key < hi) found[b].push_back(key);
+        };
+        if (first) {
+          src.first_scan(b * per, std::min(units, (b + 1) * per), true, take);
+        } else {
+          src.scan(b * per, std::min(units, (b + 1) * per), crossing, take);
+        }
+      });
+    });
+    std::vector<std::size_t> at(blocks + 1, 0);
+    for (std::size_t b = 0; b < blocks; ++b) at[b + 1] = at[b] + found[b].size();
+    if (at[blocks] >= kNone) throw Error(ErrorCode::kInvalidArgument, "orient_normals: too many spanning-tree candidates");
+    Keys arcs(at[blocks]);
+    detail::with_threads(threads, [&] {
+      tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t b) {
+        std::copy(found[b].begin(), found[b].end(), arcs.begin() + static_cast<std::ptrdiff_t>(at[b]));
+        std::vector<std::uint64_t>().swap(found[b]);
+      });
+    });
+    std::vector<std::vector<std::uint64_t>>().swap(found);
+    if (!arcs.empty()) boruvka(src, arcs, normals, forest, threads);
+    if (hi == kNoKey) break;
+    lo = hi;
   }
-  boruvka(weight, 0, pivot, edges, normals, forest, threads);
-  if (forest.tree_edges + 1 < n && pivot != kNoKey) boruvka(weight, pivot, kNoKey, edges, normals, forest, threads);
+  SpanningForest out;
   std::vector<std::uint32_t>().swap(forest.up);
-  return forest;
+  std::vector<std::uint64_t>().swap(forest.best);
+  out.comp.resize(n);
+  out.parity.resize(n);
+  for (std::size_t i = 0; i < n; ++i) {
+    out.comp[i] = forest.word[i] & kIndexMask;
+    out.parity[i] = static_cast<std::uint8_t>(forest.word[i] >> 31);
+  }
+  out.in_tree = std::move(forest.in_tree);
+  out.tree_edges = forest.tree_edges;
+  out.zero_dot = forest.zero_dot;
+  return out;
 }
 
 // Hoppe's propagated signs from each component's lowest point (+1), i.e. each point's
@@ -384,7 +643,6 @@ SpanningForest grow_forest(const EdgeWeights& weight, const UndirectedEdges& edg
 std::size_t parity_signs(const SpanningForest& forest, int threads, std::vector<std::int8_t>& sign,
                          std::vector<std::uint32_t>& comp_of) {
   const std::size_t n = forest.comp.size();
-  constexpr std::uint32_t kNone = std::numeric_limits<std::uint32_t>::max();
   std::vector<std::uint32_t> low(n, kNone), number(n, 0);
   std::size_t comps = 0;
   for (std::uint32_t i = 0; i < n; ++i) {
@@ -407,16 +665,6 @@ std::size_t parity_signs(const SpanningForest& forest, int threads, std::vector<
   return comps;
 }
 
-// |n_i·ê|·|n_j·ê|: near 1 when the edge runs along both normals (two facing sheets),
-// near 0 when it lies in both tangent planes (a walk along one surface).
-double normal_alignment(const Eigen::Vector3d& pi, const Eigen::Vector3d& pj, const Eigen::Vector3d& ni,
-                        const Eigen::Vector3d& nj) {
-  const Eigen::Vector3d e = pj - pi;
-  const double len_sq = e.squaredNorm();
-  if (!(len_sq > 0.0)) return 0.0;
-  return std::abs(ni.dot(e)) * std::abs(nj.dot(e)) / len_sq;
-}
-
 // A component's flux must exceed this share of Σ|terms| to count as an inside/outside vote.
 constexpr double kMinFluxShare = 0.05;
 
@@ -433,106 +681,100 @@ constexpr double kSeamMaxAlignment = 0.05;
 
 constexpr int kRepairSweeps = 8;
 
-// Filter-Kruskal's first round takes about this many edges per point (a surface's spanning
-// tree has one per point; the lightest two per point leave few trees to join).
+// Each filter round of the spanning forest takes about this many edges per point (a
+// surface's spanning tree has one per point; the lightest two per point leave few trees to
+// join).
 constexpr std::size_t kLightEdgesPerPoint = 2;
 
-// One neighbour in a point's incidence list, with the edge's vote weight.
-struct Incidence {
-  std::uint32_t neighbour;
-  float weight;
-};
-
-// Every point's neighbours over `edges` (CSR: adj[offset[i] .. offset[i+1])), listed in
-// ascending edge order: the order a serial scatter of the edges gives, which fixes the
-// order of every per-point sum over them; each entry carries weight(e), evaluated once per
-// edge. Fixed edge ranges are counted and scattered in parallel, range c's entries of a
-// point placed after those of ranges < c, so the layout does not depend on how many ranges
-// there are.
-template <class Weight>
-void incident_lists(const UndirectedEdges& edges, std::size_t n, int threads, Weight weight,
-                    std::vector<std::uint32_t>& offset, std::vector<Incidence, UninitializedAllocator<Incidence>>& adj) {
-  const std::size_t m = edges.size();
-  const auto ranges = static_cast<std::size_t>(std::clamp(detail::resolve_threads(threads), 1, 8));
-  const std::size_t per = (m + ranges - 1) / ranges;
-  std::vector<std::uint32_t> at(ranges * n, 0);  // per range: counts, then write positions
-  offset.assign(n + 1, 0);
-  detail::with_threads(threads, [&] {
-    tbb::parallel_for(std::size_t{0}, ranges, [&](std::size_t c) {
-      std::uint32_t* count = at.data() + c * n;
-      for (std::size_t e = c * per; e < std::min(m, (c + 1) * per); ++e) {
-        ++count[edges.u[e]];
-        ++count[edges.v[e]];
-      }
-    });
-    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 8192), [&](const tbb::blocked_range<std::size_t>& r) {
-      for (std::size_t i = r.begin(); i != r.end(); ++i) {
-        std::uint32_t total = 0;
-        for (std::size_t c = 0; c < ranges; ++c) total += at[c * n + i];
-        offset[i + 1] = total;
-      }
-    });
-    for (std::size_t i = 0; i < n; ++i) offset[i + 1] += offset[i];
-    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 8192), [&](const tbb::blocked_range<std::size_t>& r) {
-      for (std::size_t i = r.begin(); i != r.end(); ++i) {
-        std::uint32_t pos = offset[i];
-        for (std::size_t c = 0; c < ranges; ++c) {
-          const std::uint32_t count = at[c * n + i];
-          at[c * n + i] = pos;
-          pos += count;
-        }
-      }
-    });
-    adj.resize(offset[n]);
-    tbb::parallel_for(std::size_t{0}, ranges, [&](std::size_t c) {
-      std::uint32_t* fill = at.data() + c * n;
-      for (std::size_t e = c * per; e < std::min(m, (c + 1) * per); ++e) {
-        const std::uint32_t u = edges.u[e], v = edges.v[e];
-        const float w = weight(e);
-        adj[fill[u]++] = {v, w};
-        adj[fill[v]++] = {u, w};
-      }
-    });
-  });
+// Every graph edge votes in the sign repair, discounted by how far it leaves the tangent
+// planes (so a point whose own edges were all dropped is still repaired by its neighbours).
+inline float vote_weight(const Eigen::Matrix3Xd& positions, const Eigen::Matrix3Xd& normals, std::uint32_t u, std::uint32_t v) {
+  const Eigen::Vector3d nu = normals.col(u), nv = normals.col(v);
+  const double align = normal_alignment(positions.col(u), positions.col(v), nu, nv);
+  return static_cast<float>(nu.dot(nv) * (1.0 - align));
 }
 
-void repair_signs(const Eigen::Matrix3Xd& positions, const Eigen::Matrix3Xd& normals, const UndirectedEdges& edges,
-                  int threads, std::vector<std::int8_t>& sign) {
+// Jacobi sweeps (all points read the previous signs): a point flips when its edges'
+// weighted vote disagrees with it. Each point's vote is summed over its edges in
+// symmetric_edges' order, whatever order they are found in, so the sums are fixed. A vote
+// can only change when a neighbour's sign did, so after the first sweep only the
+// neighbours of the points that changed are re-evaluated (the others would keep theirs).
+void repair_signs(GraphEdges& g, const Eigen::Matrix3Xd& positions, const Eigen::Matrix3Xd& normals, int threads,
+                  std::vector<std::int8_t>& sign) {
   const std::size_t n = sign.size();
-  std::vector<std::uint32_t> offset;
-  std::vector<Incidence, UninitializedAllocator<Incidence>> adj;
-  // Every graph edge votes, discounted by how far it leaves the tangent planes (so a point
-  // whose own edges were all dropped is still repaired by its neighbours).
-  auto weight = [&](std::size_t e) {
-    const std::uint32_t u = edges.u[e], v = edges.v[e];
-    const Eigen::Vector3d nu = normals.col(u), nv = normals.col(v);
-    const double align = normal_alignment(positions.col(u), positions.col(v), nu, nv);
-    return static_cast<float>(nu.dot(nv) * (1.0 - align));
+  g.build_reverse();
+  using Entry = std::pair<std::uint64_t, std::uint32_t>;
+  // The vote summed in the edges' order, as the repair defines it.
+  auto ordered_vote = [&](std::uint32_t i, std::vector<Entry>& list) {
+    list.clear();
+    g.for_each_incidence(i, [&](std::uint64_t order, std::uint32_t j) { list.emplace_back(order, j); });
+    for (std::size_t a = 1; a < list.size(); ++a) {
+      const Entry x = list[a];
+      std::size_t b = a;
+      for (; b > 0 && list[b - 1].first > x.first; --b) list[b] = list[b - 1];
+      list[b] = x;
+    }
+    double vote = 0.0;
+    for (const auto& [order, j] : list) {
+      vote += sign[j] * static_cast<double>(vote_weight(positions, normals, std::min(i, j), std::max(i, j)));
+    }
+    return vote;
   };
-  incident_lists(edges, n, threads, weight, offset, adj);
+  // Only the vote's sign is used. Summed in the order the edges are found, it differs from
+  // the ordered sum by at most 2·γ_d·Σ|terms| (γ_d ≈ d·2⁻⁵³, d terms, each exact in double),
+  // so beyond 4·(d + 1)·2⁻⁵³·Σ|terms| both have the same sign; only closer votes (exact
+  // cancellations) are summed again in order. All terms zero: the vote is 0 in any order.
+  auto vote_of = [&](std::uint32_t i, std::vector<Entry>& list) {
+    double vote = 0.0, magnitude = 0.0;
+    std::size_t terms = 0;
+    g.for_each_incidence(i, [&](std::uint64_t, std::uint32_t j) {
+      const double w = static_cast<double>(vote_weight(positions, normals, std::min(i, j), std::max(i, j)));
+      vote += sign[j] * w;
+      magnitude += std::abs(w);
+      ++terms;
+    });
+    if (magnitude == 0.0) return 0.0;
+    if (std::abs(vote) > 4.0 * static_cast<double>(terms + 1) * 0x1p-53 * magnitude) return vote;
+    return ordered_vote(i, list);
+  };
   std::vector<std::int8_t> next(n);
+  std::vector<std::uint8_t> dirty(n, 1);
   for (int sweep = 0; sweep < kRepairSweeps; ++sweep) {
     std::size_t changed = 0;
     detail::with_threads(threads, [&] {
       changed = tbb::parallel_reduce(
           tbb::blocked_range<std::size_t>(0, n, 4096), std::size_t{0},
           [&](const tbb::blocked_range<std::size_t>& r, std::size_t acc) {
+            std::vector<Entry> list;
             for (std::size_t i = r.begin(); i != r.end(); ++i) {
-              double vote = 0.0;
-              for (std::uint32_t a = offset[i]; a < offset[i + 1]; ++a) {
-                vote += sign[adj[a].neighbour] * static_cast<double>(adj[a].weight);
+              if (!dirty[i]) {
+                next[i] = sign[i];
+                continue;
               }
-              const double mine = sign[i] * vote;
+              const double mine = sign[i] * vote_of(static_cast<std::uint32_t>(i), list);
               next[i] = mine < 0.0 ? static_cast<std::int8_t>(-sign[i]) : sign[i];
               acc += next[i] != sign[i] ? 1 : 0;
             }
             return acc;
           },
           std::plus<>());
+      if (changed == 0 || sweep + 1 == kRepairSweeps) return;
+      tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 8192), [&](const tbb::blocked_range<std::size_t>& r) {
+        std::fill(dirty.begin() + static_cast<std::ptrdiff_t>(r.begin()), dirty.begin() + static_cast<std::ptrdiff_t>(r.end()), 0);
+      });
+      tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 8192), [&](const tbb::blocked_range<std::size_t>& r) {
+        for (std::size_t i = r.begin(); i != r.end(); ++i) {
+          if (next[i] == sign[i]) continue;
+          g.for_each_incidence(static_cast<std::uint32_t>(i), [&](std::uint64_t, std::uint32_t j) {
+            std::atomic_ref<std::uint8_t>(dirty[j]).store(1, std::memory_order_relaxed);
+          });
+        }
+      });
     });
     sign.swap(next);
     if (changed == 0) break;
   }
+  g.drop_reverse();
 }
 
 // Pieces = components of the agreeing kept edges. Every kept edge between two pieces
@@ -541,82 +783,64 @@ void repair_signs(const Eigen::Matrix3Xd& positions, const Eigen::Matrix3Xd& nor
 // current signs is negative; sequential, so deterministic. A Möbius seam does not separate
 // the strip, so it survives this and is reported in step 7. The pieces are found by the
 // concurrent union–find, whose roots are each piece's lowest point.
-std::size_t repair_patches(const Eigen::Matrix3Xd& normals, const UndirectedEdges& edges,
-                           const std::vector<std::uint8_t>& kept, int threads, std::vector<std::int8_t>& sign) {
+std::size_t repair_patches(const GraphEdges& g, const Eigen::Matrix3Xd& normals, int threads, std::vector<std::int8_t>& sign,
+                           bool& any_disagreeing) {
   const std::size_t n = sign.size();
-  const std::size_t m = edges.size();
   std::size_t flipped_patches = 0;
+  auto dot_of = [&](std::uint32_t u, std::uint32_t v) { return static_cast<float>(normals.col(u).dot(normals.col(v))); };
+  auto agrees = [&](std::uint32_t u, std::uint32_t v) { return sign[u] * sign[v] * dot_of(u, v) > 0.0f; };
   // When every kept edge agrees, each lies inside a piece and no piece has a boundary: the
   // passes below would stop at once, so that common case is settled by one count.
-  std::size_t disagreeing = 0;
-  detail::with_threads(threads, [&] {
-    disagreeing = tbb::parallel_reduce(
-        tbb::blocked_range<std::size_t>(0, m, 8192), std::size_t{0},
-        [&](const tbb::blocked_range<std::size_t>& r, std::size_t acc) {
-          for (std::size_t e = r.begin(); e != r.end(); ++e) {
-            if (!kept[e]) continue;
-            const std::uint32_t u = edges.u[e], v = edges.v[e];
-            const auto d = static_cast<float>(normals.col(u).dot(normals.col(v)));
-            acc += sign[u] * sign[v] * d > 0.0f ? 0 : 1;
-          }
-          return acc;
-        },
-        std::plus<>());
+  const std::size_t disagreeing = g.count_blocks([&](std::size_t s0, std::size_t s1) {
+    std::size_t c = 0;
+    g.for_edges(s0, s1, true, [&](std::uint64_t, std::uint32_t u, std::uint32_t v, std::size_t) { c += agrees(u, v) ? 0 : 1; });
+    return c;
   });
+  any_disagreeing = disagreeing > 0;
   if (disagreeing == 0) return 0;
-  std::vector<float> dot(m, 0.0f);  // n_u·n_v of kept edges
-  detail::with_threads(threads, [&] {
-    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, m, 4096), [&](const tbb::blocked_range<std::size_t>& r) {
-      for (std::size_t e = r.begin(); e != r.end(); ++e) {
-        if (kept[e]) dot[e] = static_cast<float>(normals.col(edges.u[e]).dot(normals.col(edges.v[e])));
-      }
-    });
-  });
   for (int pass = 0; pass < 2; ++pass) {
     ConcurrentSets pieces(n, threads);
-    detail::with_threads(threads, [&] {
-      tbb::parallel_for(tbb::blocked_range<std::size_t>(0, m, 8192), [&](const tbb::blocked_range<std::size_t>& r) {
-        for (std::size_t e = r.begin(); e != r.end(); ++e) {
-          if (!kept[e]) continue;
-          const std::uint32_t u = edges.u[e], v = edges.v[e];
-          if (sign[u] * sign[v] * dot[e] > 0.0f) pieces.unite(u, v);
-        }
+    g.for_blocks([&](std::size_t s0, std::size_t s1) {
+      g.for_edges(s0, s1, true, [&](std::uint64_t, std::uint32_t u, std::uint32_t v, std::size_t) {
+        if (agrees(u, v)) pieces.unite(u, v);
       });
     });
     const std::vector<std::uint32_t> root = pieces.roots(threads);
-    // Boundary edges (kept, between two pieces), ascending.
-    std::vector<std::uint64_t> boundary_edges(m);
-    detail::with_threads(threads, [&] {
-      tbb::parallel_for(tbb::blocked_range<std::size_t>(0, m, 8192), [&](const tbb::blocked_range<std::size_t>& r) {
-        for (std::size_t e = r.begin(); e != r.end(); ++e) {
-          boundary_edges[e] = kept[e] && root[edges.u[e]] != root[edges.v[e]] ? e : kNoKey;
-        }
+    // Boundary edges (kept, between two pieces) by slot, ascending.
+    std::vector<std::vector<std::uint64_t>> found(g.block_count());
+    g.for_blocks_indexed([&](std::size_t b, std::size_t s0, std::size_t s1) {
+      g.for_edges(s0, s1, true, [&](std::uint64_t slot, std::uint32_t u, std::uint32_t v, std::size_t) {
+        if (root[u] != root[v]) found[b].push_back(slot);
       });
-      compact_keys(boundary_edges, [](std::uint64_t e) { return e != kNoKey; });
     });
-    if (boundary_edges.empty()) break;
+    std::vector<std::uint64_t> boundary_slots;
+    for (auto& f : found) boundary_slots.insert(boundary_slots.end(), f.begin(), f.end());
+    std::vector<std::vector<std::uint64_t>>().swap(found);
+    if (boundary_slots.empty()) break;
+    std::vector<std::uint32_t> bu(boundary_slots.size()), bv(boundary_slots.size());
+    for (std::size_t e = 0; e < boundary_slots.size(); ++e) g.endpoints(boundary_slots[e], bu[e], bv[e]);
     std::vector<std::uint32_t> size(n, 0);
     for (std::size_t i = 0; i < n; ++i) ++size[root[i]];
     // Boundary edges per piece (CSR over piece roots, edge order kept).
     std::vector<std::uint32_t> offset(n + 1, 0);
-    for (const std::uint64_t e : boundary_edges) {
-      ++offset[root[edges.u[e]] + 1];
-      ++offset[root[edges.v[e]] + 1];
+    for (std::size_t e = 0; e < bu.size(); ++e) {
+      ++offset[root[bu[e]] + 1];
+      ++offset[root[bv[e]] + 1];
     }
     for (std::size_t i = 0; i < n; ++i) offset[i + 1] += offset[i];
     std::vector<std::uint32_t> boundary(offset[n]);
     {
       std::vector<std::uint32_t> fill(offset.begin(), offset.end() - 1);
-      for (const std::uint64_t e : boundary_edges) {
-        boundary[fill[root[edges.u[e]]]++] = static_cast<std::uint32_t>(e);
-        boundary[fill[root[edges.v[e]]]++] = static_cast<std::uint32_t>(e);
+      for (std::size_t e = 0; e < bu.size(); ++e) {
+        boundary[fill[root[bu[e]]]++] = static_cast<std::uint32_t>(e);
+        boundary[fill[root[bv[e]]]++] = static_cast<std::uint32_t>(e);
       }
     }
     // Piece roots with a boundary, lowest member (= root) first, then by size.
     std::vector<std::uint32_t> order;
-    for (const std::uint64_t e : boundary_edges) {
-      order.push_back(root[edges.u[e]]);
-      order.push_back(root[edges.v[e]]);
+    for (std::size_t e = 0; e < bu.size(); ++e) {
+      order.push_back(root[bu[e]]);
+      order.push_back(root[bv[e]]);
     }
     std::sort(order.begin(), order.end());
     order.erase(std::unique(order.begin(), order.end()), order.end());
@@ -629,9 +853,9 @@ std::size_t repair_patches(const Eigen::Matrix3Xd& normals, const UndirectedEdge
       double vote = 0.0;
       for (std::uint32_t a = offset[r]; a < offset[r + 1]; ++a) {
         const std::uint32_t e = boundary[a];
-        const std::uint32_t u = edges.u[e], v = edges.v[e];
+        const std::uint32_t u = bu[e], v = bv[e];
         const double su = sign[u] * (flip[root[u]] ? -1 : 1), sv = sign[v] * (flip[root[v]] ? -1 : 1);
-        vote += su * sv * static_cast<double>(dot[e]);
+        vote += su * sv * static_cast<double>(dot_of(u, v));
       }
       if (vote < 0.0) {
         flip[r] = 1;
@@ -662,11 +886,12 @@ struct BridgeCandidate {
 // Joins spanning-forest components through their closest tangential pairs. Each point of a
 // component other than the largest looks at its 2k + 1 nearest points and proposes, per
 // foreign component, the nearest one within bridge_factor × its k-th-neighbour distance
-// (`kth_sq`). Proposals are merged Kruskal-style by (distance, u, v), so the result is
+// (`kth_sq(i)`). Proposals are merged Kruskal-style by (distance, u, v), so the result is
 // deterministic.
-std::size_t bridge_components(const PointCloud& cloud, const Eigen::Matrix3Xd& normals, const std::vector<float>& kth_sq,
-                              std::size_t k, const OrientOptions& options, DisjointSets& sets,
-                              std::vector<std::uint32_t>& tree_u, std::vector<std::uint32_t>& tree_v) {
+template <class KthSq>
+std::size_t bridge_components(const PointCloud& cloud, const Eigen::Matrix3Xd& normals, const KthSq& kth_sq, std::size_t k,
+                              const OrientOptions& options, DisjointSets& sets, std::vector<std::uint32_t>& tree_u,
+                              std::vector<std::uint32_t>& tree_v) {
   const std::size_t n = cloud.size();
   if (k == 0) return 0;
   std::vector<std::uint32_t> label(n);
@@ -680,16 +905,17 @@ std::size_t bridge_components(const PointCloud& cloud, const Eigen::Matrix3Xd& n
   const std::uint32_t largest_label = label[largest];
   const KnnIndex index(cloud.positions);
   const std::size_t kb = std::min(n, 2 * k + 2);
-  std::vector<std::vector<BridgeCandidate>> proposals(n);
+  constexpr std::size_t kBlock = 256;
+  std::vector<std::vector<BridgeCandidate>> proposals((n + kBlock - 1) / kBlock);
   detail::with_threads(options.threads, [&] {
-    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 256), [&](const tbb::blocked_range<std::size_t>& r) {
+    tbb::parallel_for(std::size_t{0}, proposals.size(), [&](std::size_t b) {
       std::vector<std::uint32_t> idx, seen;
       std::vector<double> d2;
-      for (std::size_t i = r.begin(); i != r.end(); ++i) {
+      for (std::size_t i = b * kBlock; i < std::min(n, (b + 1) * kBlock); ++i) {
         if (label[i] == largest_label) continue;
         const Eigen::Vector3d pi = cloud.positions.col(static_cast<Eigen::Index>(i));
         const Eigen::Vector3d ni = normals.col(static_cast<Eigen::Index>(i));
-        const double reach = options.bridge_factor * std::sqrt(static_cast<double>(kth_sq[i]));
+        const double reach = options.bridge_factor * std::sqrt(static_cast<double>(kth_sq(static_cast<std::uint32_t>(i))));
         const double reach_sq = reach * reach;
         index.knn(pi, kb, idx, d2);
         seen.clear();
@@ -702,7 +928,7 @@ std::size_t bridge_components(const PointCloud& cloud, const Eigen::Matrix3Xd& n
           if (normal_alignment(pi, pj, ni, nj) > options.max_normal_alignment) continue;
           seen.push_back(lj);
           const auto ii = static_cast<std::uint32_t>(i);
-          proposals[i].push_back({d2[t], std::min(ii, j), std::max(ii, j)});
+          proposals[b].push_back({d2[t], std::min(ii, j), std::max(ii, j)});
         }
       }
     });
@@ -729,18 +955,20 @@ bool spanning_forest_signs(const UndirectedEdges& edges, const std::vector<std::
                            const Eigen::Matrix3Xd& normals, std::size_t light, int threads, std::vector<std::uint8_t>& in_tree,
                            std::vector<std::int8_t>& sign, std::vector<std::uint32_t>& component) {
   const auto n = static_cast<std::size_t>(normals.cols());
-  if (keys.size() != edges.size() || n >= (std::size_t{1} << 31)) {
-    throw Error(ErrorCode::kInvalidArgument, "spanning_forest_signs: one key per edge and < 2^31 points");
+  if (keys.size() != edges.size() || n >= (std::size_t{1} << 31) || edges.size() > kSlotMask) {
+    throw Error(ErrorCode::kInvalidArgument, "spanning_forest_signs: one key per edge, < 2^31 points and < 2^33 edges");
   }
-  EdgeWeights weight(keys.size());
+  std::vector<std::uint32_t> weight(keys.size());
   for (std::size_t e = 0; e < keys.size(); ++e) {
-    if (keys[e] != kNoKey && (keys[e] & 0xffffffffu) != e) {
-      throw Error(ErrorCode::kInvalidArgument, "spanning_forest_signs: key " + std::to_string(e) + " does not end in its index");
+    if (keys[e] != kNoKey && ((keys[e] & 0xffffffffu) != e || (keys[e] >> 63) != 0)) {
+      throw Error(ErrorCode::kInvalidArgument,
+                  "spanning_forest_signs: key " + std::to_string(e) + " does not end in its index or has a negative weight");
     }
     weight[e] = keys[e] == kNoKey ? kNoWeight : static_cast<std::uint32_t>(keys[e] >> 32);
   }
-  SpanningForest forest = grow_forest(weight, edges, normals, n, light, threads);
-  in_tree = forest.in_tree;
+  SpanningForest forest = grow_forest(EdgeListSource(edges, weight), normals, n, light, threads);
+  in_tree.assign(edges.size(), 0);
+  for (std::size_t e = 0; e < edges.size(); ++e) in_tree[e] = test_bit(forest.in_tree, e) ? 1 : 0;
   if (forest.zero_dot) return false;
   parity_signs(forest, threads, sign, component);
   return true;
@@ -767,7 +995,10 @@ Eigen::Matrix3Xd normalized_normals(const PointCloud& cloud, const char* what) {
 
 OrientResult orient_normals_with_graph(const PointCloud& cloud, const KnnGraph& graph, const OrientOptions& options) {
   const std::size_t n = cloud.size();
-  const Eigen::Matrix3Xd normals = detail::normalized_normals(cloud, "orient_normals");
+  OrientResult result;
+  // The unit normals, oriented in place at step 5: read as `normals` until then.
+  result.normals = detail::normalized_normals(cloud, "orient_normals");
+  const Eigen::Matrix3Xd& normals = result.normals;
   if (graph.size() != n) {
     throw Error(ErrorCode::kInvalidArgument, "orient_normals: kNN graph has " + std::to_string(graph.size()) +
                                                  " rows for " + std::to_string(n) + " points");
@@ -791,8 +1022,6 @@ OrientResult orient_normals_with_graph(const PointCloud& cloud, const KnnGraph& 
   const Eigen::Matrix3Xd& pos = cloud.positions;
   auto col = [](const Eigen::Matrix3Xd& m, std::uint32_t i) { return m.col(static_cast<Eigen::Index>(i)); };
 
-  OrientResult result;
-  result.normals = normals;
   result.component.assign(n, 0);
   if (n == 0) {
     report(options.progress, "orient", 1.0);
@@ -809,55 +1038,18 @@ OrientResult orient_normals_with_graph(const PointCloud& cloud, const KnnGraph& 
 
   // Each point's squared k-th-neighbour distance, re-evaluated from the positions and
   // rounded to float as knn_graph stores it (the graph's distances are not read).
-  std::vector<float> kth_sq(n, 1.0f);
-  if (k > 0) {
-    parallel_points([&](std::size_t i) {
-      kth_sq[i] = static_cast<float>(knn_dist_sq(pos.col(static_cast<Eigen::Index>(i)).data(), pos.col(graph.indices[i * stride + k - 1]).data()));
-    });
-  }
-
-  // 1. Symmetrised kNN graph, weights, and the kept edges' Kruskal keys.
-  const UndirectedEdges edges = symmetric_edges(graph, {.threads = threads, .k = k, .positions = &pos});
-  const std::size_t m = edges.size();
-  if (m >= std::numeric_limits<std::uint32_t>::max()) {
-    throw Error(ErrorCode::kInvalidArgument, "orient_normals: more than 2^32 graph edges");
-  }
-  EdgeWeights weight(m);
-  // Hoppe's 1 − |n_i·n_j| plus the alignment penalty, so that walks along a sheet are
-  // preferred to hops between sheets. Non-negative floats order like their bit patterns;
-  // the edge index in the low bits breaks ties deterministically.
-  auto edge_key = [&](std::size_t e, bool& keep) {
-    const std::uint32_t u = edges.u[e], v = edges.v[e];
-    const Eigen::Vector3d nu = col(normals, u), nv = col(normals, v);
-    const double align = normal_alignment(col(pos, u), col(pos, v), nu, nv);
-    keep = align <= options.max_normal_alignment;
-    const double w = std::max(0.0, 1.0 - std::abs(nu.dot(nv)) + align);
-    return (std::uint64_t{std::bit_cast<std::uint32_t>(static_cast<float>(w))} << 32) | e;
+  auto kth_sq = [&](std::uint32_t i) {
+    return k == 0 ? 1.0f : static_cast<float>(knn_dist_sq(pos.col(i).data(), pos.col(graph.indices[i * stride + k - 1]).data()));
   };
-  detail::with_threads(threads, [&] {
-    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, m, 4096), [&](const tbb::blocked_range<std::size_t>& r) {
-      for (std::size_t e = r.begin(); e != r.end(); ++e) {
-        bool keep = false;
-        const std::uint64_t key = edge_key(e, keep);
-        weight[e] = keep ? static_cast<std::uint32_t>(key >> 32) : kNoWeight;
-      }
-    });
-  });
-  // 2. The minimum spanning forest of the kept edges, filtered (Osipov, Sanders, Singler
-  //    2009, "The filter-Kruskal minimum spanning tree algorithm"): the forest of the
-  //    lightest ~kLightEdgesPerPoint·n edges first; of the rest only those joining two of
-  //    its trees can still enter (Borůvka drops the others before its first round). Both
-  //    by parallel Borůvka rounds, which give exactly Kruskal's forest (distinct keys), with
-  //    the signs of Hoppe's propagation carried along as parities.
+
+  // 1. The symmetrised kNN graph, read off the rows; which edges may enter the tree.
+  GraphEdges g(graph, k, pos, normals, options.max_normal_alignment, threads);
+  // 2. The minimum spanning forest of the kept edges under the Kruskal keys (weight,
+  //    symmetric_edges' order), by filter rounds of parallel Borůvka, which give exactly
+  //    Kruskal's forest (distinct keys), with the signs of Hoppe's propagation carried along
+  //    as parities.
   report(options.progress, "orient", 0.3);
-  SpanningForest forest = grow_forest(weight, edges, normals, n, kLightEdgesPerPoint * n, threads);
-  std::vector<std::uint8_t> kept(m);
-  detail::with_threads(threads, [&] {
-    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, m, 8192), [&](const tbb::blocked_range<std::size_t>& r) {
-      for (std::size_t e = r.begin(); e != r.end(); ++e) kept[e] = weight[e] != kNoWeight ? 1 : 0;
-    });
-  });
-  EdgeWeights().swap(weight);
+  SpanningForest forest = grow_forest(g, normals, n, kLightEdgesPerPoint * n, threads);
   report(options.progress, "orient", 0.5);
 
   // Tree edges as lists (bridges are appended), for the bridge step and the tree walk.
@@ -865,22 +1057,23 @@ OrientResult orient_normals_with_graph(const PointCloud& cloud, const KnnGraph& 
   auto list_tree = [&] {
     tree_u.reserve(forest.tree_edges);
     tree_v.reserve(forest.tree_edges);
-    for (std::size_t e = 0; e < m; ++e) {
-      if (!forest.in_tree[e]) continue;
-      tree_u.push_back(edges.u[e]);
-      tree_v.push_back(edges.v[e]);
-    }
+    g.for_edges(0, n, true, [&](std::uint64_t, std::uint32_t u, std::uint32_t v, std::size_t bit) {
+      if (!test_bit(forest.in_tree, bit)) return;
+      tree_u.push_back(u);
+      tree_v.push_back(v);
+    });
   };
   bool walk_tree = forest.zero_dot;
+  if (walk_tree) list_tree();
 
   // 3. Bridge kNN components that continue one surface: the closest tangential pair
   //    between two components, when close relative to the local spacing.
   if (forest.tree_edges + 1 < n && options.bridge_factor > 0.0) {
-    list_tree();
     std::vector<std::uint32_t> size(n, 0);
     for (std::size_t i = 0; i < n; ++i) ++size[forest.comp[i]];
     const std::uint32_t most = *std::max_element(size.begin(), size.end());
     const auto tied = std::count(size.begin(), size.end(), most);
+    std::vector<std::uint32_t>().swap(size);
     std::optional<DisjointSets> sets;
     if (tied > 1) {
       // Several largest components: the one kept from proposing is chosen by union–find
@@ -888,15 +1081,15 @@ OrientResult orient_normals_with_graph(const PointCloud& cloud, const KnnGraph& 
       // edges in key order).
       std::vector<std::uint64_t> tree_keys;
       tree_keys.reserve(forest.tree_edges);
-      for (std::size_t e = 0; e < m; ++e) {
-        bool keep = false;
-        if (forest.in_tree[e]) tree_keys.push_back(edge_key(e, keep));
-      }
+      g.for_edges(0, n, true, [&](std::uint64_t slot, std::uint32_t u, std::uint32_t v, std::size_t bit) {
+        if (test_bit(forest.in_tree, bit)) tree_keys.push_back(make_key(g.weight_bits(u, v), slot));
+      });
       std::sort(tree_keys.begin(), tree_keys.end());
       sets.emplace(n);
       for (const std::uint64_t key : tree_keys) {
-        const auto e = static_cast<std::size_t>(key & 0xffffffffu);
-        sets->unite(edges.u[e], edges.v[e]);
+        std::uint32_t u = 0, v = 0;
+        g.endpoints(key & kSlotMask, u, v);
+        sets->unite(u, v);
       }
     } else {
       sets.emplace(forest.comp);
@@ -948,21 +1141,30 @@ OrientResult orient_normals_with_graph(const PointCloud& cloud, const KnnGraph& 
         forest.parity[i] ^= up_parity[c];
         forest.comp[i] = up[c];
       });
+      if (walk_tree && before == 0) {
+        // The tree walk needs the forest's own edges too (listed before the bridges).
+        std::vector<std::uint32_t> bu(tree_u.begin(), tree_u.end()), bv(tree_v.begin(), tree_v.end());
+        tree_u.clear();
+        tree_v.clear();
+        list_tree();
+        tree_u.insert(tree_u.end(), bu.begin(), bu.end());
+        tree_v.insert(tree_v.end(), bv.begin(), bv.end());
+      }
     }
   }
   report(options.progress, "orient", 0.6);
 
   // 4. Signs from one root per component (the lowest index): a child is flipped when its
   //    normal disagrees with its parent's (Hoppe §3.3), i.e. sign = its parity relative to
-  //    the root's. Components are numbered in order of their roots.
+  //    the root's. Components are numbered in order of their roots (in result.component
+  //    until step 6 ranks them).
   std::vector<std::int8_t> sign(n, 0);
-  std::vector<std::uint32_t> comp_of(n, 0);
+  std::vector<std::uint32_t>& comp_of = result.component;
   std::size_t comps = 0;
   if (!walk_tree) {
     comps = parity_signs(forest, threads, sign, comp_of);
   } else {
     // Exactly perpendicular normals on a tree edge: walk the tree from each root.
-    if (tree_u.empty() && forest.tree_edges > 0) list_tree();
     std::vector<std::uint32_t> offset(n + 1, 0), adj(2 * tree_u.size());
     for (std::size_t t = 0; t < tree_u.size(); ++t) {
       ++offset[tree_u[t] + 1];
@@ -1005,10 +1207,11 @@ OrientResult orient_normals_with_graph(const PointCloud& cloud, const KnnGraph& 
   //     it was reached through one bad tree edge (a noisy normal near 90°); flip it. Jacobi
   //     sweeps (all points read the previous signs) keep this independent of the thread
   //     count; a few sweeps suffice because wrong points are isolated.
-  repair_signs(pos, normals, edges, threads, sign);
+  repair_signs(g, pos, normals, threads, sign);
   // 4c. Patch repair: a patch reached through one bad tree edge is cut off from the rest by
   //     disagreeing edges only; flip it when they outweigh the agreeing ones.
-  result.repaired_patches = repair_patches(normals, edges, kept, threads, sign);
+  bool any_disagreeing = true;
+  result.repaired_patches = repair_patches(g, normals, threads, sign, any_disagreeing);
   report(options.progress, "orient", 0.8);
 
   // 5. Outward vote per component. By the divergence theorem the flux ∮ n·(p − c) dA of a
@@ -1026,7 +1229,7 @@ OrientResult orient_normals_with_graph(const PointCloud& cloud, const KnnGraph& 
   for (std::size_t i = 0; i < n; ++i) {
     const auto ii = static_cast<std::uint32_t>(i);
     const std::uint32_t c = comp_of[i];
-    const double area = static_cast<double>(kth_sq[i]);
+    const double area = static_cast<double>(kth_sq(ii));
     const Eigen::Vector3d ni = static_cast<double>(sign[i]) * col(normals, ii);
     const double f = area * ni.dot(col(pos, ii) - centroid[c]);
     flux[c] += f;
@@ -1066,7 +1269,7 @@ OrientResult orient_normals_with_graph(const PointCloud& cloud, const KnnGraph& 
   std::stable_sort(order.begin(), order.end(), [&](std::uint32_t a, std::uint32_t b) { return count[a] > count[b]; });
   std::vector<std::uint32_t> rank(comps);
   for (std::uint32_t r = 0; r < comps; ++r) rank[order[r]] = r;
-  parallel_points([&](std::size_t i) { result.component[i] = rank[comp_of[i]]; });
+  parallel_points([&](std::size_t i) { result.component[i] = rank[result.component[i]]; });
   result.components = comps;
 
   // 7. Consistency check: kept (tangential) graph edges whose oriented normals disagree.
@@ -1074,54 +1277,51 @@ OrientResult orient_normals_with_graph(const PointCloud& cloud, const KnnGraph& 
   //    a seam of them across its width that no choice of signs removes. The seam is found as
   //    the largest connected cluster of their endpoints (linked by bad or kept edges), which
   //    grows with the strip's width in samples while noise clusters stay a few points.
-  std::vector<std::uint8_t> marked(n, 0);
-  std::vector<std::uint8_t> bad_edge(m, 0);
-  detail::with_threads(threads, [&] {
-    result.inconsistent_edges = tbb::parallel_reduce(
-        tbb::blocked_range<std::size_t>(0, m, 8192), std::size_t{0},
-        [&](const tbb::blocked_range<std::size_t>& r, std::size_t acc) {
-          for (std::size_t e = r.begin(); e != r.end(); ++e) {
-            if (!kept[e]) continue;
-            const std::uint32_t u = edges.u[e], v = edges.v[e];
-            if (comp_of[u] != comp_of[v]) continue;
-            // Clear disagreement only (> 120°): a lone normal near 90° to its neighbours is
-            // noise. And clearly tangential edges only: across a thin wall, correctly oriented
-            // normals are antiparallel too, but such an edge leaves the tangent planes; a seam
-            // edge does not.
-            const Eigen::Vector3d nu = result.normals.col(u), nv = result.normals.col(v);
-            if (nu.dot(nv) < -0.5 && normal_alignment(pos.col(u), pos.col(v), nu, nv) < kSeamMaxAlignment) {
-              bad_edge[e] = 1;
-              std::atomic_ref<std::uint8_t>(marked[u]).store(1, std::memory_order_relaxed);
-              std::atomic_ref<std::uint8_t>(marked[v]).store(1, std::memory_order_relaxed);
-              ++acc;
-            }
-          }
-          return acc;
-        },
-        std::plus<>());
+  //    (Components are compared by rank now, which is the same partition.)
+  //    A bad edge is a disagreeing one under the final signs, and when the patch repair found
+  //    no disagreeing edge it changed nothing, nor did step 5 within a component: then there
+  //    is none to look for.
+  const std::vector<std::uint32_t>& rank_of = result.component;
+  std::vector<std::uint8_t> marked(any_disagreeing ? n : 0, 0);
+  if (any_disagreeing) result.inconsistent_edges = g.count_blocks([&](std::size_t s0, std::size_t s1) {
+    std::size_t acc = 0;
+    g.for_edges(s0, s1, true, [&](std::uint64_t, std::uint32_t u, std::uint32_t v, std::size_t) {
+      if (rank_of[u] != rank_of[v]) return;
+      // Clear disagreement only (> 120°): a lone normal near 90° to its neighbours is
+      // noise. And clearly tangential edges only: across a thin wall, correctly oriented
+      // normals are antiparallel too, but such an edge leaves the tangent planes; a seam
+      // edge does not.
+      const Eigen::Vector3d nu = result.normals.col(u), nv = result.normals.col(v);
+      if (nu.dot(nv) < -0.5 && normal_alignment(pos.col(u), pos.col(v), nu, nv) < kSeamMaxAlignment) {
+        std::atomic_ref<std::uint8_t>(marked[u]).store(1, std::memory_order_relaxed);
+        std::atomic_ref<std::uint8_t>(marked[v]).store(1, std::memory_order_relaxed);
+        ++acc;
+      }
+    });
+    return acc;
   });
-  std::vector<std::size_t> seam(comps, 0);
+  std::vector<std::size_t> seam(comps, 0);  // by rank
   if (result.inconsistent_edges > 0) {
+    // A bad edge is kept and marks both its ends, so "bad or kept between marked points" is
+    // "kept between marked points".
     ConcurrentSets clusters(n, threads);
-    detail::with_threads(threads, [&] {
-      tbb::parallel_for(tbb::blocked_range<std::size_t>(0, m, 8192), [&](const tbb::blocked_range<std::size_t>& r) {
-        for (std::size_t e = r.begin(); e != r.end(); ++e) {
-          if (bad_edge[e] || (kept[e] && marked[edges.u[e]] && marked[edges.v[e]])) clusters.unite(edges.u[e], edges.v[e]);
-        }
+    g.for_blocks([&](std::size_t s0, std::size_t s1) {
+      g.for_edges(s0, s1, true, [&](std::uint64_t, std::uint32_t u, std::uint32_t v, std::size_t) {
+        if (marked[u] && marked[v]) clusters.unite(u, v);
       });
     });
     const std::vector<std::uint32_t> root = clusters.roots(threads);
     std::vector<std::uint32_t> size(n, 0);
     for (std::size_t i = 0; i < n; ++i) ++size[root[i]];
     for (std::uint32_t i = 0; i < n; ++i) {
-      if (marked[i]) seam[comp_of[i]] = std::max<std::size_t>(seam[comp_of[i]], size[root[i]]);
+      if (marked[i]) seam[rank_of[i]] = std::max<std::size_t>(seam[rank_of[i]], size[root[i]]);
     }
   }
   for (std::size_t c = 0; c < comps; ++c) {
     const auto by_size = static_cast<std::size_t>(std::ceil(kMinSeamSqrtShare * std::sqrt(static_cast<double>(count[c]))));
     const std::size_t min_seam = std::max({kMinSeamPoints, 2 * k, by_size});
-    result.largest_seam = std::max(result.largest_seam, seam[c]);
-    if (seam[c] >= min_seam) result.non_orientable_components.push_back(rank[c]);
+    result.largest_seam = std::max(result.largest_seam, seam[rank[c]]);
+    if (seam[rank[c]] >= min_seam) result.non_orientable_components.push_back(rank[c]);
   }
   std::sort(result.non_orientable_components.begin(), result.non_orientable_components.end());
   result.orientable = result.non_orientable_components.empty();

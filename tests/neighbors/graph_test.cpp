@@ -1,4 +1,4 @@
-// symmetric_edges against a brute-force set; the Morton order is a permutation; every kNN
+// symmetric_edges and its mask against a brute-force set; the Morton order is a permutation; every kNN
 // graph row matches brute force by distance.
 #include <gtest/gtest.h>
 
@@ -110,6 +110,56 @@ TEST(SymmetricEdges, PositionsGiveTheSameEdgesWithoutStoredDistances) {
   const Eigen::Matrix3Xd wrong = slab.leftCols(10);
   const auto g = knn_graph(KnnIndex(slab), {.k = 4, .threads = 1});
   EXPECT_THROW(symmetric_edges(g, {.threads = 1, .k = 0, .positions = &wrong}), Error);
+}
+
+// The mask names exactly symmetric_edges' list, in its order, rows taken in graph.order (a
+// random slab is not in Morton order, so that order is not the identity); a one-sided bit
+// is set exactly where the neighbour's own first k entries miss the row's point. With a
+// duplicate point and a prefix k < graph.k (seed 41), 1 and 3 threads.
+TEST(SymmetricEdges, MaskListsTheEdgesAndTheOneSidedOnes) {
+  auto pts = cloud(2500, 41);
+  pts.col(3) = pts.col(4);  // a duplicate
+  const KnnIndex index(pts);
+  const auto g = knn_graph(index, {.k = 12, .threads = 2});
+  ASSERT_EQ(g.order.size(), g.size());
+  const std::size_t n = g.size();
+  for (std::size_t k : {std::size_t{7}, std::size_t{12}}) {
+    const auto edges = symmetric_edges(g, {.threads = 1, .k = k});
+    auto lists = [&](std::uint32_t row, std::uint32_t p) {
+      for (std::size_t t = 0; t < k; ++t) {
+        if (g.indices[row * g.k + t] == p) return true;
+      }
+      return false;
+    };
+    for (int threads : {1, 3}) {
+      const auto mask = symmetric_edge_mask(g, {.threads = threads, .k = k, .one_sided = true});
+      ASSERT_EQ(mask.k, k);
+      std::size_t e = 0, one_sided = 0;
+      for (std::size_t s = 0; s < n; ++s) {
+        const std::uint32_t i = g.order[s];
+        for (std::size_t t = 0; t < k; ++t) {
+          const std::size_t bit = s * k + t;
+          const std::uint32_t j = g.indices[i * g.k + t];
+          const bool set = (mask.emit[bit >> 6] >> (bit & 63)) & 1u;
+          const bool only = (mask.one_sided[bit >> 6] >> (bit & 63)) & 1u;
+          if (!set) {
+            EXPECT_FALSE(only);
+            continue;
+          }
+          ASSERT_LT(e, edges.size());
+          EXPECT_EQ(edges.u[e], std::min(i, j)) << "edge " << e;
+          EXPECT_EQ(edges.v[e], std::max(i, j)) << "edge " << e;
+          ++e;
+          EXPECT_EQ(only, !lists(j, i)) << i << " " << j;
+          one_sided += only ? 1 : 0;
+        }
+      }
+      EXPECT_EQ(e, edges.size());
+      EXPECT_GT(one_sided, 0u);
+      EXPECT_TRUE(symmetric_edge_mask(g, {.threads = threads, .k = k}).one_sided.empty());
+      EXPECT_EQ(symmetric_edge_mask(g, {.threads = threads, .k = k}).emit, mask.emit);
+    }
+  }
 }
 
 TEST(KnnIndex, SpatialOrderIsAPermutationAndGraphRowsMatchBruteForce) {

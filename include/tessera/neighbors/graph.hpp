@@ -35,16 +35,35 @@ struct SymmetricEdgesOptions {
   /// Use only the first k entries of each row (the graph of the k nearest, KnnGraph's prefix
   /// property); 0 or ≥ graph.k uses all of them.
   std::size_t k = 0;
-  /// The points the graph was built on (3 × n, nullable). When given, membership is decided
-  /// on squared distances re-evaluated from them with knn_dist_sq() (the doubles the rows
-  /// were decided on), so `graph.dist_sq` is not read and may be empty; the edges are the
-  /// same either way.
+  /// The points the graph was built on (3 × n, nullable); only checked against the graph's
+  /// row count. Membership is read off the rows themselves (the rows are canonical), so
+  /// neither these nor `graph.dist_sq` are needed and the edges are the same either way.
   const Eigen::Matrix3Xd* positions = nullptr;
+  /// symmetric_edge_mask() only: also fill SymmetricEdgeMask::one_sided.
+  bool one_sided = false;
 };
 
+/// The same symmetrised edge set without materialising it: which entries of the kNN rows
+/// emit an edge. Bit s·k + t of `emit` is set when row(s) — graph.order[s] when the graph has
+/// an order, else s — emits its t-th neighbour (t < k), i.e. when symmetric_edges() lists the
+/// pair {row(s), neighbour}; symmetric_edges() lists exactly the set bits, ascending. So every
+/// unordered pair appears once, and a consumer can walk the edges through the rows (fixed
+/// stride, no index arrays) in symmetric_edges()' order. 2 bytes per point at k = 15.
+struct SymmetricEdgeMask {
+  std::size_t k = 0;                 ///< the row prefix used (options.k resolved)
+  std::vector<std::uint64_t> emit;   ///< ⌈n·k / 64⌉ words
+  /// With SymmetricEdgesOptions::one_sided (else empty): bit s·k + t is set when the row
+  /// emits that edge and the neighbour's own row does not list row(s), i.e. the pair is one
+  /// only row(s) knows about (a consumer walking the rows cannot see it from the other end).
+  std::vector<std::uint64_t> one_sided;
+  bool test(std::size_t bit) const noexcept { return (emit[bit >> 6] >> (bit & 63)) & 1u; }
+};
+
+/// The mask of symmetric_edges(graph, options); same contract, same errors.
+SymmetricEdgeMask symmetric_edge_mask(const KnnGraph& graph, const SymmetricEdgesOptions& options = {});
+
 /// The symmetrised edge set of `graph`, which must come from knn_graph(): membership of i
-/// in row j is decided from row j's k-th entry by the canonical (distance, index) rule.
-/// Self loops are dropped. Throws Error(kInvalidArgument) when `options.positions` is given
+/// in row j means i is among row j's first k entries. Self loops are dropped. Throws Error(kInvalidArgument) when `options.positions` is given
 /// with a column count other than the graph's row count.
 UndirectedEdges symmetric_edges(const KnnGraph& graph, const SymmetricEdgesOptions& options = {});
 
