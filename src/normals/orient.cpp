@@ -52,8 +52,6 @@ inline void set_bit_atomic(Bits& bits, std::size_t i) {
   std::atomic_ref<std::uint64_t>(bits[i >> 6]).fetch_or(std::uint64_t{1} << (i & 63), std::memory_order_relaxed);
 }
 
-using Keys = std::vector<std::uint64_t, UninitializedAllocator<std::uint64_t>>;
-
 // Union–find with path halving and union by size; merges are applied in a fixed order by
 // the caller, so the resulting forest is deterministic.
 class DisjointSets {
@@ -206,7 +204,7 @@ class GraphEdges {
     return std::bit_cast<std::uint32_t>(static_cast<float>(w));
   }
   /// The first filter round (every point its own tree): decides which edges are kept and
-  /// calls f(key) for them, rows [s0, s1) in slot order, evaluating each edge once. With
+  /// calls f(key, u, v) for them, rows [s0, s1) in slot order, evaluating each edge once. With
   /// `record`, the kept bits are written (s0 a multiple of 64: whole words per call).
   template <class F>
   void first_scan(std::size_t s0, std::size_t s1, bool record, F&& f) const {
@@ -216,14 +214,14 @@ class GraphEdges {
       if (!(align <= max_alignment_)) return;
       if (record) set_bit(kept_, bit);
       const double w = std::max(0.0, 1.0 - std::abs(nu.dot(nv)) + align);
-      f(make_key(std::bit_cast<std::uint32_t>(static_cast<float>(w)), slot));
+      f(make_key(std::bit_cast<std::uint32_t>(static_cast<float>(w)), slot), u, v);
     });
   }
-  /// Calls f(key) for the kept edges of row positions [s0, s1) with pred(u, v), in slot order.
+  /// Calls f(key, u, v) for the kept edges of row positions [s0, s1) with pred(u, v), in slot order.
   template <class Pred, class F>
   void scan(std::size_t s0, std::size_t s1, Pred&& pred, F&& f) const {
     for_edges(s0, s1, true, [&](std::uint64_t slot, std::uint32_t u, std::uint32_t v, std::size_t) {
-      if (pred(u, v)) f(make_key(weight_bits(u, v), slot));
+      if (pred(u, v)) f(make_key(weight_bits(u, v), slot), u, v);
     });
   }
 
@@ -369,7 +367,7 @@ class EdgeListSource {
   template <class Pred, class F>
   void scan(std::size_t e0, std::size_t e1, Pred&& pred, F&& f) const {
     for (std::size_t e = e0; e < e1; ++e) {
-      if (weight_[e] != kNoWeight && pred(edges_.u[e], edges_.v[e])) f(make_key(weight_[e], e));
+      if (weight_[e] != kNoWeight && pred(edges_.u[e], edges_.v[e])) f(make_key(weight_[e], e), edges_.u[e], edges_.v[e]);
     }
   }
 
@@ -405,6 +403,13 @@ struct GrowingForest {
   Bits in_tree;
   std::size_t tree_edges = 0;
   bool zero_dot = false;
+  // The lightest arc of every tree: an atomic minimum, so independent of the order.
+  void offer(std::uint32_t c, std::uint64_t key) {
+    std::atomic_ref<std::uint64_t> slot(best[c]);
+    std::uint64_t cur = slot.load(std::memory_order_relaxed);
+    while (key < cur && !slot.compare_exchange_weak(cur, key, std::memory_order_relaxed)) {
+    }
+  }
   std::uint32_t root_word(std::uint32_t i) const {
     std::uint32_t w = word[i];
     for (std::uint32_t h = up[w & kIndexMask]; (h & kIndexMask) != (w & kIndexMask); h = up[w & kIndexMask]) {
@@ -423,34 +428,24 @@ struct GrowingForest {
 // arcs hold keys only (endpoints are read off the source by slot); one pass per round moves
 // their endpoints' words to the new roots (one hook away: every arc endpoint was refreshed
 // the round before), drops the arcs now inside a tree and offers the others for the next
-// round, so the rounds shrink with the forest. On return every word holds its root again.
+// round, so the rounds shrink with the forest. The arcs come in chunks (one per block of
+// units, each compacted in place) and already offered (f.best) by the caller.
+// On return every word holds its root again and every offer slot is empty.
 template <class Source>
-void boruvka(const Source& src, Keys& arcs, const Eigen::Matrix3Xd& normals, GrowingForest& f, int threads) {
+void boruvka(const Source& src, std::vector<std::vector<std::uint64_t>>& arcs, const Eigen::Matrix3Xd& normals,
+             GrowingForest& f, int threads) {
   const std::size_t n = f.word.size();
-  constexpr std::size_t kBlock = 1 << 14;
+  std::size_t remaining = 0;
+  for (const auto& chunk : arcs) remaining += chunk.size();
   std::atomic<bool> zero_dot{false};
-  // The lightest arc of every tree: an atomic minimum, so independent of the order.
-  auto offer = [&](std::uint32_t c, std::uint64_t key) {
-    std::atomic_ref<std::uint64_t> slot(f.best[c]);
-    std::uint64_t cur = slot.load(std::memory_order_relaxed);
-    while (key < cur && !slot.compare_exchange_weak(cur, key, std::memory_order_relaxed)) {
-    }
-  };
+  auto offer = [&](std::uint32_t c, std::uint64_t key) { f.offer(c, key); };
   auto word_of = [&](std::uint32_t i) { return std::atomic_ref<std::uint32_t>(f.word[i]).load(std::memory_order_relaxed); };
   detail::with_threads(threads, [&] {
-    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, arcs.size(), 8192), [&](const tbb::blocked_range<std::size_t>& r) {
-      for (std::size_t t = r.begin(); t != r.end(); ++t) {
-        std::uint32_t u = 0, v = 0;
-        src.endpoints(arcs[t] & kSlotMask, u, v);
-        offer(f.word[u] & kIndexMask, arcs[t]);
-        offer(f.word[v] & kIndexMask, arcs[t]);
-      }
-    });
     std::vector<std::uint32_t> reps;  // trees with an arc, ascending
     for (std::uint32_t c = 0; c < n; ++c) {
       if (f.best[c] != kNoKey) reps.push_back(c);
     }
-    while (!arcs.empty()) {
+    while (remaining > 0) {
       // Each tree hooks onto the tree across its lightest arc; of two trees that chose the
       // same arc (keys are distinct) the lower one stays a root, so the hooks form a forest.
       const std::size_t added = tbb::parallel_reduce(
@@ -478,28 +473,25 @@ void boruvka(const Source& src, Keys& arcs, const Eigen::Matrix3Xd& normals, Gro
           },
           std::plus<>());
       f.tree_edges += added;
-      // Pointer jumping to the hook trees' roots, composing the parities on the way. A hook
-      // word holds target and parity together, so any word read is a consistent pair and the
-      // in-place updates reach the same fixed point for any interleaving.
-      for (bool changed = true; changed;) {
-        changed = tbb::parallel_reduce(
-            tbb::blocked_range<std::size_t>(0, reps.size(), 4096), false,
-            [&](const tbb::blocked_range<std::size_t>& r, bool acc) {
-              for (std::size_t s = r.begin(); s != r.end(); ++s) {
-                const std::uint32_t c = reps[s];
-                std::atomic_ref<std::uint32_t> mine(f.up[c]);
-                const std::uint32_t h = mine.load(std::memory_order_relaxed);
-                const std::uint32_t t = h & kIndexMask;
-                if (t == c) continue;
-                const std::uint32_t ht = std::atomic_ref<std::uint32_t>(f.up[t]).load(std::memory_order_relaxed);
-                if ((ht & kIndexMask) == t) continue;
-                mine.store((ht & kIndexMask) | ((h ^ ht) & kParityBit), std::memory_order_relaxed);
-                acc = true;
-              }
-              return acc;
-            },
-            [](bool x, bool y) { return x || y; });
-      }
+      // Every hooked tree straight to its new root, composing the parities on the way (the
+      // hooks form a forest). A hook word holds target and parity together, so any word read
+      // — another tree's, already moved up or not — is a consistent pair on the same path,
+      // and every word ends at the same root and parity for any interleaving.
+      tbb::parallel_for(tbb::blocked_range<std::size_t>(0, reps.size(), 4096), [&](const tbb::blocked_range<std::size_t>& r) {
+        for (std::size_t s = r.begin(); s != r.end(); ++s) {
+          const std::uint32_t c = reps[s];
+          std::atomic_ref<std::uint32_t> mine(f.up[c]);
+          std::uint32_t h = mine.load(std::memory_order_relaxed);
+          if ((h & kIndexMask) == c) continue;
+          for (;;) {
+            const std::uint32_t t = h & kIndexMask;
+            const std::uint32_t ht = std::atomic_ref<std::uint32_t>(f.up[t]).load(std::memory_order_relaxed);
+            if ((ht & kIndexMask) == t) break;
+            h = (ht & kIndexMask) | ((h ^ ht) & kParityBit);
+          }
+          mine.store(h, std::memory_order_relaxed);
+        }
+      });
       // Trees still roots (one without an arc this round never gets one again).
       std::vector<std::uint32_t> next_reps;
       for (const std::uint32_t c : reps) {
@@ -509,8 +501,7 @@ void boruvka(const Source& src, Keys& arcs, const Eigen::Matrix3Xd& normals, Gro
       reps.swap(next_reps);
       if (added == 0) break;
       // Endpoints to their new roots; arcs now inside one tree can never be chosen again,
-      // the others are offered for the next round. Compacted in place per block, then the
-      // blocks are moved down in order (each lands at or below its own start).
+      // the others are offered for the next round. Each chunk is compacted in place.
       auto refresh = [&](std::uint32_t x) {
         std::atomic_ref<std::uint32_t> wx(f.word[x]);
         const std::uint32_t w = wx.load(std::memory_order_relaxed);
@@ -520,29 +511,27 @@ void boruvka(const Source& src, Keys& arcs, const Eigen::Matrix3Xd& normals, Gro
         wx.store(moved, std::memory_order_relaxed);
         return moved;
       };
-      const std::size_t m = arcs.size();
-      const std::size_t blocks = (m + kBlock - 1) / kBlock;
-      std::vector<std::size_t> at(blocks + 1, 0);
-      tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t b) {
-        std::size_t o = b * kBlock;
-        for (std::size_t t = b * kBlock; t < std::min(m, (b + 1) * kBlock); ++t) {
-          const std::uint64_t key = arcs[t];
-          std::uint32_t u = 0, v = 0;
-          src.endpoints(key & kSlotMask, u, v);
-          const std::uint32_t cu = refresh(u) & kIndexMask, cv = refresh(v) & kIndexMask;
-          if (cu == cv) continue;
-          arcs[o++] = key;
-          offer(cu, key);
-          offer(cv, key);
-        }
-        at[b + 1] = o - b * kBlock;
-      });
-      for (std::size_t b = 0; b < blocks; ++b) {
-        const std::size_t count = at[b + 1];
-        at[b + 1] = at[b] + count;
-        std::copy_n(arcs.begin() + static_cast<std::ptrdiff_t>(b * kBlock), count, arcs.begin() + static_cast<std::ptrdiff_t>(at[b]));
-      }
-      arcs.resize(at[blocks]);
+      remaining = tbb::parallel_reduce(
+          tbb::blocked_range<std::size_t>(0, arcs.size(), 1), std::size_t{0},
+          [&](const tbb::blocked_range<std::size_t>& r, std::size_t acc) {
+            for (std::size_t b = r.begin(); b != r.end(); ++b) {
+              std::vector<std::uint64_t>& chunk = arcs[b];
+              std::size_t o = 0;
+              for (const std::uint64_t key : chunk) {
+                std::uint32_t u = 0, v = 0;
+                src.endpoints(key & kSlotMask, u, v);
+                const std::uint32_t cu = refresh(u) & kIndexMask, cv = refresh(v) & kIndexMask;
+                if (cu == cv) continue;
+                chunk[o++] = key;
+                offer(cu, key);
+                offer(cv, key);
+              }
+              chunk.resize(o);
+              acc += o;
+            }
+            return acc;
+          },
+          std::plus<>());
     }
     for (const std::uint32_t c : reps) f.best[c] = kNoKey;
     // Every point's word to its root (a few hooks at most: one per round it was not looked at).
@@ -578,7 +567,7 @@ SpanningForest grow_forest(const Source& src, const Eigen::Matrix3Xd& normals, s
     const std::size_t stride = std::max<std::size_t>(1, units / 2048);
     std::vector<std::uint64_t> sample;
     for (std::size_t s = 0; s < units; s += stride) {
-      auto take = [&](std::uint64_t key) {
+      auto take = [&](std::uint64_t key, std::uint32_t, std::uint32_t) {
         if (key >= lo) sample.push_back(key);
       };
       if (first) {
@@ -594,11 +583,19 @@ SpanningForest grow_forest(const Source& src, const Eigen::Matrix3Xd& normals, s
       hi = sample[at];
     }
     // The keys in [lo, hi) still joining two trees, in slot order.
+    // Per block of units, the arcs Borůvka then works on in place (chunks); each reserved
+    // for a little more than the sample predicts, so they rarely grow by doubling.
+    const double expected = std::min(static_cast<double>(budget), static_cast<double>(sample.size()) * static_cast<double>(stride));
+    const auto reserve = static_cast<std::size_t>(1.25 * expected / static_cast<double>(blocks)) + 16;
     std::vector<std::vector<std::uint64_t>> found(blocks);
     detail::with_threads(threads, [&] {
       tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t b) {
-        auto take = [&](std::uint64_t key) {
-          if (key >= lo && key < hi) found[b].push_back(key);
+        found[b].reserve(reserve);
+        auto take = [&](std::uint64_t key, std::uint32_t u, std::uint32_t v) {
+          if (key < lo || key >= hi) return;
+          found[b].push_back(key);
+          forest.offer(forest.word[u] & kIndexMask, key);
+          forest.offer(forest.word[v] & kIndexMask, key);
         };
         if (first) {
           src.first_scan(b * per, std::min(units, (b + 1) * per), true, take);
@@ -607,18 +604,10 @@ SpanningForest grow_forest(const Source& src, const Eigen::Matrix3Xd& normals, s
         }
       });
     });
-    std::vector<std::size_t> at(blocks + 1, 0);
-    for (std::size_t b = 0; b < blocks; ++b) at[b + 1] = at[b] + found[b].size();
-    if (at[blocks] >= kNone) throw Error(ErrorCode::kInvalidArgument, "orient_normals: too many spanning-tree candidates");
-    Keys arcs(at[blocks]);
-    detail::with_threads(threads, [&] {
-      tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t b) {
-        std::copy(found[b].begin(), found[b].end(), arcs.begin() + static_cast<std::ptrdiff_t>(at[b]));
-        std::vector<std::uint64_t>().swap(found[b]);
-      });
-    });
+    std::size_t total = 0;
+    for (const auto& chunk : found) total += chunk.size();
+    if (total > 0) boruvka(src, found, normals, forest, threads);
     std::vector<std::vector<std::uint64_t>>().swap(found);
-    if (!arcs.empty()) boruvka(src, arcs, normals, forest, threads);
     if (hi == kNoKey) break;
     lo = hi;
   }
@@ -627,10 +616,14 @@ SpanningForest grow_forest(const Source& src, const Eigen::Matrix3Xd& normals, s
   std::vector<std::uint64_t>().swap(forest.best);
   out.comp.resize(n);
   out.parity.resize(n);
-  for (std::size_t i = 0; i < n; ++i) {
-    out.comp[i] = forest.word[i] & kIndexMask;
-    out.parity[i] = static_cast<std::uint8_t>(forest.word[i] >> 31);
-  }
+  detail::with_threads(threads, [&] {
+    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 8192), [&](const tbb::blocked_range<std::size_t>& r) {
+      for (std::size_t i = r.begin(); i != r.end(); ++i) {
+        out.comp[i] = forest.word[i] & kIndexMask;
+        out.parity[i] = static_cast<std::uint8_t>(forest.word[i] >> 31);
+      }
+    });
+  });
   out.in_tree = std::move(forest.in_tree);
   out.tree_edges = forest.tree_edges;
   out.zero_dot = forest.zero_dot;
@@ -695,14 +688,17 @@ inline float vote_weight(const Eigen::Matrix3Xd& positions, const Eigen::Matrix3
 }
 
 // Jacobi sweeps (all points read the previous signs): a point flips when its edges'
-// weighted vote disagrees with it. Each point's vote is summed over its edges in
-// symmetric_edges' order, whatever order they are found in, so the sums are fixed. A vote
-// can only change when a neighbour's sign did, so after the first sweep only the
-// neighbours of the points that changed are re-evaluated (the others would keep theirs).
+// weighted vote disagrees with it. Each point's vote is defined as the sum over its edges in
+// symmetric_edges' order; as only its sign is used, it may be summed in any order when far
+// enough from 0 (see `sure`), and is summed in order otherwise.
 void repair_signs(GraphEdges& g, const Eigen::Matrix3Xd& positions, const Eigen::Matrix3Xd& normals, int threads,
                   std::vector<std::int8_t>& sign) {
   const std::size_t n = sign.size();
-  g.build_reverse();
+  bool have_reverse = false;
+  auto need_reverse = [&] {
+    if (!have_reverse) g.build_reverse();
+    have_reverse = true;
+  };
   using Entry = std::pair<std::uint64_t, std::uint32_t>;
   // The vote summed in the edges' order, as the repair defines it.
   auto ordered_vote = [&](std::uint32_t i, std::vector<Entry>& list) {
@@ -720,10 +716,13 @@ void repair_signs(GraphEdges& g, const Eigen::Matrix3Xd& positions, const Eigen:
     }
     return vote;
   };
-  // Only the vote's sign is used. Summed in the order the edges are found, it differs from
-  // the ordered sum by at most 2·γ_d·Σ|terms| (γ_d ≈ d·2⁻⁵³, d terms, each exact in double),
-  // so beyond 4·(d + 1)·2⁻⁵³·Σ|terms| both have the same sign; only closer votes (exact
-  // cancellations) are summed again in order. All terms zero: the vote is 0 in any order.
+  // Only the vote's sign is used. Summed in any other order, it differs from the ordered sum
+  // by at most 2·γ_d·Σ|terms| (γ_d ≈ d·2⁻⁵³, d terms, each exact in double), so beyond
+  // 4·(d + 1)·2⁻⁵³·Σ|terms| both have the same sign; only closer votes (exact cancellations)
+  // are summed again in order. All terms zero: the vote is 0 in any order.
+  auto sure = [](double vote, double magnitude, std::size_t terms) {
+    return magnitude == 0.0 || std::abs(vote) > 4.0 * static_cast<double>(terms + 1) * 0x1p-53 * magnitude;
+  };
   auto vote_of = [&](std::uint32_t i, std::vector<Entry>& list) {
     double vote = 0.0, magnitude = 0.0;
     std::size_t terms = 0;
@@ -734,43 +733,122 @@ void repair_signs(GraphEdges& g, const Eigen::Matrix3Xd& positions, const Eigen:
       ++terms;
     });
     if (magnitude == 0.0) return 0.0;
-    if (std::abs(vote) > 4.0 * static_cast<double>(terms + 1) * 0x1p-53 * magnitude) return vote;
-    return ordered_vote(i, list);
+    return sure(vote, magnitude, terms) ? vote : ordered_vote(i, list);
+  };
+  auto decide = [&](std::size_t i, double vote) {
+    const double mine = sign[i] * vote;
+    return mine < 0.0 ? static_cast<std::int8_t>(-sign[i]) : sign[i];
   };
   std::vector<std::int8_t> next(n);
-  std::vector<std::uint8_t> dirty(n, 1);
+  std::vector<std::uint8_t> dirty;
   for (int sweep = 0; sweep < kRepairSweeps; ++sweep) {
     std::size_t changed = 0;
-    detail::with_threads(threads, [&] {
-      changed = tbb::parallel_reduce(
-          tbb::blocked_range<std::size_t>(0, n, 4096), std::size_t{0},
-          [&](const tbb::blocked_range<std::size_t>& r, std::size_t acc) {
-            std::vector<Entry> list;
-            for (std::size_t i = r.begin(); i != r.end(); ++i) {
-              if (!dirty[i]) {
-                next[i] = sign[i];
-                continue;
-              }
-              const double mine = sign[i] * vote_of(static_cast<std::uint32_t>(i), list);
-              next[i] = mine < 0.0 ? static_cast<std::int8_t>(-sign[i]) : sign[i];
-              acc += next[i] != sign[i] ? 1 : 0;
-            }
-            return acc;
-          },
-          std::plus<>());
-      if (changed == 0 || sweep + 1 == kRepairSweeps) return;
-      tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 8192), [&](const tbb::blocked_range<std::size_t>& r) {
-        std::fill(dirty.begin() + static_cast<std::ptrdiff_t>(r.begin()), dirty.begin() + static_cast<std::ptrdiff_t>(r.end()), 0);
+    if (sweep == 0) {
+      // The first sweep votes everywhere: edge by edge, each weight evaluated once. A block
+      // of rows adds into the points it holds and lists the rest, added after in any order
+      // (the sums need not be in order, see `sure`).
+      struct Far {
+        std::uint32_t point, other;
+        float weight;
+      };
+      std::vector<double> vote(n, 0.0), magnitude(n, 0.0);
+      std::vector<std::uint32_t> terms(n, 0);
+      std::vector<std::vector<Far>> far(g.block_count());
+      g.for_blocks_indexed([&](std::size_t b, std::size_t s0, std::size_t s1) {
+        auto add = [&](std::uint32_t p, std::uint32_t q, float w) {
+          const std::size_t at = g.position(p);
+          if (at < s0 || at >= s1) {
+            far[b].push_back({p, q, w});
+            return;
+          }
+          vote[p] += sign[q] * static_cast<double>(w);
+          magnitude[p] += std::abs(static_cast<double>(w));
+          ++terms[p];
+        };
+        g.for_edges(s0, s1, false, [&](std::uint64_t, std::uint32_t u, std::uint32_t v, std::size_t) {
+          const float w = vote_weight(positions, normals, u, v);
+          add(u, v, w);
+          add(v, u, w);
+        });
       });
-      tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 8192), [&](const tbb::blocked_range<std::size_t>& r) {
-        for (std::size_t i = r.begin(); i != r.end(); ++i) {
-          if (next[i] == sign[i]) continue;
-          g.for_each_incidence(static_cast<std::uint32_t>(i), [&](std::uint64_t, std::uint32_t j) {
-            std::atomic_ref<std::uint8_t>(dirty[j]).store(1, std::memory_order_relaxed);
-          });
+      for (const auto& list : far) {
+        for (const Far& f : list) {
+          vote[f.point] += sign[f.other] * static_cast<double>(f.weight);
+          magnitude[f.point] += std::abs(static_cast<double>(f.weight));
+          ++terms[f.point];
         }
+      }
+      std::vector<std::vector<Far>>().swap(far);
+      std::atomic<bool> unsure{false};
+      detail::with_threads(threads, [&] {
+        changed = tbb::parallel_reduce(
+            tbb::blocked_range<std::size_t>(0, n, 8192), std::size_t{0},
+            [&](const tbb::blocked_range<std::size_t>& r, std::size_t acc) {
+              for (std::size_t i = r.begin(); i != r.end(); ++i) {
+                if (!sure(vote[i], magnitude[i], terms[i])) {
+                  terms[i] = kNone;  // summed again in order below
+                  unsure.store(true, std::memory_order_relaxed);
+                  continue;
+                }
+                next[i] = decide(i, magnitude[i] == 0.0 ? 0.0 : vote[i]);
+                acc += next[i] != sign[i] ? 1 : 0;
+              }
+              return acc;
+            },
+            std::plus<>());
       });
-    });
+      if (unsure.load()) {
+        need_reverse();
+        detail::with_threads(threads, [&] {
+          changed += tbb::parallel_reduce(
+              tbb::blocked_range<std::size_t>(0, n, 8192), std::size_t{0},
+              [&](const tbb::blocked_range<std::size_t>& r, std::size_t acc) {
+                std::vector<Entry> list;
+                for (std::size_t i = r.begin(); i != r.end(); ++i) {
+                  if (terms[i] != kNone) continue;
+                  next[i] = decide(i, ordered_vote(static_cast<std::uint32_t>(i), list));
+                  acc += next[i] != sign[i] ? 1 : 0;
+                }
+                return acc;
+              },
+              std::plus<>());
+        });
+      }
+    } else {
+      detail::with_threads(threads, [&] {
+        changed = tbb::parallel_reduce(
+            tbb::blocked_range<std::size_t>(0, n, 4096), std::size_t{0},
+            [&](const tbb::blocked_range<std::size_t>& r, std::size_t acc) {
+              std::vector<Entry> list;
+              for (std::size_t i = r.begin(); i != r.end(); ++i) {
+                if (!dirty[i]) {
+                  next[i] = sign[i];
+                  continue;
+                }
+                next[i] = decide(i, vote_of(static_cast<std::uint32_t>(i), list));
+                acc += next[i] != sign[i] ? 1 : 0;
+              }
+              return acc;
+            },
+            std::plus<>());
+      });
+    }
+    if (changed > 0 && sweep + 1 < kRepairSweeps) {
+      // A vote changes only when a neighbour's sign did, so the next sweep re-evaluates the
+      // neighbours of the points that changed (the others would keep theirs).
+      need_reverse();
+      dirty.assign(n, 0);
+      detail::with_threads(threads, [&] {
+        tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 8192), [&](const tbb::blocked_range<std::size_t>& r) {
+          for (std::size_t i = r.begin(); i != r.end(); ++i) {
+            if (next[i] == sign[i]) continue;
+            g.for_each_incidence(static_cast<std::uint32_t>(i), [&](std::uint64_t, std::uint32_t j) {
+              std::atomic_ref<std::uint8_t>(dirty[j]).store(1, std::memory_order_relaxed);
+            });
+          }
+        });
+      });
+    }
     sign.swap(next);
     if (changed == 0) break;
   }
