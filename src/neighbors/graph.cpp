@@ -4,7 +4,6 @@
 #include <tbb/parallel_for.h>
 
 #include <algorithm>
-#include <atomic>
 #include <string>
 
 #include "core/parallel.hpp"
@@ -50,35 +49,44 @@ SymmetricEdgeMask symmetric_edge_mask(const KnnGraph& graph, const SymmetricEdge
   }
   mask.emit.assign((n * k + 63) / 64, 0);
   if (options.one_sided) mask.one_sided.assign(mask.emit.size(), 0);
-  // A block of 64 rows covers whole words (64·k bits), so blocks never share a word of
-  // `emit`; the marks in other rows' words are atomic.
+  // A block of 64·64 rows covers whole words (64·k bits), so blocks never share a word; a
+  // mark in an earlier block's row is kept and set after the parallel pass.
   constexpr std::size_t kRows = 64 * 64;
+  const std::size_t blocks = (n + kRows - 1) / kRows;
+  std::vector<std::vector<std::size_t>> later(options.one_sided ? blocks : 0);
+  auto set = [](std::vector<std::uint64_t>& bits, std::size_t bit) { bits[bit >> 6] |= std::uint64_t{1} << (bit & 63); };
   detail::with_threads(options.threads, [&] {
-    tbb::parallel_for(std::size_t{0}, (n + kRows - 1) / kRows, [&](std::size_t b) {
-      const std::size_t end = std::min(n, (b + 1) * kRows);
-      for (std::size_t s = b * kRows; s < end; ++s) {
+    tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t b) {
+      const std::size_t begin = b * kRows, end = std::min(n, (b + 1) * kRows);
+      for (std::size_t s = begin; s < end; ++s) {
         const std::size_t i = row(s);
         const auto ii = static_cast<std::uint32_t>(i);
         for (std::size_t t = 0; t < k; ++t) {
           const std::uint32_t j = indices[i * stride + t];
           if (j == i) continue;
-          const std::size_t bit = s * k + t;
           if (j < i) {
             const std::size_t at = rank_in_row(indices + std::size_t{j} * stride, k, ii);
             if (at < k) {
               if (options.one_sided) {
-                const std::size_t other = (position.empty() ? std::size_t{j} : std::size_t{position[j]}) * k + at;
-                std::atomic_ref<std::uint64_t>(mask.one_sided[other >> 6]).fetch_or(std::uint64_t{1} << (other & 63), std::memory_order_relaxed);
+                const std::size_t pj = position.empty() ? std::size_t{j} : std::size_t{position[j]};
+                if (pj >= begin && pj < end) {
+                  set(mask.one_sided, pj * k + at);
+                } else {
+                  later[b].push_back(pj * k + at);
+                }
               }
               continue;
             }
           }
-          mask.emit[bit >> 6] |= std::uint64_t{1} << (bit & 63);
+          set(mask.emit, s * k + t);
         }
       }
     });
     // Marked = listed by both rows; the rest of the emitted ones are one-sided.
     if (options.one_sided) {
+      for (const auto& marks : later) {
+        for (const std::size_t bit : marks) set(mask.one_sided, bit);
+      }
       tbb::parallel_for(tbb::blocked_range<std::size_t>(0, mask.emit.size(), 4096), [&](const tbb::blocked_range<std::size_t>& r) {
         for (std::size_t w = r.begin(); w != r.end(); ++w) mask.one_sided[w] = mask.emit[w] & ~mask.one_sided[w];
       });
