@@ -981,7 +981,7 @@ std::size_t bridge_components(const PointCloud& cloud, const Eigen::Matrix3Xd& n
     }
   }
   const std::uint32_t largest_label = label[largest];
-  const KnnIndex index(cloud.positions);
+  const KnnIndex index(cloud.positions, options.threads);  // the index does not depend on the thread count
   const std::size_t kb = std::min(n, 2 * k + 2);
   constexpr std::size_t kBlock = 256;
   std::vector<std::vector<BridgeCandidate>> proposals((n + kBlock - 1) / kBlock);

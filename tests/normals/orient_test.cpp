@@ -253,6 +253,37 @@ TEST(Orient, EqualHalvesAreBridgedTheSameForAnyThreadCount) {
   EXPECT_EQ(orient_normals(c, {.k = 6, .bridge_factor = 0.0, .threads = 1, .progress = {}}).components, 2u);
 }
 
+// The orientation walks the graph's rows in graph.order (the edges' slots follow it): on a
+// shuffled noisy torus (no exact weight ties, seed 43), the graph with its spatial order and
+// the same rows without one give the same orientation, for 1 and 2 threads; and it recovers
+// the outward normals.
+TEST(Orient, RowOrderOfTheGraphDoesNotChangeTheResult) {
+  const auto truth = test::analytic_cloud(Analytic::kTorus, 12000, 43, 0.002);
+  std::vector<std::uint32_t> perm(truth.size());
+  std::iota(perm.begin(), perm.end(), 0u);
+  std::shuffle(perm.begin(), perm.end(), std::mt19937_64(44));  // seed 44
+  const PointCloud shuffled = select_points(truth, perm);
+  const auto est = estimate_normals(shuffled, {.k = 15, .threads = 2, .progress = {}});
+  PointCloud in = shuffled;
+  in.normals = est.normals;
+  const KnnIndex index(in.positions);
+  const KnnGraph ordered = knn_graph(index, {.k = 15, .threads = 2});
+  ASSERT_EQ(ordered.order.size(), in.size());
+  KnnGraph plain = ordered;
+  plain.order.clear();
+  const auto want = orient_normals_with_graph(in, plain, {.k = 15, .threads = 1, .progress = {}});
+  for (int threads : {1, 2}) {
+    const auto got = orient_normals_with_graph(in, ordered, {.k = 15, .threads = threads, .progress = {}});
+    EXPECT_EQ(got.normals, want.normals) << threads;
+    EXPECT_EQ(got.component, want.component);
+    EXPECT_EQ(got.flipped, want.flipped);
+    EXPECT_EQ(got.inconsistent_edges, want.inconsistent_edges);
+  }
+  std::size_t outward = 0;
+  for (Eigen::Index i = 0; i < in.positions.cols(); ++i) outward += want.normals.col(i).dot(shuffled.normals.col(i)) > 0.0 ? 1 : 0;
+  EXPECT_GT(outward, in.size() * 999 / 1000);
+}
+
 TEST(Orient, BadInputThrows) {
   PointCloud c = test::analytic_cloud(Analytic::kSphere, 100, 1);
   c.normals.col(5).setZero();
