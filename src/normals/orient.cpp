@@ -184,7 +184,7 @@ class GraphEdges {
 
   // Spanning-forest source interface (see grow_forest): units are row positions.
   std::size_t units() const noexcept { return n_; }
-  static constexpr std::size_t block_units() { return 1024; }
+  static constexpr std::size_t block_units() { return std::size_t{1} << 16; }
   std::size_t bit_count() const noexcept { return n_ * k_; }
   std::size_t bit_of(std::uint64_t slot) const noexcept {
     return static_cast<std::size_t>(slot >> shift_) * k_ + static_cast<std::size_t>(slot & ((std::uint64_t{1} << shift_) - 1));
@@ -442,6 +442,9 @@ void boruvka(const Source& src, std::vector<std::vector<std::uint64_t>>& arcs, c
   auto word_of = [&](std::uint32_t i) { return std::atomic_ref<std::uint32_t>(f.word[i]).load(std::memory_order_relaxed); };
   detail::with_threads(threads, [&] {
     std::vector<std::uint32_t> reps;  // trees with an arc, ascending
+    std::size_t with_arc = 0;
+    for (std::uint32_t c = 0; c < n; ++c) with_arc += f.best[c] != kNoKey ? 1 : 0;
+    reps.reserve(with_arc);
     for (std::uint32_t c = 0; c < n; ++c) {
       if (f.best[c] != kNoKey) reps.push_back(c);
     }
@@ -493,12 +496,12 @@ void boruvka(const Source& src, std::vector<std::vector<std::uint64_t>>& arcs, c
         }
       });
       // Trees still roots (one without an arc this round never gets one again).
-      std::vector<std::uint32_t> next_reps;
+      std::size_t kept_reps = 0;
       for (const std::uint32_t c : reps) {
-        if (f.best[c] != kNoKey && (f.up[c] & kIndexMask) == c) next_reps.push_back(c);
+        if (f.best[c] != kNoKey && (f.up[c] & kIndexMask) == c) reps[kept_reps++] = c;
         f.best[c] = kNoKey;
       }
-      reps.swap(next_reps);
+      reps.resize(kept_reps);
       if (added == 0) break;
       // Endpoints to their new roots; arcs now inside one tree can never be chosen again,
       // the others are offered for the next round. Each chunk is compacted in place.
@@ -586,7 +589,7 @@ SpanningForest grow_forest(const Source& src, const Eigen::Matrix3Xd& normals, s
     // Per block of units, the arcs Borůvka then works on in place (chunks); each reserved
     // for a little more than the sample predicts, so they rarely grow by doubling.
     const double expected = std::min(static_cast<double>(budget), static_cast<double>(sample.size()) * static_cast<double>(stride));
-    const auto reserve = static_cast<std::size_t>(1.25 * expected / static_cast<double>(blocks)) + 16;
+    const auto reserve = static_cast<std::size_t>(1.1 * expected / static_cast<double>(blocks)) + 16;
     std::vector<std::vector<std::uint64_t>> found(blocks);
     detail::with_threads(threads, [&] {
       tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t b) {
