@@ -175,12 +175,9 @@ class GraphEdges {
     kept_.assign(mask_.emit.size(), 0);  // filled by first_scan
   }
 
-  std::size_t size() const noexcept { return n_; }
-  std::size_t k() const noexcept { return k_; }
   std::uint32_t row(std::size_t s) const noexcept { return order_ ? (*order_)[s] : static_cast<std::uint32_t>(s); }
   std::size_t position(std::uint32_t i) const noexcept { return position_.empty() ? i : position_[i]; }
   std::uint32_t neighbour(std::uint32_t i, std::size_t t) const noexcept { return graph_.indices[i * stride_ + t]; }
-  bool kept_bit(std::size_t bit) const noexcept { return test_bit(kept_, bit); }
 
   // Spanning-forest source interface (see grow_forest): units are row positions.
   std::size_t units() const noexcept { return n_; }
