@@ -30,6 +30,7 @@
 #include "ldt/repair.hpp"
 #include "ldt/scale_space.hpp"
 #include "ldt/small_sort.hpp"
+#include "neighbors/grid_knn_detail.hpp"
 #include "tessera/core/error.hpp"
 #include "tessera/neighbors/knn_index.hpp"
 
@@ -123,17 +124,29 @@ inline void tangent_frame(const Eigen::Vector3d& n, Eigen::Vector3d& u, Eigen::V
 }
 
 
+/// Row length of the kNN graph steps 1–2 build for themselves (without a reused one): the
+/// normals' k, enough for the spacing's s nearest distinct samples; longer rows come from the
+/// kd-tree where needed (ldt.knn).
+constexpr std::size_t kShortRow = 15;
+/// Cell edge of the candidate-ball grid, in typical ball radii m·L_p: a ball then overlaps
+/// about five cells per axis, and its cell range holds about twice its points (at one radius
+/// per cell, three times).
+constexpr double kBallCellPerRadius = 0.5;
+/// Points sharing a cell, on average, beyond which the grid is declined (far outliers
+/// stretched the box) and the balls are searched with the kd-tree.
+constexpr double kBallMaxOccupancy = 256.0;
+
 /// Neighbour rows handed to the core, in the core's (spatially sorted) ids.
 struct SortedRows {
-  const KnnGraph* graph = nullptr;  ///< first `k` entries of each row are used
+  const KnnGraph* graph = nullptr;  ///< up to the first `k` entries of each row are read (steps 1)
   std::size_t k = 0;
   const KnnIndex* index = nullptr;  ///< for radius queries; its ids are mapped through `rank`
   const std::vector<std::uint32_t>* rank = nullptr;  ///< caller id → sorted id (null: identity)
   /// sorted id → caller id (null: identity). Duplicates keep the caller's lowest index, as a
   /// user expects (the first occurrence in the file is the one kept).
   const std::vector<std::uint32_t>* caller = nullptr;
-  /// When set, the graph behind `graph` is freed as soon as the candidates are built (it is
-  /// the largest block of memory, and nothing after step 2 reads it).
+  /// When set, the graph behind `graph` is freed as soon as step 1 is done (it is the
+  /// largest block of memory, and nothing after step 1 reads it).
   KnnGraph* release = nullptr;
 };
 
@@ -184,57 +197,108 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
 
   detail::with_threads(options.threads, [&] {
     // ---- step 1: neighbours, duplicates, spacing L_p --------------------------------------
+    // Steps 1–2 follow the first K = min(knn, n − 1) neighbours of each sample (the rules in
+    // ldt.hpp), without a stored K-row per sample (K = 32 ids were the pipeline's largest
+    // block of memory): step 1 reads a short row (the normals' k = 15 in the pipeline) and
+    // fetches the K-row from the kd-tree only for a sample that the short row does not settle
+    // (more duplicates than it holds); step 2 searches each candidate ball on a grid. The
+    // sets are those a stored K-row gives.
     clock.begin("ldt.knn");
+    const std::size_t K = std::min(options.knn, n - 1);
     std::optional<KnnIndex> own_index;
     KnnGraph own_graph;
     const bool reuse_rows = reuse.graph != nullptr && options.smoothing_iterations == 0;
     if (!reuse_rows) {
       own_index.emplace(P);
-      own_graph = knn_graph(*own_index, {.k = std::min(options.knn, n - 1), .threads = options.threads});
+      const std::size_t short_k = std::min(K, std::max<std::size_t>(kShortRow, options.spacing_neighbors));
+      own_graph = knn_graph(*own_index, {.k = short_k, .threads = options.threads, .distances = false});
     }
     const KnnGraph& knn = reuse_rows ? *reuse.graph : own_graph;
-    const std::size_t stride = knn.k;  // rows of a reused graph may be longer than k
-    const std::size_t k = reuse_rows ? reuse.k : knn.k;
+    const KnnIndex& tree = reuse_rows ? *reuse.index : *own_index;
+    const std::size_t stride = knn.k;  // rows of a reused graph may be longer than they are read
+    const std::size_t k = std::min(reuse_rows ? reuse.k : knn.k, K);  // entries of a stored row read
     auto radius_query = [&](const Eigen::Vector3d& q, double r, std::vector<std::uint32_t>& idx, std::vector<double>& d2) {
-      if (!reuse_rows) return own_index->radius(q, r, idx, d2);
-      reuse.index->radius(q, r, idx, d2);
-      if (reuse.rank != nullptr) {
+      tree.radius(q, r, idx, d2);
+      if (reuse_rows && reuse.rank != nullptr) {
         for (auto& i : idx) i = (*reuse.rank)[i];
       }
     };
+    // The K nearest other samples of p, as a stored K-row lists them (ties by the index the
+    // graph was built on: the caller's for a reused one).
+    auto full_row = [&](std::size_t p, std::vector<std::uint32_t>& row, std::vector<std::uint32_t>& idx,
+                        std::vector<double>& d2) {
+      tree.knn(P.col(static_cast<Eigen::Index>(p)), K + 1, idx, d2);
+      row.clear();
+      for (std::uint32_t i : idx) {
+        const std::uint32_t q = reuse_rows && reuse.rank != nullptr ? (*reuse.rank)[i] : i;
+        if (q != p && row.size() < K) row.push_back(q);
+      }
+      return row.data();
+    };
     auto caller_id = [&](std::uint32_t q) { return reuse.caller != nullptr ? (*reuse.caller)[q] : q; };
-    const std::size_t s_rank = std::min<std::size_t>((options.spacing_neighbors + 1) / 2, k) - 1;
+    const std::size_t s_rank = std::min<std::size_t>((options.spacing_neighbors + 1) / 2, K) - 1;
+    const std::size_t robust_at = std::min(options.spacing_neighbors, K) / 2;
     parallel_points(n, [&](std::size_t lo, std::size_t hi) {
+      std::vector<std::uint32_t> long_row, idx;
+      std::vector<double> d2;
       for (std::size_t p = lo; p < hi; ++p) {
-        rep[p] = static_cast<std::uint32_t>(p);
-        const std::uint32_t* idx = &knn.indices[p * stride];
-        const double robust_sq = row_dist_sq(P, p, idx[std::min(options.spacing_neighbors, k) / 2]);
-        const double tol_sq = std::max(options.duplicate_tolerance * options.duplicate_tolerance * robust_sq, abs_eps_sq);
-        for (std::size_t j = 0; j < k && row_dist_sq(P, p, idx[j]) <= tol_sq; ++j) {
-          if (caller_id(idx[j]) < caller_id(rep[p])) rep[p] = idx[j];
+        const std::uint32_t* row = &knn.indices[p * stride];
+        std::size_t len = k;
+        for (bool settled = false; !settled;) {
+          if (robust_at >= len) {  // only a short row: the K-row holds that rank
+            row = full_row(p, long_row, idx, d2);
+            len = K;
+          }
+          const double robust_sq = row_dist_sq(P, p, row[robust_at]);
+          const double tol_sq = std::max(options.duplicate_tolerance * options.duplicate_tolerance * robust_sq, abs_eps_sq);
+          auto r = static_cast<std::uint32_t>(p);
+          std::size_t j = 0;
+          for (; j < len && row_dist_sq(P, p, row[j]) <= tol_sq; ++j) {
+            if (caller_id(row[j]) < caller_id(r)) r = row[j];
+          }
+          settled = j < len || len == K;  // else the K-row may hold more duplicates
+          if (settled) rep[p] = r;
+          else len = 0;  // refetch the K-row above
         }
         if (rep[p] != p) flags[p] |= kFlagDuplicate;
       }
     });
     parallel_points(n, [&](std::size_t lo, std::size_t hi) {
       std::vector<double> vals;
+      std::vector<std::uint32_t> long_row, idx;
+      std::vector<double> d2;
       for (std::size_t p = lo; p < hi; ++p) {
         if (flags[p] & kFlagDuplicate) continue;
         const Eigen::Vector3d pp = P.col(static_cast<Eigen::Index>(p));
         const Eigen::Vector3d np = N.col(static_cast<Eigen::Index>(p));
-        vals.clear();
         // kMedian looks at the s nearest distinct samples only (the rule in ldt.hpp), so the
         // spacing does not depend on how many neighbours were fetched.
-        const std::size_t wanted = options.spacing == SpacingRule::kMedian ? options.spacing_neighbors : k;
-        for (std::size_t j = 0; j < k && vals.size() < wanted; ++j) {
-          const std::uint32_t q = knn.indices[p * stride + j];
-          if (flags[q] & kFlagDuplicate || rep[q] == rep[p]) continue;
-          double v = row_dist_sq(P, p, q);
-          if (anisotropic) {
-            const double h = np.dot(P.col(q) - pp);
-            v += h * h;
+        const std::size_t wanted = options.spacing == SpacingRule::kMedian ? options.spacing_neighbors : K;
+        const std::uint32_t* row = &knn.indices[p * stride];
+        std::size_t len = k;
+        for (;;) {
+          vals.clear();
+          for (std::size_t j = 0; j < len && vals.size() < wanted; ++j) {
+            const std::uint32_t q = row[j];
+            if (flags[q] & kFlagDuplicate || rep[q] == rep[p]) continue;
+            double v = row_dist_sq(P, p, q);
+            if (anisotropic) {
+              const double h = np.dot(P.col(q) - pp);
+              v += h * h;
+            }
+            vals.push_back(v);
           }
-          vals.push_back(v);
+          if (len == K) break;
+          // The short row settles it when it holds the s distinct samples (kMedian), or when
+          // the rest of the K-row, all at least as far as its last entry, cannot go below
+          // the minimum (kNearest: Q_p(q) ≥ ‖q−p‖²).
+          if (options.spacing == SpacingRule::kMedian ? vals.size() == wanted
+                                                      : !vals.empty() && *std::min_element(vals.begin(), vals.end()) <=
+                                                                             row_dist_sq(P, p, row[len - 1])) {
+            break;
+          }
+          row = full_row(p, long_row, idx, d2);
+          len = K;
         }
         if (vals.empty()) {
           flags[p] |= kFlagDegenerate;
@@ -256,6 +320,9 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
     // 128 bytes per point, most of it zeros), then joined in block order: the layout does
     // not depend on the schedule.
     clock.begin("ldt.candidates");
+    // Nothing after step 1 reads the kNN rows: free the largest block of memory now.
+    own_graph = KnnGraph{};
+    if (reuse.release != nullptr) *reuse.release = KnnGraph{};
     // The candidate test of q for p (§6.7): Q_p(q) = ‖q−p‖² + (n_p·(q−p))² ≤ m²·L_p², and
     // eq. 6.23 when asked; d_sq = ‖q−p‖² as row_dist_sq(P, p, q) gives it. One function for
     // building P_p and for the symmetrisation's "p ∈ P_q?", so both decide bit for bit alike.
@@ -282,6 +349,23 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
       }
       return true;
     };
+    // The balls are searched on a grid whose cell edge is a fraction of the typical ball
+    // radius m·L_p (median over a fixed sample of the samples); points too unevenly spread
+    // for one grid take the kd-tree's radius query instead (same sets, slower).
+    detail::BallGrid ball_grid;
+    {
+      std::vector<double> sample;
+      const std::size_t picks = std::min<std::size_t>(n, 1024);
+      for (std::size_t t = 0; t < picks; ++t) {
+        const std::size_t p = t * n / picks;
+        if (!(flags[p] & (kFlagDuplicate | kFlagDegenerate))) sample.push_back(spacing_sq[p]);
+      }
+      if (!sample.empty()) {
+        std::nth_element(sample.begin(), sample.begin() + static_cast<std::ptrdiff_t>(sample.size() / 2), sample.end());
+        const double cell = kBallCellPerRadius * std::sqrt(m_sq * sample[sample.size() / 2]);
+        ball_grid.build(P, {}, cell, kBallMaxOccupancy, options.threads);
+      }
+    }
     // exact_row[p]: P_p is every sample that passes p's test (no cap hit, no radius query,
     // whose ball boundary rounds its own way), so "p ∈ P_q?" is passes(q, p) without a search.
     std::vector<std::uint8_t> exact_row(n, 0);
@@ -291,6 +375,14 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
     tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t blk) {
       std::vector<std::uint32_t> ridx;
       std::vector<double> rd;
+      detail::BallGrid::Hits hits;
+      // A sample of the ball with its squared distance and the index ties are ranked by.
+      struct Near {
+        double d_sq;
+        std::uint32_t key, q;
+      };
+      auto nearer = [](const Near& a, const Near& b) { return a.d_sq < b.d_sq || (a.d_sq == b.d_sq && a.key < b.key); };
+      std::vector<Near> near;
       std::vector<std::uint32_t> out(maxc), sort_tmp(std::min(maxc, detail::kRankSortMax));
       auto& rows_out = block_rows[blk];
       // About what it will hold (~20 candidates per sample on clean samples), so that it
@@ -300,49 +392,84 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
         if (flags[p] & (kFlagDuplicate | kFlagDegenerate)) continue;
         const Eigen::Vector3d pp = P.col(static_cast<Eigen::Index>(p));
         const double limit = m_sq * spacing_sq[p];
-        std::uint32_t count = 0;
-        bool reached_limit = false;  // saw a neighbour beyond the Euclidean bound
-        auto consider = [&](std::uint32_t q, double d_sq) {
-          if (q == p || (flags[q] & (kFlagDuplicate | kFlagDegenerate))) return;
-          if (!passes(p, q, d_sq)) return;
-          if (count < maxc) {
-            out[count++] = q;
-          } else {
-            truncated[p] = 1;
-          }
+        // The radius query's own ball (KnnIndex::radius squares the radius it is given).
+        const double radius = std::sqrt(limit), radius_sq = radius * radius;
+        const double reach_sq = std::max(limit, radius_sq);
+        const std::uint32_t* hit_id;
+        const double* hit_d;
+        std::size_t hit_count;
+        if (!ball_grid.empty()) {
+          ball_grid.ball(pp.data(), reach_sq, hits);
+          hit_id = hits.ids.data();
+          hit_d = hits.d_sq.data();
+          hit_count = hits.count;
+        } else {
+          radius_query(pp, std::sqrt(reach_sq) * (1.0 + 1e-12), ridx, rd);  // a superset: tested below
+          hit_id = ridx.data();
+          hit_d = rd.data();
+          hit_count = ridx.size();
+        }
+        auto usable = [&](std::uint32_t q) { return q != p && !(flags[q] & (kFlagDuplicate | kFlagDegenerate)); };
+        auto key = [&](std::uint32_t q) { return reuse_rows ? caller_id(q) : q; };
+        std::size_t in_ball = 0;  // other samples with ‖q−p‖² ≤ m²·L_p²
+        for (std::size_t i = 0; i < hit_count; ++i) in_ball += (hit_id[i] != p && hit_d[i] <= limit) ? 1 : 0;
+        near.clear();
+        // The nearest max_candidates of `near` (in the K-row's order) when it holds more.
+        auto cap_nearest = [&] {
+          if (near.size() <= maxc) return false;
+          std::sort(near.begin(), near.end(), nearer);
+          near.resize(maxc);
+          return true;
         };
-        for (std::size_t j = 0; j < k; ++j) {
-          const double d_sq = row_dist_sq(P, p, knn.indices[p * stride + j]);
-          if (d_sq > limit) {
-            reached_limit = true;
-            break;
+        if (in_ball < K || K == n - 1) {
+          // The K-row reaches beyond the Euclidean bound (or holds every sample), and
+          // Q_p ≥ ‖q−p‖²: P_p is every sample of the ball that passes.
+          for (std::size_t i = 0; i < hit_count; ++i) {
+            const std::uint32_t q = hit_id[i];
+            if (hit_d[i] <= limit && usable(q) && passes(p, q, hit_d[i])) near.push_back({hit_d[i], 0, q});
           }
-          consider(knn.indices[p * stride + j], d_sq);
+          if (near.size() > maxc) {
+            for (Near& c : near) c.key = key(c.q);
+            cap_nearest();
+            truncated[p] = 1;
+          } else {
+            exact_row[p] = 1;
+          }
+        } else {
+          // The K-row ends inside the ball: it is the ball's K nearest.
+          for (std::size_t i = 0; i < hit_count; ++i) {
+            if (hit_id[i] != p && hit_d[i] <= limit) near.push_back({hit_d[i], key(hit_id[i]), hit_id[i]});
+          }
+          std::sort(near.begin(), near.end(), nearer);
+          near.resize(K);
+          std::size_t kept = 0;
+          for (const Near& c : near) {
+            if (usable(c.q) && passes(p, c.q, c.d_sq)) near[kept++] = c;
+          }
+          near.resize(kept);
+          if (kept >= maxc) {
+            // Full already: the ball's further samples would only be cut off again.
+            near.resize(maxc);
+            truncated[p] = 1;
+          } else if (!options.complete_candidates) {
+            truncated[p] = 1;
+          } else {
+            // The whole ball, as the radius query sees it (‖q−p‖² < radius², nanoflann's rule).
+            near.clear();
+            for (std::size_t i = 0; i < hit_count; ++i) {
+              const std::uint32_t q = hit_id[i];
+              if (hit_d[i] < radius_sq && usable(q) && passes(p, q, hit_d[i])) near.push_back({hit_d[i], key(q), q});
+            }
+            if (cap_nearest()) truncated[p] = 1;
+          }
         }
-        // When P_p is already full, the ball's further points (all farther than the knn
-        // fetched, taken in the same distance order) would only be cut off again.
-        if (!reached_limit && k < n - 1 && count == maxc) {
-          truncated[p] = 1;
-        } else if (!reached_limit && k < n - 1 && !options.complete_candidates) {
-          truncated[p] = 1;
-        } else if (!reached_limit && k < n - 1) {
-          // The kNN list ended inside the candidate ball: ask for the whole ball.
-          count = 0;
-          radius_query(pp, std::sqrt(limit), ridx, rd);
-          for (std::size_t j = 0; j < ridx.size(); ++j) consider(ridx[j], rd[j]);
-        } else if (!truncated[p]) {
-          // The row was cut at the first neighbour beyond the Euclidean bound (or holds all
-          // samples), and Q_p ≥ ‖q−p‖²: every sample that passes is in it.
-          exact_row[p] = 1;
-        }
+        const auto count = static_cast<std::uint32_t>(near.size());
+        for (std::uint32_t i = 0; i < count; ++i) out[i] = near[i].q;
         cand_count[p] = count;
         detail::sort_distinct_ids(out.data(), count, sort_tmp.data());
         rows_out.insert(rows_out.end(), out.begin(), out.begin() + count);
       }
     });
-    // Nothing after this reads the kNN rows: free the largest block of memory now.
-    own_graph = KnnGraph{};
-    if (reuse.release != nullptr) *reuse.release = KnnGraph{};
     // The one-sided rows stay in their blocks' lists, addressed by global CSR offsets as if
     // joined (row q is at row_of(q)); the symmetric graph is then written once, each row at
     // its final place. (Joining first and widening the joined array in place took three

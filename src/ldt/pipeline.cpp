@@ -1,5 +1,5 @@
 // The whole LDT pipeline from raw points (DESIGN.md §1–2): one spatial sort, normals and LDT
-// on one shared kNN graph, the result mapped back to the input's order.
+// on one shared kNN graph (the normals' k), the result mapped back to the input's order.
 
 #include <chrono>
 #include <vector>
@@ -29,7 +29,9 @@ LdtPipelineResult reconstruct_ldt_from_points(const PointCloud& cloud, const Ldt
   OrientedNormals with_normals = compute_oriented_normals(
       in_order ? cloud : sorted, {.policy = options.normals,
                                   .k = options.normals_k,
-                                  .graph_k = lo.smoothing_iterations == 0 ? lo.knn : 0,
+                                  // LDT's steps 1–2 read the normals' own rows (and search
+                                  // their candidate balls on a grid): no longer graph.
+                                  .graph_k = 0,
                                   .graph_distances = false,  // LDT re-evaluates them on the positions
                                   .threads = lo.threads,
                                   .progress = lo.progress});

@@ -531,18 +531,19 @@ void query_range(const Grid& g, std::size_t begin, std::size_t end, std::size_t 
   }
 }
 
-}  // namespace
-
-bool grid_knn_graph(const Eigen::Matrix3Xd& points, const std::vector<std::uint32_t>& morton_order, std::size_t k,
-                    int threads, KnnGraph& graph, const std::uint32_t* label) {
+// The cell-sorted grid over `points` with cell edge `cell` (widened to at most
+// kMaxCellsPerPoint cells per point). false when the cell is not positive and finite or the
+// points see on average more than max_mean_occupancy others in their own cell.
+// `morton_order` may be empty: the points are then laid out as if in index order.
+bool build_cells(const Eigen::Matrix3Xd& points, const std::vector<std::uint32_t>& morton_order, double cell,
+                 double max_mean_occupancy, int threads, Grid& g) {
   const auto n = static_cast<std::size_t>(points.cols());
-  if (n < 64 || k == 0 || morton_order.size() != n) return false;
-  double radius = typical_radius(points, morton_order, k);
-  Grid g;
+  const bool listed = !morton_order.empty();
+  auto ordered = [&](std::size_t s) { return listed ? morton_order[s] : static_cast<std::uint32_t>(s); };
   g.lo = points.rowwise().minCoeff();
   const Eigen::Vector3d extent = points.rowwise().maxCoeff() - g.lo;
-  if (!(radius > 0.0) || !std::isfinite(radius) || !extent.allFinite()) return false;
-  g.h = kCellPerRadius * radius;
+  if (!(cell > 0.0) || !std::isfinite(cell) || !extent.allFinite()) return false;
+  g.h = cell;
   const double max_cells = kMaxCellsPerPoint * static_cast<double>(n) + 1024.0;
   auto cells_for = [&](double h) {
     return (std::floor(extent.x() / h) + 1) * (std::floor(extent.y() / h) + 1) * (std::floor(extent.z() / h) + 1);
@@ -563,7 +564,7 @@ bool grid_knn_graph(const Eigen::Matrix3Xd& points, const std::vector<std::uint3
   detail::with_threads(threads, [&] {
     tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 8192), [&](const tbb::blocked_range<std::size_t>& r) {
       for (std::size_t s = r.begin(); s != r.end(); ++s) {
-        const auto p = points.col(static_cast<Eigen::Index>(morton_order[s]));
+        const auto p = points.col(static_cast<Eigen::Index>(ordered(s)));
         cell_of[s] = static_cast<std::uint32_t>(g.cell(g.axis_cell(p.x(), 0), g.axis_cell(p.y(), 1), g.axis_cell(p.z(), 2)));
       }
     });
@@ -616,12 +617,18 @@ bool grid_knn_graph(const Eigen::Matrix3Xd& points, const std::vector<std::uint3
       });
     });
   }
-  if (static_cast<double>(occupancy) / static_cast<double>(n) > kMaxMeanOccupancy * static_cast<double>(k)) return false;
-  g.id.allocate(n, false);
-  for (std::size_t s = n; s-- > 0;) g.id[--g.start[cell_of[s]]] = morton_order[s];
-  g.x.allocate(n, false);
-  g.y.allocate(n, false);
-  g.z.allocate(n, false);
+  if (static_cast<double>(occupancy) / static_cast<double>(n) > max_mean_occupancy) return false;
+  // kLanes spare entries (+inf coordinates): a vector loop may read a whole lane group past
+  // the last point.
+  g.id.allocate(n + kLanes, false);
+  for (std::size_t s = n; s-- > 0;) g.id[--g.start[cell_of[s]]] = ordered(s);
+  g.x.allocate(n + kLanes, false);
+  g.y.allocate(n + kLanes, false);
+  g.z.allocate(n + kLanes, false);
+  for (std::size_t s = n; s < n + kLanes; ++s) {
+    g.id[s] = 0;
+    g.x[s] = g.y[s] = g.z[s] = std::numeric_limits<double>::infinity();
+  }
   detail::with_threads(threads, [&] {
     tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 8192), [&](const tbb::blocked_range<std::size_t>& r) {
       for (std::size_t s = r.begin(); s != r.end(); ++s) {
@@ -636,6 +643,18 @@ bool grid_knn_graph(const Eigen::Matrix3Xd& points, const std::vector<std::uint3
   // cell face; the stopping bound is shrunk by far more than that.
   g.slack = 1e-9 * (extent.maxCoeff() + g.lo.cwiseAbs().maxCoeff() + 1e-300);
 
+  return true;
+}
+
+}  // namespace
+
+bool grid_knn_graph(const Eigen::Matrix3Xd& points, const std::vector<std::uint32_t>& morton_order, std::size_t k,
+                    int threads, KnnGraph& graph, const std::uint32_t* label) {
+  const auto n = static_cast<std::size_t>(points.cols());
+  if (n < 64 || k == 0 || morton_order.size() != n) return false;
+  double radius = typical_radius(points, morton_order, k);
+  Grid g;
+  if (!build_cells(points, morton_order, kCellPerRadius * radius, kMaxMeanOccupancy * static_cast<double>(k), threads, g)) return false;
   detail::with_threads(threads, [&] {
     tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 1024), [&](const tbb::blocked_range<std::size_t>& r) {
       BlockScratch sc;
@@ -643,6 +662,84 @@ bool grid_knn_graph(const Eigen::Matrix3Xd& points, const std::vector<std::uint3
     });
   });
   return true;
+}
+
+
+// ---- BallGrid ------------------------------------------------------------------------------
+
+struct BallGrid::Impl {
+  Grid g;
+};
+
+BallGrid::BallGrid() = default;
+BallGrid::~BallGrid() = default;
+BallGrid::BallGrid(BallGrid&&) noexcept = default;
+BallGrid& BallGrid::operator=(BallGrid&&) noexcept = default;
+
+bool BallGrid::build(const Eigen::Matrix3Xd& points, const std::vector<std::uint32_t>& morton_order, double cell,
+                     double max_mean_occupancy, int threads) {
+  impl_.reset();
+  if (points.cols() == 0 || (!morton_order.empty() && morton_order.size() != static_cast<std::size_t>(points.cols()))) return false;
+  auto impl = std::make_unique<Impl>();
+  if (!build_cells(points, morton_order, cell, max_mean_occupancy, threads, impl->g)) return false;
+  impl_ = std::move(impl);
+  return true;
+}
+
+bool BallGrid::empty() const noexcept { return impl_ == nullptr; }
+
+TESSERA_KNN_CLONES
+void BallGrid::ball(const double* q, double r_sq, Hits& hits) const {
+  hits.count = 0;
+  if (impl_ == nullptr || !(r_sq >= 0.0)) return;
+  const Grid& g = impl_->g;
+  // Every point within the ball lies in the cells of [q − reach, q + reach] per axis: the
+  // cell of a coordinate is monotone in it, and reach exceeds √r_sq by far more than the
+  // rounding of the distances and of the cell assignment.
+  const double reach = std::sqrt(r_sq) * (1.0 + 1e-9) + 2.0 * g.slack;
+  std::array<std::int64_t, 3> c0{}, c1{};
+  for (int a = 0; a < 3; ++a) {
+    c0[static_cast<std::size_t>(a)] = g.axis_cell(q[a] - reach, a);
+    c1[static_cast<std::size_t>(a)] = g.axis_cell(q[a] + reach, a);
+  }
+  std::size_t count = 0;
+  const V4d qx = {q[0], q[0], q[0], q[0]}, qy = {q[1], q[1], q[1], q[1]}, qz = {q[2], q[2], q[2], q[2]};
+  const V4d lim = {r_sq, r_sq, r_sq, r_sq};
+  for (std::int64_t z = c0[2]; z <= c1[2]; ++z) {
+    for (std::int64_t y = c0[1]; y <= c1[1]; ++y) {
+      const std::uint32_t b = g.start[g.cell(c0[0], y, z)], e = g.start[g.cell(c1[0], y, z) + 1];
+      if (b == e) continue;
+      if (hits.ids.size() < count + (e - b) + kLanes) {
+        hits.ids.resize(2 * (count + (e - b) + kLanes) + 64);
+        hits.d_sq.resize(hits.ids.size());
+      }
+      std::uint32_t* __restrict ids = hits.ids.data();
+      double* __restrict ds = hits.d_sq.data();
+      // Four lanes at a time, branch-free: the lanes within the ball (and within the run) pick
+      // a precomputed packing of their positions. Lanes past the run read its neighbours
+      // in memory (or the +inf padding) and are masked off.
+      for (std::uint32_t t = b; t < e; t += kLanes) {
+        V4d px, py, pz;
+        __builtin_memcpy(&px, g.x.data() + t, sizeof px);
+        __builtin_memcpy(&py, g.y.data() + t, sizeof py);
+        __builtin_memcpy(&pz, g.z.data() + t, sizeof pz);
+        // Exactly knn_dist_sq(q, p) per lane: ((0 + dx²) + dy²) + dz², and 0 + dx² = dx².
+        const V4d dx = qx - px, dy = qy - py, dz = qz - pz;
+        const V4d dt = (dx * dx + dy * dy) + dz * dz;
+        const V4l bits = (dt <= lim) & V4l{1, 2, 4, 8};
+        const std::uint32_t left = e - t;
+        const std::size_t mask = static_cast<std::size_t>(bits[0] | bits[1] | bits[2] | bits[3]) &
+                                 (left >= kLanes ? 15u : (1u << left) - 1u);
+        const std::array<std::uint32_t, 4>& pick = kPack[mask];
+        for (std::size_t l = 0; l < kLanes; ++l) {
+          ids[count + l] = g.id[t + pick[l]];
+          ds[count + l] = dt[pick[l]];
+        }
+        count += kPackCount[mask];
+      }
+    }
+  }
+  hits.count = count;
 }
 
 }  // namespace tessera::detail

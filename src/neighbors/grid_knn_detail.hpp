@@ -8,6 +8,7 @@
 #include <Eigen/Core>
 #include <cstddef>
 #include <cstdint>
+#include <memory>
 #include <vector>
 
 #if defined(__linux__)
@@ -63,5 +64,45 @@ KnnGraph knn_graph_relabelled(const KnnIndex& index, const std::vector<std::uint
 KnnGraph knn_graph_relabelled(const Eigen::Matrix3Xd& points, const std::vector<std::uint32_t>& order,
                               const std::vector<std::uint32_t>& rank, const KnnGraphOptions& options,
                               const KnnIndex* index = nullptr);
+
+
+/// Exact ball queries on a uniform grid over a fixed point set (the LDT candidate sets,
+/// dissertation §6.7: up to a million balls of a few tens of points each, where a kd-tree
+/// radius query per point was far too slow). The points are cell-sorted with their
+/// coordinates contiguous, so a query scans one contiguous run per grid row of the cells its
+/// ball overlaps. Distances are knn_dist_sq(query, q) bit for bit.
+class BallGrid {
+ public:
+  BallGrid();
+  ~BallGrid();
+  BallGrid(BallGrid&&) noexcept;
+  BallGrid& operator=(BallGrid&&) noexcept;
+
+  /// Builds over `points` (3 × n, kept by reference: it must outlive the grid's queries) with
+  /// cell edge `cell` (same units as the points; widened where it would give more than ~8
+  /// cells per point), laid out in `morton_order` (= spatial_order(points); empty: index order, for points
+  /// already sorted). Returns false,
+  /// leaving the grid empty, when `cell` is not positive and finite, the points are not
+  /// finite, or they are too unevenly spread for one grid (on average more than
+  /// `max_mean_occupancy` points share a point's cell): the caller then uses a kd-tree.
+  bool build(const Eigen::Matrix3Xd& points, const std::vector<std::uint32_t>& morton_order, double cell,
+             double max_mean_occupancy, int threads);
+  bool empty() const noexcept;
+
+  /// Hits of one query: ids[0, count) with their squared distances d_sq[0, count).
+  struct Hits {
+    std::vector<std::uint32_t> ids;
+    std::vector<double> d_sq;
+    std::size_t count = 0;
+  };
+  /// Every point q with knn_dist_sq(query, q) ≤ r_sq (r_sq ≥ 0; a point equal to the query
+  /// is included), in grid order (deterministic, not sorted). Thread-safe (const); `hits`
+  /// is per caller.
+  void ball(const double* query, double r_sq, Hits& hits) const;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
 
 }  // namespace tessera::detail

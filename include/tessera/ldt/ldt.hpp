@@ -61,11 +61,14 @@ struct LdtOptions {
   /// Eq. 6.23: also reject q when Q_p(q) > L_q² + L_q² sin²θ + 1.5 L_p² + 2 L_p L_q (sinθ + cosθ),
   /// θ = angle between the normals. Only with kAnisotropic.
   bool normal_angle_pruning = false;
-  /// Neighbours fetched per point before the radius test, ≥ 2. The default equals
-  /// max_candidates: then a radius query is needed only where fewer than max_candidates of the
-  /// knn nearest pass the bound yet none lies beyond it (the result never depends on knn).
+  /// K, ≥ 2: P_p is first looked for among the K = min(knn, n − 1) nearest other samples;
+  /// when they all lie within the Euclidean bound m·L_p, the whole ball completes it (or, with
+  /// complete_candidates = false, P_p keeps those K). The default equals max_candidates:
+  /// then the ball is needed only where fewer than max_candidates of the K nearest pass the
+  /// bound yet none lies beyond it (the result then never depends on knn). The duplicates and
+  /// the spacing read the K nearest too. No K-row is stored: the balls are searched on a grid.
   std::size_t knn = 32;
-  /// true: when all `knn` neighbours pass the bound, a radius query completes P_p (exact, slower).
+  /// true: when all `knn` neighbours pass the bound, the whole ball completes P_p (exact).
   /// false: P_p is cut to the knn nearest (counted in truncated_candidates); measured in docs/ldt.md.
   bool complete_candidates = true;
   std::size_t max_candidates = 32;   ///< cap on |P_p| before symmetrisation, ≥ 2
@@ -126,9 +129,11 @@ struct LdtResult {
 
 /// Neighbourhoods of cloud.positions computed earlier (e.g. returned by
 /// compute_oriented_normals), reused instead of being built again. Give both or neither. Rows
-/// may be longer than options.knn (their first knn entries are used) or shorter (a radius query
-/// then completes P_p where needed); the mesh is the same either way. Ignored by the
-/// scale-space pass, whose smoothed copy has neighbours of its own.
+/// may be longer or shorter than options.knn (only up to its first knn entries are read; the
+/// index answers where a short row does not settle a sample, and the candidate balls are
+/// searched on a grid); the mesh is the same either way. Ignored by the scale-space pass,
+/// whose smoothed copy has neighbours of its own. The graph may be freed by the pipeline's
+/// internal call as soon as step 1 is done.
 struct LdtNeighborhoods {
   const KnnIndex* index = nullptr;  ///< built over exactly cloud.positions
   const KnnGraph* graph = nullptr;  ///< knn_graph of that index (only its ids are read; dist_sq may be empty)
@@ -162,8 +167,8 @@ struct LdtPipelineResult {
 };
 
 /// Raw points in, mesh out: sorts the samples spatially once, gets oriented normals per
-/// options.normals (compute_oriented_normals) on a kNN graph built long enough for LDT, and
-/// runs reconstruct_ldt on that graph; the result is mapped back to the input's ids. Normals
+/// options.normals (compute_oriented_normals) on a kNN graph of normals_k neighbours, and
+/// runs reconstruct_ldt reusing that graph; the result is mapped back to the input's ids. Normals
 /// are those compute_oriented_normals gives on the sorted copy (orientation tie-breaks follow
 /// the spatial order, as LDT's do). Throws what those two throw.
 LdtPipelineResult reconstruct_ldt_from_points(const PointCloud& cloud, const LdtPipelineOptions& options = {});
