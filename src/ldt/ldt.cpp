@@ -383,6 +383,7 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
       };
       auto nearer = [](const Near& a, const Near& b) { return a.d_sq < b.d_sq || (a.d_sq == b.d_sq && a.key < b.key); };
       std::vector<Near> near;
+      std::vector<std::uint32_t> passing;
       std::vector<std::uint32_t> out(maxc), sort_tmp(std::min(maxc, detail::kRankSortMax));
       auto& rows_out = block_rows[blk];
       // About what it will hold (~20 candidates per sample on clean samples), so that it
@@ -411,8 +412,27 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
         }
         auto usable = [&](std::uint32_t q) { return q != p && !(flags[q] & (kFlagDuplicate | kFlagDegenerate)); };
         auto key = [&](std::uint32_t q) { return reuse_rows ? caller_id(q) : q; };
-        std::size_t in_ball = 0;  // other samples with ‖q−p‖² ≤ m²·L_p²
-        for (std::size_t i = 0; i < hit_count; ++i) in_ball += (hit_id[i] != p && hit_d[i] <= limit) ? 1 : 0;
+        // One pass: how many other samples lie within ‖q−p‖² ≤ m²·L_p², and those that pass.
+        // That is P_p unless the K-row ends inside the ball or the cap is hit (rare; below).
+        std::size_t in_ball = 0;
+        if (passing.size() < hit_count) passing.resize(2 * hit_count);
+        std::uint32_t count = 0;
+        for (std::size_t i = 0; i < hit_count; ++i) {
+          const std::uint32_t q = hit_id[i];
+          const bool in = q != p && hit_d[i] <= limit;
+          in_ball += in ? 1 : 0;
+          passing[count] = q;
+          count += (in && usable(q) && passes(p, q, hit_d[i])) ? 1 : 0;
+        }
+        if ((in_ball < K || K == n - 1) && count <= maxc) {
+          // The K-row reaches beyond the Euclidean bound (or holds every sample), and
+          // Q_p ≥ ‖q−p‖²: P_p is every sample of the ball that passes.
+          exact_row[p] = 1;
+          cand_count[p] = count;
+          detail::sort_distinct_ids(passing.data(), count, sort_tmp.data());
+          rows_out.insert(rows_out.end(), passing.begin(), passing.begin() + count);
+          continue;
+        }
         near.clear();
         // The nearest max_candidates of `near` (in the K-row's order) when it holds more.
         auto cap_nearest = [&] {
@@ -422,19 +442,13 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
           return true;
         };
         if (in_ball < K || K == n - 1) {
-          // The K-row reaches beyond the Euclidean bound (or holds every sample), and
-          // Q_p ≥ ‖q−p‖²: P_p is every sample of the ball that passes.
+          // The whole ball as above, but more pass than max_candidates: the nearest are kept.
           for (std::size_t i = 0; i < hit_count; ++i) {
             const std::uint32_t q = hit_id[i];
-            if (hit_d[i] <= limit && usable(q) && passes(p, q, hit_d[i])) near.push_back({hit_d[i], 0, q});
+            if (hit_d[i] <= limit && usable(q) && passes(p, q, hit_d[i])) near.push_back({hit_d[i], key(q), q});
           }
-          if (near.size() > maxc) {
-            for (Near& c : near) c.key = key(c.q);
-            cap_nearest();
-            truncated[p] = 1;
-          } else {
-            exact_row[p] = 1;
-          }
+          cap_nearest();
+          truncated[p] = 1;
         } else {
           // The K-row ends inside the ball: it is the ball's K nearest.
           for (std::size_t i = 0; i < hit_count; ++i) {
@@ -463,7 +477,7 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
             if (cap_nearest()) truncated[p] = 1;
           }
         }
-        const auto count = static_cast<std::uint32_t>(near.size());
+        count = static_cast<std::uint32_t>(near.size());
         for (std::uint32_t i = 0; i < count; ++i) out[i] = near[i].q;
         cand_count[p] = count;
         detail::sort_distinct_ids(out.data(), count, sort_tmp.data());
