@@ -148,6 +148,11 @@ struct SortedRows {
   /// When set, the graph behind `graph` is freed as soon as step 1 is done (it is the
   /// largest block of memory, and nothing after step 1 reads it).
   KnnGraph* release = nullptr;
+  /// When set, the index behind `index` is freed once the candidates are built (steps 1–2
+  /// are its only readers), and the normals are moved out of *take_normals (the very matrix
+  /// cloud.normals is) instead of copied: the pipeline's later stages then hold neither.
+  std::optional<KnnIndex>* release_index = nullptr;
+  Eigen::Matrix3Xd* take_normals = nullptr;
 };
 
 /// The whole reconstruction on a cloud whose ids are already in spatial order (so that the
@@ -164,7 +169,7 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
     clock.end();
   }
   const Eigen::Matrix3Xd& P = options.smoothing_iterations > 0 ? smoothed : cloud.positions;
-  Eigen::Matrix3Xd N = cloud.normals;
+  Eigen::Matrix3Xd N = reuse.take_normals != nullptr ? std::move(*reuse.take_normals) : cloud.normals;
   for (Eigen::Index i = 0; i < N.cols(); ++i) {
     const double len = N.col(i).norm();
     N.col(i) = len > 0.0 ? Eigen::Vector3d(N.col(i) / len) : Eigen::Vector3d::UnitZ();
@@ -484,6 +489,8 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
         rows_out.insert(rows_out.end(), out.begin(), out.begin() + count);
       }
     });
+    ball_grid = detail::BallGrid{};  // ~60 bytes per point, not read after this
+    if (reuse.release_index != nullptr) reuse.release_index->reset();
     // The one-sided rows stay in their blocks' lists, addressed by global CSR offsets as if
     // joined (row q is at row_of(q)); the symmetric graph is then written once, each row at
     // its final place. (Joining first and widening the joined array in place took three
@@ -821,6 +828,12 @@ void check_input(const PointCloud& cloud, const LdtOptions& options) {
 
 }  // namespace
 
+namespace detail {
+// See its definition below (the pipeline declares it too).
+LdtResult reconstruct_ldt_consuming(const PointCloud& cloud, const LdtOptions& options, const LdtNeighborhoods& reuse,
+                                    KnnGraph* consumable, std::optional<KnnIndex>* index, Eigen::Matrix3Xd* normals);
+}  // namespace detail
+
 LdtResult reconstruct_ldt(const PointCloud& cloud, const LdtOptions& options) {
   return reconstruct_ldt(cloud, options, LdtNeighborhoods{});
 }
@@ -831,6 +844,16 @@ LdtResult reconstruct_ldt(const PointCloud& cloud, const LdtOptions& options, co
 
 LdtResult detail::reconstruct_ldt_consuming(const PointCloud& cloud, const LdtOptions& options,
                                             const LdtNeighborhoods& reuse, KnnGraph* consumable) {
+  return reconstruct_ldt_consuming(cloud, options, reuse, consumable, nullptr, nullptr);
+}
+
+/// reconstruct_ldt_consuming, and with `index` (what reuse.index points to) and `normals`
+/// (cloud.normals itself) also freeing the index after step 2 and taking the normals over,
+/// where the cloud is already in spatial order (the pipeline's case). Declared where used
+/// (src/ldt/pipeline.cpp).
+LdtResult detail::reconstruct_ldt_consuming(const PointCloud& cloud, const LdtOptions& options,
+                                            const LdtNeighborhoods& reuse, KnnGraph* consumable,
+                                            std::optional<KnnIndex>* index, Eigen::Matrix3Xd* normals) {
   check_input(cloud, options);
   const std::size_t n = cloud.size();
   if (reuse.graph != nullptr || reuse.index != nullptr) {
@@ -851,6 +874,8 @@ LdtResult detail::reconstruct_ldt_consuming(const PointCloud& cloud, const LdtOp
   if (identity) {
     rows = {.graph = reuse.graph, .k = reuse_k, .index = reuse.index, .rank = nullptr};
     rows.release = consumable;
+    rows.release_index = index;
+    rows.take_normals = normals;
     const double order_seconds = std::chrono::duration<double>(Clock::now() - t0).count();
     LdtResult r = reconstruct_sorted(cloud, options, rows);
     if (!r.stage_seconds.empty()) r.stage_seconds.front().second += order_seconds;

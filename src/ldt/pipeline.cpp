@@ -2,6 +2,7 @@
 // on one shared kNN graph (the normals' k), the result mapped back to the input's order.
 
 #include <chrono>
+#include <optional>
 #include <vector>
 
 #include "core/parallel.hpp"
@@ -11,6 +12,16 @@
 #include "tessera/neighbors/knn_index.hpp"
 
 namespace tessera {
+
+namespace detail {
+/// compute_oriented_normals, moving `cloud` into the result instead of copying it (defined in
+/// src/normals/policy.cpp; results identical).
+OrientedNormals compute_oriented_normals_consuming(PointCloud&& cloud, const OrientedNormalsOptions& options);
+/// detail::reconstruct_ldt_consuming that may also free *index after the candidates and take
+/// *normals (= cloud.normals) over (defined in src/ldt/ldt.cpp; results identical).
+LdtResult reconstruct_ldt_consuming(const PointCloud& cloud, const LdtOptions& options, const LdtNeighborhoods& reuse,
+                                    KnnGraph* consumable, std::optional<KnnIndex>* index, Eigen::Matrix3Xd* normals);
+}  // namespace detail
 
 LdtPipelineResult reconstruct_ldt_from_points(const PointCloud& cloud, const LdtPipelineOptions& options) {
   validate(cloud, "reconstruct_ldt_from_points input");
@@ -26,15 +37,18 @@ LdtPipelineResult reconstruct_ldt_from_points(const PointCloud& cloud, const Ldt
   report(lo.progress, "sort", 1.0);
   const double sort_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 
-  OrientedNormals with_normals = compute_oriented_normals(
-      in_order ? cloud : sorted, {.policy = options.normals,
-                                  .k = options.normals_k,
-                                  // LDT's steps 1–2 read the normals' own rows (and search
-                                  // their candidate balls on a grid): no longer graph.
-                                  .graph_k = 0,
-                                  .graph_distances = false,  // LDT re-evaluates them on the positions
-                                  .threads = lo.threads,
-                                  .progress = lo.progress});
+  const OrientedNormalsOptions normals_options{
+      .policy = options.normals,
+      .k = options.normals_k,
+      // LDT's steps 1–2 read the normals' own rows (and search their candidate balls on a
+      // grid): no longer graph.
+      .graph_k = 0,
+      .graph_distances = false,  // LDT re-evaluates them on the positions
+      .threads = lo.threads,
+      .progress = lo.progress};
+  // The sorted copy is handed over (it becomes with_normals.cloud), not copied once more.
+  OrientedNormals with_normals = in_order ? compute_oriented_normals(cloud, normals_options)
+                                          : detail::compute_oriented_normals_consuming(std::move(sorted), normals_options);
   sorted = PointCloud{};
   LdtPipelineResult out;
   out.normals_estimated = with_normals.estimated;
@@ -49,7 +63,11 @@ LdtPipelineResult reconstruct_ldt_from_points(const PointCloud& cloud, const Ldt
   if (with_normals.index && with_normals.graph.size() == cloud.size()) {
     reuse = {.index = &*with_normals.index, .graph = &with_normals.graph};
   }
-  LdtResult r = detail::reconstruct_ldt_consuming(with_normals.cloud, lo, reuse, reuse.graph ? &with_normals.graph : nullptr);
+  // The graph, the index and the normals are LDT's to free or take over (they are not read
+  // after it): the later LDT stages then hold none of them.
+  LdtResult r = reuse.graph != nullptr ? detail::reconstruct_ldt_consuming(with_normals.cloud, lo, reuse, &with_normals.graph,
+                                                                           &with_normals.index, &with_normals.cloud.normals)
+                                       : detail::reconstruct_ldt_consuming(with_normals.cloud, lo, reuse, nullptr);
   with_normals = OrientedNormals{};
   if (in_order) {
     out.ldt = std::move(r);

@@ -43,7 +43,8 @@ namespace {
 // orientation is the sorted copy's, which can differ from a run in the given order only in
 // how exact ties (equal float edge weights, equal component sizes) are broken — component
 // ids are re-ranked so that ties still go to the lowest caller index.
-void estimate_on_sorted_copy(const PointCloud& cloud, const OrientedNormalsOptions& options, OrientedNormals& out) {
+void estimate_on_sorted_copy(const PointCloud& cloud, PointCloud* movable, const OrientedNormalsOptions& options,
+                             OrientedNormals& out) {
   const std::size_t n = cloud.size();
   const std::vector<std::uint32_t>& order = out.index->spatial_order();
   const std::vector<std::uint32_t> rank = detail::inverse_permutation(order, options.threads);
@@ -96,7 +97,7 @@ void estimate_on_sorted_copy(const PointCloud& cloud, const OrientedNormalsOptio
       }
     });
   });
-  out.cloud = cloud;
+  out.cloud = movable != nullptr ? std::move(*movable) : cloud;  // `cloud` is not read after this
   out.cloud.normals = out.orientation.normals;
   out.cloud.attributes["confidence"] = out.estimate.confidence;
   std::vector<double> status(n);
@@ -113,9 +114,10 @@ bool usable_normals(const PointCloud& cloud) {
   return true;
 }
 
-}  // namespace
-
-OrientedNormals compute_oriented_normals(const PointCloud& cloud, const OrientedNormalsOptions& options) {
+// The cloud is copied into the result; with `movable` (the same object as `cloud`) it is
+// moved there instead, once nothing reads it any more (the LDT pipeline's sorted copy: one
+// fewer copy of the positions while the orientation runs).
+OrientedNormals oriented_normals(const PointCloud& cloud, PointCloud* movable, const OrientedNormalsOptions& options) {
   validate(cloud, "normals");
   OrientedNormals out;
   const bool use_input = options.policy == NormalsPolicy::kInput ||
@@ -124,8 +126,9 @@ OrientedNormals compute_oriented_normals(const PointCloud& cloud, const Oriented
     if (!cloud.has_normals()) {
       throw Error(ErrorCode::kInvalidArgument, "normals: --normals input, but the cloud has no normals");
     }
-    out.cloud = cloud;
-    out.cloud.normals = detail::normalized_normals(cloud, "normals");
+    Eigen::Matrix3Xd normals = detail::normalized_normals(cloud, "normals");
+    out.cloud = movable != nullptr ? std::move(*movable) : cloud;
+    out.cloud.normals = std::move(normals);
     return out;
   }
   if (options.k < 2) {
@@ -139,7 +142,7 @@ OrientedNormals compute_oriented_normals(const PointCloud& cloud, const Oriented
   out.index.emplace(cloud.positions, options.threads);
   report(options.progress, "index", 1.0);
   if (!detail::is_identity(out.index->spatial_order())) {
-    estimate_on_sorted_copy(cloud, options, out);
+    estimate_on_sorted_copy(cloud, movable, options, out);
     return out;
   }
   report(options.progress, "knn", 0.0);
@@ -148,7 +151,7 @@ OrientedNormals compute_oriented_normals(const PointCloud& cloud, const Oriented
   const KnnGraph& graph = out.graph;
   out.estimated = true;
   out.estimate = estimate_normals_with_graph(cloud, graph, {.k = options.k, .threads = options.threads, .progress = options.progress});
-  out.cloud = cloud;
+  out.cloud = movable != nullptr ? std::move(*movable) : cloud;  // `cloud` is not read after this
   out.cloud.normals = out.estimate.normals;
   out.orientation = orient_normals_with_graph(out.cloud, graph, {.k = options.k, .max_normal_alignment = 0.25, .bridge_factor = 2.0, .threads = options.threads, .progress = options.progress});
   out.cloud.normals = out.orientation.normals;
@@ -158,6 +161,20 @@ OrientedNormals compute_oriented_normals(const PointCloud& cloud, const Oriented
   out.cloud.attributes["normal_status"] = std::move(status);
   return out;
 }
+
+}  // namespace
+
+OrientedNormals compute_oriented_normals(const PointCloud& cloud, const OrientedNormalsOptions& options) {
+  return oriented_normals(cloud, nullptr, options);
+}
+
+namespace detail {
+
+OrientedNormals compute_oriented_normals_consuming(PointCloud&& cloud, const OrientedNormalsOptions& options) {
+  return oriented_normals(cloud, &cloud, options);
+}
+
+}  // namespace detail
 
 PointCloud with_oriented_normals(const PointCloud& cloud, NormalsPolicy policy, std::size_t k, int threads) {
   return compute_oriented_normals(cloud, {.policy = policy, .k = k, .graph_k = 0, .threads = threads, .progress = {}}).cloud;
