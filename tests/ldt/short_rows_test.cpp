@@ -152,5 +152,25 @@ TEST(LdtShortRows, PipelineMatchesReconstructLdtOnItsNormals) {
   EXPECT_GT(direct.stats.faces, 15000u);
 }
 
+TEST(LdtShortRows, FarOutlierTakesTheKdTreeBallsAndGivesTheSameResult) {
+  // One sample a million radii away: one grid would put the torus into a handful of cells,
+  // so the balls are searched with the kd-tree instead (reused index, ids mapped; own index).
+  PointCloud cloud = sample_shape(Shape::kTorus, {.n = 5000, .seed = kSeed});
+  cloud.positions.col(17) = Eigen::Vector3d(1e6, -1e6, 1e6);
+  const KnnIndex index(cloud.positions);
+  LdtOptions one;
+  one.threads = 1;
+  const LdtResult own = reconstruct_ldt(cloud, one);
+  EXPECT_GT(own.stats.faces, 9000u);
+  EXPECT_NE(own.status[17], PointStatus::kInterior);
+  for (const std::size_t k : {std::size_t{15}, std::size_t{40}}) {
+    SCOPED_TRACE("graph k = " + std::to_string(k));
+    const KnnGraph graph = knn_graph(index, {.k = k, .distances = false});
+    LdtOptions two;
+    two.threads = 2;
+    expect_same(own, reconstruct_ldt(cloud, two, {.index = &index, .graph = &graph}));
+  }
+}
+
 }  // namespace
 }  // namespace tessera
