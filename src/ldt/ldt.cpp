@@ -138,9 +138,9 @@ constexpr double kBallMaxOccupancy = 256.0;
 
 /// Neighbour rows handed to the core, in the core's (spatially sorted) ids.
 struct SortedRows {
-  const KnnGraph* graph = nullptr;  ///< up to the first `k` entries of each row are read (steps 1)
+  const KnnGraph* graph = nullptr;  ///< up to the first `k` entries of each row are read (step 1)
   std::size_t k = 0;
-  const KnnIndex* index = nullptr;  ///< for radius queries; its ids are mapped through `rank`
+  const KnnIndex* index = nullptr;  ///< for K-rows and radius queries; its ids are mapped through `rank`
   const std::vector<std::uint32_t>* rank = nullptr;  ///< caller id → sorted id (null: identity)
   /// sorted id → caller id (null: identity). Duplicates keep the caller's lowest index, as a
   /// user expects (the first occurrence in the file is the one kept).

@@ -132,8 +132,7 @@ struct LdtResult {
 /// may be longer or shorter than options.knn (only up to its first knn entries are read; the
 /// index answers where a short row does not settle a sample, and the candidate balls are
 /// searched on a grid); the mesh is the same either way. Ignored by the scale-space pass,
-/// whose smoothed copy has neighbours of its own. The graph may be freed by the pipeline's
-/// internal call as soon as step 1 is done.
+/// whose smoothed copy has neighbours of its own.
 struct LdtNeighborhoods {
   const KnnIndex* index = nullptr;  ///< built over exactly cloud.positions
   const KnnGraph* graph = nullptr;  ///< knn_graph of that index (only its ids are read; dist_sq may be empty)
