@@ -705,9 +705,28 @@ void BallGrid::ball(const double* q, double r_sq, Hits& hits) const {
   std::size_t count = 0;
   const V4d qx = {q[0], q[0], q[0], q[0]}, qy = {q[1], q[1], q[1], q[1]}, qz = {q[2], q[2], q[2], q[2]};
   const V4d lim = {r_sq, r_sq, r_sq, r_sq};
+  // Rows of the cell range that the ball reaches, each narrowed in x to the ball's chord:
+  // about the sphere instead of the box. Distances to a row's slab are shrunk by the slack,
+  // and an outer cell of the grid (which holds clamped points) is unbounded outwards, so no
+  // point within the ball is skipped.
+  const double r_sq_margin = r_sq * (1.0 + 1e-12);
+  auto slab_gap = [&](std::int64_t c, int a) {
+    const auto au = static_cast<std::size_t>(a);
+    const double lo = g.lo(a) + static_cast<double>(c) * g.h, hi = lo + g.h;
+    const double below = c > 0 ? lo - q[a] - g.slack : 0.0;
+    const double above = c < g.dims[au] - 1 ? q[a] - hi - g.slack : 0.0;
+    return std::max(0.0, std::max(below, above));
+  };
   for (std::int64_t z = c0[2]; z <= c1[2]; ++z) {
+    const double gz = slab_gap(z, 2);
     for (std::int64_t y = c0[1]; y <= c1[1]; ++y) {
-      const std::uint32_t b = g.start[g.cell(c0[0], y, z)], e = g.start[g.cell(c1[0], y, z) + 1];
+      const double gy = slab_gap(y, 1);
+      const double room = r_sq_margin - (gy * gy + gz * gz);
+      if (room < 0.0) continue;
+      const double chord = std::sqrt(room) * (1.0 + 1e-9) + 2.0 * g.slack;
+      const std::int64_t x0 = std::max(c0[0], g.axis_cell(q[0] - chord, 0));
+      const std::int64_t x1 = std::min(c1[0], g.axis_cell(q[0] + chord, 0));
+      const std::uint32_t b = g.start[g.cell(x0, y, z)], e = g.start[g.cell(x1, y, z) + 1];
       if (b == e) continue;
       if (hits.ids.size() < count + (e - b) + kLanes) {
         hits.ids.resize(2 * (count + (e - b) + kLanes) + 64);
