@@ -98,6 +98,7 @@ int run_reconstruct(const ReconstructOptions& opts, const GlobalOptions& global)
     }
     if (found.removed > 0) input = remove_outliers(input, found);
   }
+  const std::size_t input_points = input.size();  // after outlier removal: the cloud meshed
   TriangleMesh mesh;
   if (opts.method == "kernel") {
     if (!opts.kernel) throw Error(ErrorCode::kUnsupported, "--method kernel: the kernel method is not part of this build");
@@ -123,7 +124,9 @@ int run_reconstruct(const ReconstructOptions& opts, const GlobalOptions& global)
     o.progress = progress.callback();
     LdtPipelineResult run;
     try {
-      run = reconstruct_ldt_from_points(input, {.normals = *policy, .normals_k = opts.normals_k, .ldt = o});
+      // Handed over: the pipeline releases it once sorted (one copy of the cloud fewer at
+      // every stage; nothing below reads it).
+      run = reconstruct_ldt_from_points(std::move(input), {.normals = *policy, .normals_k = opts.normals_k, .ldt = o});
     } catch (const Error& e) {
       throw Error(e.code(), opts.input + ": " + e.what());  // say which file
     }
@@ -150,9 +153,9 @@ int run_reconstruct(const ReconstructOptions& opts, const GlobalOptions& global)
   // Overlapping or noisy scans, and unevenly sampled meshes' vertices, leave the pure pipeline
   // with many small pieces and cracks, which the scale-space pass mends (fandisk 13 pieces → 1,
   // dragon 18 → 2); clean samples stay below one piece or loop per 2,500 points (docs/ldt.md).
-  if (opts.method != "kernel" && opts.smooth == 0 && (ms.components + ms.boundary_loops) * 1000 > input.size()) {
+  if (opts.method != "kernel" && opts.smooth == 0 && (ms.components + ms.boundary_loops) * 1000 > input_points) {
     const std::string hint = std::to_string(ms.components) + " pieces and " + std::to_string(ms.boundary_loops) +
-                             " boundary loops for " + std::to_string(input.size()) +
+                             " boundary loops for " + std::to_string(input_points) +
                              " points: the sampling looks noisy, overlapping or uneven; try --smooth 2" +
                              (opts.remove_outliers ? std::string() : std::string(", and --remove-outliers for stray points"));
     summary["hint"] = hint;
@@ -165,7 +168,7 @@ int run_reconstruct(const ReconstructOptions& opts, const GlobalOptions& global)
   if (interpolating) {
     summary["vertices_used"] = ms.vertices - ms.isolated_vertices;
     summary["points_used_fraction"] =
-        input.size() == 0 ? 0.0 : static_cast<double>(ms.vertices - ms.isolated_vertices) / static_cast<double>(input.size());
+        input_points == 0 ? 0.0 : static_cast<double>(ms.vertices - ms.isolated_vertices) / static_cast<double>(input_points);
   } else {
     summary["vertices"] = ms.vertices;
   }
@@ -184,7 +187,7 @@ int run_reconstruct(const ReconstructOptions& opts, const GlobalOptions& global)
                                            : std::to_string(ms.vertices) + " vertices";
     std::printf("%s -> %s (%s): %zu points, %zu faces, %s, %zu component%s, genus %ld, "
                 "%zu boundary loop%s, %s, %s\n",
-                opts.input.c_str(), opts.output.c_str(), opts.method.c_str(), input.size(), ms.faces,
+                opts.input.c_str(), opts.output.c_str(), opts.method.c_str(), input_points, ms.faces,
                 used.c_str(), ms.components, ms.components == 1 ? "" : "s", ms.genus,
                 ms.boundary_loops, ms.boundary_loops == 1 ? "" : "s", ms.manifold ? "manifold" : "NOT manifold",
                 ms.consistently_oriented ? "oriented" : (ms.orientable ? "NOT oriented" : "non-orientable"));

@@ -23,8 +23,13 @@ LdtResult reconstruct_ldt_consuming(const PointCloud& cloud, const LdtOptions& o
                                     KnnGraph* consumable, std::optional<KnnIndex>* index, Eigen::Matrix3Xd* normals);
 }  // namespace detail
 
-LdtPipelineResult reconstruct_ldt_from_points(const PointCloud& cloud, const LdtPipelineOptions& options) {
+namespace {
+
+/// The pipeline; `consumable` (= &cloud or null) may be emptied once its sorted copy exists,
+/// or handed over whole when it is already in spatial order.
+LdtPipelineResult run_pipeline(const PointCloud& cloud, const LdtPipelineOptions& options, PointCloud* consumable) {
   validate(cloud, "reconstruct_ldt_from_points input");
+  const std::size_t n = cloud.size();
   const LdtOptions& lo = options.ldt;
   // Sorting once here lets the normals stage run cache-friendly too and hands LDT a graph
   // whose ids are already in its order (so it copies nothing).
@@ -34,6 +39,9 @@ LdtPipelineResult reconstruct_ldt_from_points(const PointCloud& cloud, const Ldt
   bool in_order = true;
   for (std::size_t s = 0; s < order.size() && in_order; ++s) in_order = order[s] == s;
   PointCloud sorted = in_order ? PointCloud{} : select_points(cloud, order);
+  // A caller that gave its cloud away needs it no more: it is one more copy of the positions
+  // (and normals) alive through every stage otherwise.
+  if (consumable != nullptr && !in_order) *consumable = PointCloud{};
   report(lo.progress, "sort", 1.0);
   const double sort_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 
@@ -47,8 +55,10 @@ LdtPipelineResult reconstruct_ldt_from_points(const PointCloud& cloud, const Ldt
       .threads = lo.threads,
       .progress = lo.progress};
   // The sorted copy is handed over (it becomes with_normals.cloud), not copied once more.
-  OrientedNormals with_normals = in_order ? compute_oriented_normals(cloud, normals_options)
-                                          : detail::compute_oriented_normals_consuming(std::move(sorted), normals_options);
+  OrientedNormals with_normals =
+      !in_order              ? detail::compute_oriented_normals_consuming(std::move(sorted), normals_options)
+      : consumable != nullptr ? detail::compute_oriented_normals_consuming(std::move(*consumable), normals_options)
+                              : compute_oriented_normals(cloud, normals_options);
   sorted = PointCloud{};
   LdtPipelineResult out;
   out.normals_estimated = with_normals.estimated;
@@ -60,7 +70,7 @@ LdtPipelineResult reconstruct_ldt_from_points(const PointCloud& cloud, const Ldt
   with_normals.orientation = OrientResult{};
   with_normals.cloud.attributes.clear();
   LdtNeighborhoods reuse;
-  if (with_normals.index && with_normals.graph.size() == cloud.size()) {
+  if (with_normals.index && with_normals.graph.size() == n) {
     reuse = {.index = &*with_normals.index, .graph = &with_normals.graph};
   }
   // The graph, the index and the normals are LDT's to free or take over (they are not read
@@ -76,6 +86,16 @@ LdtPipelineResult reconstruct_ldt_from_points(const PointCloud& cloud, const Ldt
   }
   out.sort_seconds = sort_seconds;
   return out;
+}
+
+}  // namespace
+
+LdtPipelineResult reconstruct_ldt_from_points(const PointCloud& cloud, const LdtPipelineOptions& options) {
+  return run_pipeline(cloud, options, nullptr);
+}
+
+LdtPipelineResult reconstruct_ldt_from_points(PointCloud&& cloud, const LdtPipelineOptions& options) {
+  return run_pipeline(cloud, options, &cloud);
 }
 
 }  // namespace tessera

@@ -171,6 +171,10 @@ struct LdtPipelineResult {
 /// are those compute_oriented_normals gives on the sorted copy (orientation tie-breaks follow
 /// the spatial order, as LDT's do). Throws what those two throw.
 LdtPipelineResult reconstruct_ldt_from_points(const PointCloud& cloud, const LdtPipelineOptions& options = {});
+/// The same, taking the cloud over: it is released (left empty) as soon as the pipeline has
+/// its own sorted copy, so a caller that needs it no more (the CLI) does not keep a second
+/// copy of the positions alive through every stage. Same result as the const& overload.
+LdtPipelineResult reconstruct_ldt_from_points(PointCloud&& cloud, const LdtPipelineOptions& options = {});
 
 std::string_view to_string(PointStatus status);
 std::string_view to_string(LdtMetric metric);
