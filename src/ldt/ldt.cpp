@@ -863,12 +863,6 @@ void check_input(const PointCloud& cloud, const LdtOptions& options) {
 
 }  // namespace
 
-namespace detail {
-// See its definition below (the pipeline declares it too).
-LdtResult reconstruct_ldt_consuming(const PointCloud& cloud, const LdtOptions& options, const LdtNeighborhoods& reuse,
-                                    KnnGraph* consumable, std::optional<KnnIndex>* index, Eigen::Matrix3Xd* normals);
-}  // namespace detail
-
 LdtResult reconstruct_ldt(const PointCloud& cloud, const LdtOptions& options) {
   return reconstruct_ldt(cloud, options, LdtNeighborhoods{});
 }
@@ -882,10 +876,6 @@ LdtResult detail::reconstruct_ldt_consuming(const PointCloud& cloud, const LdtOp
   return reconstruct_ldt_consuming(cloud, options, reuse, consumable, nullptr, nullptr);
 }
 
-/// reconstruct_ldt_consuming, and with `index` (what reuse.index points to) and `normals`
-/// (cloud.normals itself) also freeing the index after step 2 and taking the normals over,
-/// where the cloud is already in spatial order (the pipeline's case). Declared where used
-/// (src/ldt/pipeline.cpp).
 LdtResult detail::reconstruct_ldt_consuming(const PointCloud& cloud, const LdtOptions& options,
                                             const LdtNeighborhoods& reuse, KnnGraph* consumable,
                                             std::optional<KnnIndex>* index, Eigen::Matrix3Xd* normals) {

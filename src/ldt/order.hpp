@@ -3,9 +3,11 @@
 
 #include <Eigen/Core>
 #include <cstdint>
+#include <optional>
 #include <span>
 
 #include "tessera/ldt/ldt.hpp"
+#include "tessera/neighbors/knn_index.hpp"
 
 namespace tessera::detail {
 
@@ -19,5 +21,11 @@ LdtResult to_input_order(LdtResult&& r, std::span<const std::uint32_t> order);
 /// memory would otherwise hold the kNN graph and every later stage at once.
 LdtResult reconstruct_ldt_consuming(const PointCloud& cloud, const LdtOptions& options, const LdtNeighborhoods& reuse,
                                     KnnGraph* consumable);
+
+/// The same, and with `index` (what reuse.index points to) and `normals` (cloud.normals
+/// itself) also freeing the index after step 2 and taking the normals over, where the cloud
+/// is already in spatial order (the pipeline's case). Results identical.
+LdtResult reconstruct_ldt_consuming(const PointCloud& cloud, const LdtOptions& options, const LdtNeighborhoods& reuse,
+                                    KnnGraph* consumable, std::optional<KnnIndex>* index, Eigen::Matrix3Xd* normals);
 
 }  // namespace tessera::detail

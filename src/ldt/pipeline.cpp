@@ -7,21 +7,12 @@
 
 #include "core/parallel.hpp"
 #include "ldt/order.hpp"
+#include "normals/normals_detail.hpp"
 #include "tessera/core/error.hpp"
 #include "tessera/ldt/ldt.hpp"
 #include "tessera/neighbors/knn_index.hpp"
 
 namespace tessera {
-
-namespace detail {
-/// compute_oriented_normals, moving `cloud` into the result instead of copying it (defined in
-/// src/normals/policy.cpp; results identical).
-OrientedNormals compute_oriented_normals_consuming(PointCloud&& cloud, const OrientedNormalsOptions& options);
-/// detail::reconstruct_ldt_consuming that may also free *index after the candidates and take
-/// *normals (= cloud.normals) over (defined in src/ldt/ldt.cpp; results identical).
-LdtResult reconstruct_ldt_consuming(const PointCloud& cloud, const LdtOptions& options, const LdtNeighborhoods& reuse,
-                                    KnnGraph* consumable, std::optional<KnnIndex>* index, Eigen::Matrix3Xd* normals);
-}  // namespace detail
 
 namespace {
 

@@ -106,4 +106,8 @@ bool spanning_forest_signs(const UndirectedEdges& edges, const std::vector<std::
                            const Eigen::Matrix3Xd& normals, std::size_t light, int threads, std::vector<std::uint8_t>& in_tree,
                            std::vector<std::int8_t>& sign, std::vector<std::uint32_t>& component);
 
+/// compute_oriented_normals, moving `cloud` into the result (OrientedNormals::cloud) instead
+/// of copying it; results identical. The LDT pipeline hands it its sorted copy.
+OrientedNormals compute_oriented_normals_consuming(PointCloud&& cloud, const OrientedNormalsOptions& options);
+
 }  // namespace tessera::detail
