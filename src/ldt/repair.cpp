@@ -42,6 +42,19 @@
 // Every step after A is serial and visits vertices in index order, so the result does not
 // depend on the thread count. Anything still open is reported as boundary.
 //
+// Steps B–G on noisy, overlapping scans. There a third of the samples are on a boundary
+// and step D walks ~10^5 loop vertices per round, so the serial steps were most of the
+// repair. Their outcome is unchanged; they get there with less work:
+//  - the boundary tests read a vertex's own row only (gather_corners: u→v is used exactly
+//    for the third vertices u of v's faces), never searching other vertices' rows;
+//  - read-only parts run first in parallel: step D's hole half-edge of every boundary
+//    vertex, step G's hole_next of every loop vertex; the serial pass reads them again only
+//    at vertices changed since (stamp_: the time of the last change at each vertex);
+//  - step B skips a triangle whose three vertices have not changed since it was last
+//    tried (try_add reads nothing else, so it would give the same answer);
+//  - ear clipping (step D) projects the loop once and keeps per ear what holds while its
+//    three vertices stay (convexity, allowed diagonal, a point inside it or its score).
+//
 // Step A in parallel. At 1M points step A adds ~2M triangles, of which a clean sample
 // leaves nearly all, so its serial loop was most of the repair's time. Its outcome is that
 // loop's, computed in parallel: a triangle is refused by (a) tests that do not depend on the
@@ -75,7 +88,6 @@
 #include <cstdint>
 #include <limits>
 #include <unordered_map>
-#include <unordered_set>
 #include <utility>
 #include <vector>
 #if defined(__SSE2__)
@@ -213,6 +225,7 @@ class Repair {
     vface_.assign(n, 0);
     vopen_.assign(n, 0);
     dirty_flag_.assign(n, 0);
+    stamp_.assign(n, 0);
     for (std::size_t v = 0; v < n; ++v) max_row_ = std::max<std::size_t>(max_row_, g_.offsets[v + 1] - g_.offsets[v]);
   }
 
@@ -241,6 +254,7 @@ class Repair {
   /// candidate sets): such edges get slots past the graph's.
   void add_extra_edge(std::uint32_t a, std::uint32_t b) {
     if (slot(a, b) != kNoSlot) return;
+    touch(a), touch(b);  // slot(a, b) changes
     for (auto [x, y] : {std::pair{a, b}, std::pair{b, a}}) {
       extra_slot_.emplace(key(x, y), slot_face_.size());
       slot_face_.push_back(kNone);
@@ -259,6 +273,61 @@ class Repair {
     for (std::uint64_t s : it->second) fn(s, slot_target_[s - g_.indices.size()]);
   }
 
+  /// A face at v seen from v: it holds the slot v→w and its third vertex is u, so it also
+  /// uses the directed edge u→v.
+  struct Corner {
+    std::uint64_t slot;
+    std::uint32_t w, u;
+  };
+
+  /// The faces at v in slot order (v's graph row, then its extra slots). Only v's own row is
+  /// read: u→v is used exactly for the u of v's corners (condition (1)), so the boundary
+  /// tests of steps D, E, F and G need no search in other vertices' rows.
+  void gather_corners(std::uint32_t v, std::vector<Corner>& out) const {
+    out.clear();
+    const std::uint32_t* face = slot_face_.data();
+    auto take = [&](std::uint64_t s, std::uint32_t w) {
+      assert(face[s] < faces_.size());
+      const Triangle& t = faces_[face[s]];
+      out.push_back({s, w, t[0] == v ? t[2] : (t[1] == v ? t[0] : t[1])});
+    };
+    std::uint64_t s = g_.offsets[v];
+    const std::uint64_t end = g_.offsets[v + 1];
+#if defined(__SSE2__)
+    // Most slots are free: skip them four at a time.
+    const __m128i none = _mm_set1_epi32(-1);
+    for (; s + 4 <= end; s += 4) {
+      const __m128i row = _mm_loadu_si128(reinterpret_cast<const __m128i*>(face + s));
+      unsigned used = ~static_cast<unsigned>(_mm_movemask_ps(_mm_castsi128_ps(_mm_cmpeq_epi32(row, none)))) & 0xFu;
+      for (; used != 0; used &= used - 1) {
+        const std::uint64_t t = s + static_cast<std::uint64_t>(__builtin_ctz(used));
+        take(t, g_.indices[t]);
+      }
+    }
+#endif
+    for (; s < end; ++s) {
+      if (face[s] != kNone) take(s, g_.indices[s]);
+    }
+    if (extra_out_.empty()) return;
+    const auto it = extra_out_.find(v);
+    if (it == extra_out_.end()) return;
+    for (std::uint64_t t : it->second) {
+      if (face[t] != kNone) take(t, slot_target_[t - g_.indices.size()]);
+    }
+  }
+
+  /// The hole half-edges leaving v (v→u unused, u→v used) from v's corners, as (slot, u) in
+  /// slot order: the u of a corner that is no corner's w.
+  void hole_out(std::uint32_t v, const std::vector<Corner>& corners, std::vector<std::pair<std::uint64_t, std::uint32_t>>& out) const {
+    out.clear();
+    for (const Corner& c : corners) {
+      bool inner = false;
+      for (const Corner& d : corners) inner |= d.w == c.u;
+      if (!inner) out.emplace_back(slot(v, c.u), c.u);
+    }
+    if (out.size() > 1) std::sort(out.begin(), out.end());
+  }
+
   std::uint32_t face_on(std::uint32_t a, std::uint32_t b) const {
     const std::uint64_t s = slot(a, b);
     return s == kNoSlot ? kNone : slot_face_[s];
@@ -269,16 +338,21 @@ class Repair {
   }
 
   /// strict: also require that the triangle attaches to the existing fan at each vertex.
+  /// Its outcome depends only on the state at a, b and c (their counts, the slots between
+  /// them), which steps B and D use to skip repeated tests (stamp_).
   bool try_add(std::uint32_t a, std::uint32_t b, std::uint32_t c, bool strict) {
     if (a == b || b == c || c == a) return false;
-    if (zero_area(a, b, c)) return false;  // three samples on one scan line: no face
     const std::uint32_t v[3] = {a, b, c};
     std::uint64_t s[3], r[3];
+    // The tests are a conjunction: the cheapest and most often failing come first (a used
+    // directed edge, mostly taken by a triangle of step A).
     for (int i = 0; i < 3; ++i) {
       s[i] = slot(v[i], v[(i + 1) % 3]);
+      if (s[i] == kNoSlot || slot_face_[s[i]] != kNone) return false;  // condition (1)
+    }
+    for (int i = 0; i < 3; ++i) {
       r[i] = slot(v[(i + 1) % 3], v[i]);
-      if (s[i] == kNoSlot || r[i] == kNoSlot) return false;
-      if (slot_face_[s[i]] != kNone) return false;  // condition (1)
+      if (r[i] == kNoSlot) return false;
     }
     // The same triangle with the other orientation (seen from flipped normals) would pass (1)
     // and form a two-face "pillow": refuse it.
@@ -296,6 +370,7 @@ class Repair {
         if (!shares) return false;  // would start a second fan at x
       }
     }
+    if (zero_area(a, b, c)) return false;  // three samples on one scan line: no face
     const std::uint32_t f = static_cast<std::uint32_t>(faces_.size());
     faces_.push_back({a, b, c});
     alive_.push_back(1);
@@ -312,6 +387,7 @@ class Repair {
       }
       ++vface_[x];
       mark_dirty(x);
+      touch(x);
     }
     return true;
   }
@@ -528,6 +604,7 @@ class Repair {
       }
       --vface_[x];
       mark_dirty(x);
+      touch(x);
     }
   }
 
@@ -596,6 +673,37 @@ class Repair {
       ++removed;
     }
     return removed;
+  }
+
+  /// Records a change at v (its counts, its slots or the faces in them) at the current time.
+  void touch(std::uint32_t v) {
+    if (clock_ == kNone) return;  // stamps saturated: every test below then runs
+    stamp_[v] = ++clock_;
+  }
+
+  /// true when v has not changed since time t (a test at time t still holds); always false
+  /// once the clock has saturated.
+  bool unchanged_since(std::uint32_t v, std::uint32_t t) const { return clock_ != kNone && stamp_[v] <= t; }
+
+  /// Steps B/C, one round: try_add(strict) of the triangles seen by two, then by one
+  /// vertex, in candidate order. A triangle whose three vertices have not changed since it
+  /// was last tried gets the same answer (try_add reads only their state; a triangle added
+  /// then would repeat its own edges): it is skipped.
+  std::size_t add_back_round(std::span<const FanTriangle> cand) {
+    std::size_t added = 0;
+    for (int want : {2, 1}) {
+      const std::vector<std::uint32_t>& list = add_back_[want - 1];
+      std::vector<std::uint32_t>& tried = tried_[want - 1];
+      tried.resize(list.size(), 0);  // 0: never tried
+      for (std::size_t k = 0; k < list.size(); ++k) {
+        const FanTriangle& t = cand[list[k]];
+        const std::uint32_t at = tried[k];
+        if (at != 0 && unchanged_since(t.a, at) && unchanged_since(t.b, at) && unchanged_since(t.c, at)) continue;
+        if (try_add(t.a, t.b, t.c, true)) ++added;
+        tried[k] = clock_;
+      }
+    }
+    return added;
   }
 
   void mark_dirty(std::uint32_t v) {
@@ -671,21 +779,69 @@ class Repair {
     // Only boundary vertices start a loop, and no vertex becomes one during this pass (faces
     // are added at loop vertices only, which are on the boundary already).
     const std::vector<std::uint32_t> open = collect_if(g_.size(), [&](std::size_t v) { return vface_[v] > 0 && vopen_[v] > 0; });
-    // Hole half-edges walked; slots created during the pass (extra edges) count as walked.
+    // Hole half-edges walked, one bit per slot (reset on return); slots created during the
+    // pass (extra edges) count as walked.
     const std::uint64_t slots_at_start = slot_face_.size();
-    std::unordered_set<std::uint64_t> walked;
-    auto visited = [&](std::uint64_t s) { return s >= slots_at_start || walked.count(s) != 0; };
+    walked_.resize((slots_at_start + 63) / 64, 0);
+    struct Reset {
+      std::vector<std::uint64_t>& bits;
+      std::vector<std::uint64_t>& set;
+      ~Reset() {
+        for (std::uint64_t s : set) bits[s / 64] = 0;
+        set.clear();
+      }
+    } reset{walked_, walked_set_};
+    auto visited = [&](std::uint64_t s) { return s >= slots_at_start || (walked_[s / 64] >> (s % 64) & 1) != 0; };
+    auto walk = [&](std::uint64_t s) {
+      walked_[s / 64] |= std::uint64_t{1} << (s % 64);
+      walked_set_.push_back(s);
+    };
+    // The hole half-edges of every open vertex, read-only, in parallel: its only one (the
+    // common case), or none when it has several. A vertex changed since (stamp_) is read
+    // again when the walk reaches it. open_at_ maps a vertex to its place in `open`.
+    const std::uint32_t pass_start = clock_;
+    std::vector<std::pair<std::uint64_t, std::uint32_t>> single(open.size());
+    if (open_at_.size() != g_.size()) open_at_.assign(g_.size(), kNone);
+    struct ResetAt {
+      std::vector<std::uint32_t>& at;
+      const std::vector<std::uint32_t>& open;
+      ~ResetAt() {
+        for (std::uint32_t v : open) at[v] = kNone;
+      }
+    } reset_at{open_at_, open};
+    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, open.size(), 1024), [&](const auto& range) {
+      std::vector<Corner> corners;
+      std::vector<std::pair<std::uint64_t, std::uint32_t>> outs;
+      for (std::size_t i = range.begin(); i != range.end(); ++i) {
+        gather_corners(open[i], corners);
+        hole_out(open[i], corners, outs);
+        single[i] = outs.size() == 1 ? outs[0] : std::pair{kNoSlot, kNone};
+        open_at_[open[i]] = static_cast<std::uint32_t>(i);
+      }
+    });
+    std::vector<Corner> corners;
+    // The hole half-edges at v now: those of the parallel pass when v is unchanged.
+    auto current = [&](std::uint32_t v, std::vector<std::pair<std::uint64_t, std::uint32_t>>& outs) {
+      const std::uint32_t i = open_at_[v];
+      if (i != kNone && single[i].second != kNone && unchanged_since(v, pass_start)) {
+        outs.assign(1, single[i]);
+        return;
+      }
+      gather_corners(v, corners);
+      hole_out(v, corners, outs);
+    };
     std::vector<std::uint32_t> loop;
-    std::vector<std::pair<std::uint64_t, std::uint32_t>> starts;
+    std::vector<std::pair<std::uint64_t, std::uint32_t>> starts, outs;
     for (std::uint32_t a : open) {
       if (vface_[a] == 0 || vopen_[a] == 0) continue;
-      starts.clear();
-      for_each_out(a, [&](std::uint64_t s, std::uint32_t b) { starts.emplace_back(s, b); });
+      // The hole half-edges at a; filling a loop never makes a new one (its diagonals get
+      // faces on both sides, and a failed fill is rolled back), so each is re-checked only.
+      current(a, starts);
       for (auto [s, b] : starts) {
         // Hole half-edge a→b: unused, while b→a has a face.
         if (visited(s) || slot_face_[s] != kNone) continue;
         if (face_on(b, a) == kNone) continue;
-        walked.insert(s);
+        walk(s);
         loop.assign({a});
         std::uint32_t cur = b;
         bool ok = true;
@@ -695,21 +851,13 @@ class Repair {
             ok = false;  // too long to be a small hole; later starts stop at visited slots
             break;
           }
-          std::uint64_t next_slot = kNoSlot;
-          std::uint32_t next_vertex = kNone;
-          int count = 0;
-          for_each_out(cur, [&](std::uint64_t t, std::uint32_t w) {
-            if (slot_face_[t] != kNone || face_on(w, cur) == kNone) return;
-            ++count;
-            next_slot = t;
-            next_vertex = w;
-          });
-          if (count != 1 || visited(next_slot)) {
+          current(cur, outs);
+          if (outs.size() != 1 || visited(outs[0].first)) {
             ok = false;  // pinched vertex or a walk into another loop: leave it
             break;
           }
-          walked.insert(next_slot);
-          cur = next_vertex;
+          walk(outs[0].first);
+          cur = outs[0].second;
         }
         if (!ok || loop.size() < 3 || loop.size() > max_edges) continue;
         {
@@ -739,6 +887,7 @@ class Repair {
     constexpr double kPi = 3.14159265358979323846;
     const double cos_max_ear = std::cos(kMaxEarAngleRad);
     std::vector<std::uint32_t> next;
+    std::vector<Corner> corners;
     std::vector<std::uint32_t> work = collect_if(g_.size(), [&](std::size_t v) { return vface_[v] > 0 && vopen_[v] == 2; });
     std::size_t added = 0;
     // Each pass only revisits the two neighbours of a filled corner; a deep notch or a slit
@@ -747,25 +896,19 @@ class Repair {
       next.clear();
       for (std::uint32_t b : work) {
         if (vopen_[b] != 2) continue;
-        // The loop through b: hole half-edges a→b and b→c (unused, opposite one used).
+        // The loop through b: hole half-edges a→b and b→c (unused, opposite one used), from
+        // b's corners: b→w used with w→b unused makes a = w, the reverse makes c.
+        gather_corners(b, corners);
         std::uint32_t a = kNone, c = kNone;
         int ins = 0, outs = 0;
-        double mesh_angle = 0.0;
-        const Eigen::Vector3d pb = pos_.col(b);
-        for_each_out(b, [&](std::uint64_t s, std::uint32_t w) {
-          const std::uint32_t f = slot_face_[s];
-          const bool back = face_on(w, b) != kNone;
-          if (f == kNone && back) c = w, ++outs;
-          if (f != kNone && !back) a = w, ++ins;
-          if (f != kNone) {
-            // Angle at b of face f = (b, w, x).
-            const Triangle& t = faces_[f];
-            const std::uint32_t x = t[0] == b ? t[2] : (t[1] == b ? t[0] : t[1]);
-            const Eigen::Vector3d e1 = pos_.col(w) - pb, e2 = pos_.col(x) - pb;
-            mesh_angle += std::atan2(e1.cross(e2).norm(), e1.dot(e2));
-          }
-        });
+        for (const Corner& k : corners) {
+          bool has_in = false, has_out = false;
+          for (const Corner& m : corners) has_in |= m.u == k.w, has_out |= m.w == k.u;
+          if (!has_in) a = k.w, ++ins;
+          if (!has_out) c = k.u, ++outs;
+        }
         if (ins != 1 || outs != 1 || a == c) continue;
+        const Eigen::Vector3d pb = pos_.col(b);
         const Eigen::Vector3d pa = pos_.col(a), pc = pos_.col(c);
         const Eigen::Vector3d ba = pa - pb, bc = pc - pb;
         const double lab_sq = ba.squaredNorm(), lbc_sq = bc.squaredNorm();
@@ -773,6 +916,12 @@ class Repair {
         const double cos_ear = ba.dot(bc) / std::sqrt(lab_sq * lbc_sq);
         if (cos_ear < cos_max_ear) continue;  // a mild bend of the boundary: keep it
         const double ear = std::acos(std::clamp(cos_ear, -1.0, 1.0));
+        // Angles at b of its faces (b, w, u), summed in slot order.
+        double mesh_angle = 0.0;
+        for (const Corner& k : corners) {
+          const Eigen::Vector3d e1 = pos_.col(k.w) - pb, e2 = pos_.col(k.u) - pb;
+          mesh_angle += std::atan2(e1.cross(e2).norm(), e1.dot(e2));
+        }
         // The ear must fill the gap around b and not overlap b's faces: b's faces plus the
         // ear make (about) a full turn.
         if (std::abs(mesh_angle + ear - 2.0 * kPi) > kFanTurnToleranceRad) continue;
@@ -795,13 +944,16 @@ class Repair {
     return added;
   }
 
-  /// The hole half-edge leaving v (v→w unused, w→v used), when v has exactly one.
-  std::uint32_t hole_next(std::uint32_t v) const {
+  /// The hole half-edge leaving v (v→u unused, u→v used), when v has exactly one.
+  std::uint32_t hole_next(std::uint32_t v, std::vector<Corner>& corners) const {
+    gather_corners(v, corners);
     std::uint32_t next = kNone;
     int count = 0;
-    for_each_out(v, [&](std::uint64_t s, std::uint32_t w) {
-      if (slot_face_[s] == kNone && face_on(w, v) != kNone) next = w, ++count;
-    });
+    for (const Corner& c : corners) {
+      bool inner = false;
+      for (const Corner& d : corners) inner |= d.w == c.u;
+      if (!inner) next = c.u, ++count;
+    }
     return count == 1 ? next : kNone;
   }
 
@@ -837,7 +989,7 @@ class Repair {
     // pieces a crack cut apart). Labels go stale after a bridge: the loops it touched are
     // skipped for the rest of this pass (the next round relabels).
     // loop_id_ and succ_ (hole_next, valid while the loop is not stale) are kNone except at
-    // the vertices in `walked_all`, and are reset on return.
+    // the vertices in `walked_all` (= starts), and are reset on return.
     // Walks start at boundary vertices with one hole (the mesh does not change here).
     const std::vector<std::uint32_t> starts = collect_if(n, [&](std::size_t v) { return vface_[v] > 0 && vopen_[v] == 2; });
     if (starts.empty()) return 0;
@@ -856,6 +1008,12 @@ class Repair {
     std::vector<std::uint32_t> loop_component;
     std::vector<std::uint8_t> loop_stale;
     std::vector<std::uint32_t> walk;
+    // Every walk below visits starts only (a vertex reached with vopen_ ≠ 2 ends it), so
+    // each start's hole_next is found first, read-only and in parallel.
+    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, starts.size(), 1024), [&](const auto& range) {
+      std::vector<Corner> corners;
+      for (std::size_t i = range.begin(); i != range.end(); ++i) succ[starts[i]] = hole_next(starts[i], corners);
+    });
     for (std::uint32_t v : starts) {
       if (loop_id[v] != kNone) continue;
       walk.clear();
@@ -864,9 +1022,7 @@ class Repair {
       while (walk.size() <= n) {
         walk.push_back(cur);
         loop_id[cur] = kNone - 1;  // visiting
-        const std::uint32_t nxt = hole_next(cur);
-        succ[cur] = nxt;
-        cur = nxt;
+        cur = succ[cur];
         if (cur == kNone || vopen_[cur] != 2) break;
         if (cur == v) {
           closed = true;
@@ -910,11 +1066,14 @@ class Repair {
         if (x == a || lx >= loop_stale.size() || loop_stale[lx] || lx == la) continue;
         const std::uint32_t y = succ[x];
         if (y == kNone || y == a || y == b || loop_id[y] != lx) continue;
+        // Across loops of one component a quad would add a handle; across one loop it only
+        // splits the hole (measured: no gain, and more loops left open on a 1M-point torus).
+        // The labels are those of the mesh before the first bridge: once known, this cheap
+        // test goes first (the tests are a conjunction).
+        if (labelled && loop_component[lx] == loop_component[la]) continue;
         if (edge_has_face(b, x) || edge_has_face(a, x)) continue;
         if (slot(a, y) == kNoSlot || slot(a, x) == kNoSlot || edge_has_face(a, y)) continue;
         if (!agrees_with_normals(a, b, x) || !agrees_with_normals(a, x, y)) continue;
-        // Across loops of one component a quad would add a handle; across one loop it only
-        // splits the hole (measured: no gain, and more loops left open on a 1M-point torus).
         components();
         if (loop_component[lx] == loop_component[la]) continue;
         // Shortest diagonals: the pair closest to a Delaunay split of the quad.
@@ -1004,6 +1163,29 @@ class Repair {
       max_diagonal_sq = std::max(max_diagonal_sq, (pos_.col(loop[i]) - pos_.col(loop[(i + 1) % loop.size()])).squaredNorm());
     }
     max_diagonal_sq *= 4.0;
+    // Projected points, and whether the mesh allows the diagonal of the ear at i (the mesh
+    // does not change while the ears are planned), kept aligned with `loop`: only the two
+    // neighbours of a clipped ear get a new diagonal.
+    std::vector<Eigen::Vector2d> pt(loop.size());
+    for (std::size_t i = 0; i < loop.size(); ++i) pt[i] = p2(loop[i]);
+    auto diagonal_allowed = [&](std::uint32_t a, std::uint32_t c) {
+      if (edge_has_face(a, c)) return false;  // the diagonal exists already
+      return slot(c, a) != kNoSlot || !((pos_.col(a) - pos_.col(c)).squaredNorm() > max_diagonal_sq);
+    };
+    std::vector<std::uint8_t> allowed(loop.size());
+    for (std::size_t i = 0, k = loop.size(); i < k; ++i) allowed[i] = diagonal_allowed(loop[(i + k - 1) % k], loop[(i + 1) % k]) ? 1 : 0;
+    // Per ear, while its three vertices stay: convex or not, and a loop point inside it (its
+    // "blocker", by place in the original loop) or its score. An empty ear stays empty as
+    // points are clipped; a blocked one is tested again only once its blocker is clipped.
+    struct Ear {
+      bool known = false, convex = false;
+      std::uint32_t blocker = 0;  // 0: not tested; kNone: empty; else 1 + its place
+      double score = 0.0;
+    };
+    std::vector<Ear> ear(loop.size());
+    std::vector<std::uint32_t> place(loop.size());  // original place of each loop point
+    for (std::size_t i = 0; i < loop.size(); ++i) place[i] = static_cast<std::uint32_t>(i);
+    std::vector<std::uint8_t> clipped(loop.size(), 0);
     std::vector<std::array<std::uint32_t, 3>> planned;
     // Diagonals planned but not yet in the mesh, to refuse using one twice.
     std::vector<std::pair<std::uint32_t, std::uint32_t>> diagonals;
@@ -1012,29 +1194,40 @@ class Repair {
       std::size_t best = k;
       double best_score = -1.0;
       for (std::size_t i = 0; i < k; ++i) {
-        const std::uint32_t a = loop[(i + k - 1) % k], b = loop[i], c = loop[(i + 1) % k];
-        const Eigen::Vector2d pa = p2(a), pb = p2(b), pc = p2(c);
-        if (cross2(pb - pa, pc - pb) <= 0.0) continue;  // reflex vertex
-        if (edge_has_face(a, c)) continue;  // the diagonal exists already
-        if (slot(c, a) == kNoSlot && (pos_.col(a) - pos_.col(c)).squaredNorm() > max_diagonal_sq) continue;
+        const std::size_t ia = (i + k - 1) % k, ic = (i + 1) % k;
+        const std::uint32_t a = loop[ia], b = loop[i], c = loop[ic];
+        const Eigen::Vector2d& pa = pt[ia];
+        const Eigen::Vector2d& pb = pt[i];
+        const Eigen::Vector2d& pc = pt[ic];
+        Ear& e = ear[i];
+        if (!e.known) {
+          e.known = true;
+          e.convex = !(cross2(pb - pa, pc - pb) <= 0.0);  // else a reflex vertex
+          e.blocker = 0;                                  // not tested yet
+        }
+        if (!e.convex) continue;
+        if (!allowed[i]) continue;
         const auto key = std::minmax(a, c);
         if (std::find(diagonals.begin(), diagonals.end(), std::pair{key.first, key.second}) != diagonals.end()) continue;
-        bool empty = true;
-        for (std::size_t j = 0; j < k && empty; ++j) {
-          const std::uint32_t x = loop[j];
-          if (x == a || x == b || x == c) continue;
-          const Eigen::Vector2d px = p2(x);
-          if (cross2(pb - pa, px - pa) >= 0.0 && cross2(pc - pb, px - pb) >= 0.0 && cross2(pa - pc, px - pc) >= 0.0) {
-            empty = false;
+        if (e.blocker != kNone && (e.blocker == 0 || clipped[e.blocker - 1])) {
+          e.blocker = kNone;
+          for (std::size_t j = 0; j < k; ++j) {
+            const std::uint32_t x = loop[j];
+            if (x == a || x == b || x == c) continue;
+            const Eigen::Vector2d& px = pt[j];
+            if (cross2(pb - pa, px - pa) >= 0.0 && cross2(pc - pb, px - pb) >= 0.0 && cross2(pa - pc, px - pc) >= 0.0) {
+              e.blocker = place[j] + 1;
+              break;
+            }
           }
+          // Prefer the best-shaped ear: the largest smallest angle (via normalised area).
+          const double area = cross2(pb - pa, pc - pa);
+          const double perim_sq = (pb - pa).squaredNorm() + (pc - pb).squaredNorm() + (pa - pc).squaredNorm();
+          e.score = area / perim_sq;
         }
-        if (!empty) continue;
-        // Prefer the best-shaped ear: the largest smallest angle (via normalised area).
-        const double area = cross2(pb - pa, pc - pa);
-        const double perim_sq = (pb - pa).squaredNorm() + (pc - pb).squaredNorm() + (pa - pc).squaredNorm();
-        const double score = area / perim_sq;
-        if (score > best_score) {
-          best_score = score;
+        if (e.blocker != kNone) continue;
+        if (e.score > best_score) {
+          best_score = e.score;
           best = i;
         }
       }
@@ -1043,7 +1236,18 @@ class Repair {
       planned.push_back({a, b, c});
       const auto key = std::minmax(a, c);
       diagonals.emplace_back(key.first, key.second);
-      loop.erase(loop.begin() + static_cast<std::ptrdiff_t>(best));
+      clipped[place[best]] = 1;
+      const auto at = static_cast<std::ptrdiff_t>(best);
+      loop.erase(loop.begin() + at);
+      pt.erase(pt.begin() + at);
+      allowed.erase(allowed.begin() + at);
+      ear.erase(ear.begin() + at);
+      place.erase(place.begin() + at);
+      const std::size_t m = loop.size();
+      for (std::size_t i : {(best + m - 1) % m, best % m}) {
+        allowed[i] = diagonal_allowed(loop[(i + m - 1) % m], loop[(i + 1) % m]) ? 1 : 0;
+        ear[i] = Ear{};
+      }
     }
     planned.push_back({loop[0], loop[1], loop[2]});
     const std::size_t first = faces_.size();
@@ -1093,9 +1297,16 @@ class Repair {
   std::vector<std::uint32_t> fan_faces_, fan_id_, fan_size_;
   std::vector<std::uint8_t> dirty_flag_;
   std::vector<std::uint32_t> loop_id_, succ_;  ///< step G scratch, kNone between calls
+  std::vector<std::uint64_t> walked_, walked_set_;  ///< step D scratch: walked slots (bits), zero between calls
+  std::vector<std::uint32_t> open_at_;              ///< step D scratch, kNone between calls
   std::size_t max_row_ = 0;                    ///< longest row of the candidate graph
   std::vector<std::uint32_t> add_back_[2];     ///< see add_back()
   std::vector<std::uint32_t> dirty_;
+  /// Time of the last change at each vertex (touch()); clock_ counts changes from 1 and
+  /// saturates at kNone. tried_ is when each add_back() triangle was last tried (0: never).
+  std::vector<std::uint32_t> stamp_;
+  std::uint32_t clock_ = 1;
+  std::vector<std::uint32_t> tried_[2];
   std::unordered_map<std::uint64_t, std::uint64_t> extra_slot_;       ///< key(a, b) → slot
   std::vector<std::uint32_t> slot_target_;                             ///< target of extra slots
   std::unordered_map<std::uint32_t, std::vector<std::uint64_t>> extra_out_;  ///< vertex → extra slots
@@ -1117,12 +1328,7 @@ RepairOutcome repair_mesh(const CandidateGraph& graph, std::span<const FanTriang
   out.removed_nonmanifold += r.fix_dirty_vertices();
   if (settings.add_back) {
     for (int round = 0; round < 3; ++round) {
-      for (int want : {2, 1}) {
-        for (std::uint32_t i : r.add_back(want)) {
-          const FanTriangle& t = candidates[i];
-          if (r.try_add(t.a, t.b, t.c, true)) ++out.added_back;
-        }
-      }
+      out.added_back += r.add_back_round(candidates);
       out.bridges += r.bridge_strips();
       r.fill_holes(std::max<std::size_t>(settings.max_hole_edges, 3), out);
       const std::size_t removed = r.fix_dirty_vertices();
