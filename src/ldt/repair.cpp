@@ -48,10 +48,13 @@
 //  - the boundary tests read a vertex's own row only (gather_corners: u→v is used exactly
 //    for the third vertices u of v's faces), never searching other vertices' rows;
 //  - read-only parts run first in parallel: step D's hole half-edge of every boundary
-//    vertex, step G's hole_next of every loop vertex; the serial pass reads them again only
-//    at vertices changed since (stamp_: the time of the last change at each vertex);
+//    vertex, step G's hole_next of every loop vertex, step F's tests before try_add; the
+//    serial pass reads them again only at vertices changed since (stamp_: the time of the
+//    last change at each vertex);
 //  - step B skips a triangle whose three vertices have not changed since it was last
 //    tried (try_add reads nothing else, so it would give the same answer);
+//  - step E visits only the vertices where a fan may have split: a strict try_add extends
+//    the one fan at each vertex, so only the other additions and removals mark vertices;
 //  - ear clipping (step D) projects the loop once and keeps per ear what holds while its
 //    three vertices stay (convexity, allowed diagonal, a point inside it or its score).
 //
@@ -243,7 +246,7 @@ class Repair {
       }
       if (*base == b) return static_cast<std::uint64_t>(base - g_.indices.data());
     }
-    if (extra_slot_.empty()) return kNoSlot;
+    if (extra_slot_.empty() || !has_extra_[a]) return kNoSlot;
     const auto e = extra_slot_.find(key(a, b));
     return e == extra_slot_.end() ? kNoSlot : e->second;
   }
@@ -255,6 +258,8 @@ class Repair {
   void add_extra_edge(std::uint32_t a, std::uint32_t b) {
     if (slot(a, b) != kNoSlot) return;
     touch(a), touch(b);  // slot(a, b) changes
+    if (has_extra_.empty()) has_extra_.assign(g_.size(), 0);
+    has_extra_[a] = has_extra_[b] = 1;
     for (auto [x, y] : {std::pair{a, b}, std::pair{b, a}}) {
       extra_slot_.emplace(key(x, y), slot_face_.size());
       slot_face_.push_back(kNone);
@@ -267,7 +272,7 @@ class Repair {
   template <class F>
   void for_each_out(std::uint32_t v, F&& fn) const {
     for (std::uint64_t s = g_.offsets[v]; s < g_.offsets[v + 1]; ++s) fn(s, g_.indices[s]);
-    if (extra_out_.empty()) return;
+    if (extra_out_.empty() || !has_extra_[v]) return;
     const auto it = extra_out_.find(v);
     if (it == extra_out_.end()) return;
     for (std::uint64_t s : it->second) fn(s, slot_target_[s - g_.indices.size()]);
@@ -277,7 +282,7 @@ class Repair {
   /// uses the directed edge u→v.
   struct Corner {
     std::uint64_t slot;
-    std::uint32_t w, u;
+    std::uint32_t w, u, f;  ///< f: the face
   };
 
   /// The faces at v in slot order (v's graph row, then its extra slots). Only v's own row is
@@ -289,7 +294,7 @@ class Repair {
     auto take = [&](std::uint64_t s, std::uint32_t w) {
       assert(face[s] < faces_.size());
       const Triangle& t = faces_[face[s]];
-      out.push_back({s, w, t[0] == v ? t[2] : (t[1] == v ? t[0] : t[1])});
+      out.push_back({s, w, t[0] == v ? t[2] : (t[1] == v ? t[0] : t[1]), face[s]});
     };
     std::uint64_t s = g_.offsets[v];
     const std::uint64_t end = g_.offsets[v + 1];
@@ -308,7 +313,7 @@ class Repair {
     for (; s < end; ++s) {
       if (face[s] != kNone) take(s, g_.indices[s]);
     }
-    if (extra_out_.empty()) return;
+    if (extra_out_.empty() || !has_extra_[v]) return;
     const auto it = extra_out_.find(v);
     if (it == extra_out_.end()) return;
     for (std::uint64_t t : it->second) {
@@ -344,8 +349,11 @@ class Repair {
     if (a == b || b == c || c == a) return false;
     const std::uint32_t v[3] = {a, b, c};
     std::uint64_t s[3], r[3];
-    // The tests are a conjunction: the cheapest and most often failing come first (a used
-    // directed edge, mostly taken by a triangle of step A).
+    // The tests are a conjunction: the cheapest and most often failing come first (a vertex
+    // whose fan is a closed disc already, a used directed edge).
+    for (std::uint32_t x : v) {
+      if (vface_[x] > 0 && vopen_[x] == 0) return false;
+    }
     for (int i = 0; i < 3; ++i) {
       s[i] = slot(v[i], v[(i + 1) % 3]);
       if (s[i] == kNoSlot || slot_face_[s[i]] != kNone) return false;  // condition (1)
@@ -362,7 +370,6 @@ class Repair {
     for (int i = 0; i < 3; ++i) {
       const std::uint32_t x = v[i];
       if (vface_[x] == 0) continue;
-      if (vopen_[x] == 0) return false;  // its fan is a closed disc already
       if (strict) {
         // Edges at x: (x, next) is s[i]/r[i]; (prev, x) is s[(i+2)%3]/r[(i+2)%3].
         const int j = (i + 2) % 3;
@@ -386,7 +393,10 @@ class Repair {
         ++vopen_[y];
       }
       ++vface_[x];
-      mark_dirty(x);
+      // A strict triangle extends the one fan at x (x's link is one path; the triangle's link
+      // edge starts at its end or ends at its start) or is x's first face: x keeps one fan,
+      // so step E need not visit it (every vertex has one fan when step E ends).
+      if (!strict) mark_dirty(x);
       touch(x);
     }
     return true;
@@ -611,63 +621,50 @@ class Repair {
   /// Condition (2) at vertex v: keep the largest fan. Returns the faces removed.
   std::size_t fix_vertex(std::uint32_t v, std::vector<std::uint32_t>& touched) {
     if (vface_[v] == 0) return 0;
-    // Faces at v = the faces of v's outgoing directed edges.
-    fan_faces_.clear();
-    for_each_out(v, [&](std::uint64_t s, std::uint32_t) {
-      if (slot_face_[s] != kNone) fan_faces_.push_back(slot_face_[s]);
-    });
-    if (fan_faces_.size() <= 1) return 0;
-    std::sort(fan_faces_.begin(), fan_faces_.end());
-    // next(f) across edge (v, x_f), where f = (v, w_f, x_f).
-    auto corner = [&](std::uint32_t f, std::uint32_t& w, std::uint32_t& x) {
-      const Triangle& t = faces_[f];
-      const int i = t[0] == v ? 0 : (t[1] == v ? 1 : 2);
-      w = t[static_cast<std::size_t>((i + 1) % 3)];
-      x = t[static_cast<std::size_t>((i + 2) % 3)];
+    // Faces at v, from v's row (gather_corners), visited by face id.
+    gather_corners(v, fan_corners_);
+    const std::vector<Corner>& c = fan_corners_;
+    const std::size_t k = c.size();
+    if (k <= 1) return 0;
+    fan_order_.resize(k);
+    for (std::uint32_t i = 0; i < k; ++i) fan_order_[i] = i;
+    std::sort(fan_order_.begin(), fan_order_.end(), [&](std::uint32_t i, std::uint32_t j) { return c[i].f < c[j].f; });
+    // The link at v: corner j = (v, w_j, u_j) is followed by the face on v→u_j (the corner
+    // whose w is u_j) and preceded by the face on w_j→v (the corner whose u is w_j).
+    auto next = [&](std::uint32_t j) {
+      for (std::uint32_t m = 0; m < k; ++m) {
+        if (c[m].w == c[j].u) return m;
+      }
+      return kNone;
     };
-    fan_id_.assign(fan_faces_.size(), kNone);
-    auto index_of = [&](std::uint32_t f) {
-      return static_cast<std::size_t>(std::lower_bound(fan_faces_.begin(), fan_faces_.end(), f) - fan_faces_.begin());
+    auto prev = [&](std::uint32_t j) {
+      for (std::uint32_t m = 0; m < k; ++m) {
+        if (c[m].u == c[j].w) return m;
+      }
+      return kNone;
     };
-    std::uint32_t fans = 0;
+    fan_id_.assign(k, kNone);
     fan_size_.clear();
-    for (std::size_t i = 0; i < fan_faces_.size(); ++i) {
-      if (fan_id_[i] != kNone) continue;
-      // Walk back to the start of this path (or around the cycle), then forward.
-      std::uint32_t start = fan_faces_[i];
-      for (std::size_t guard = 0; guard < fan_faces_.size(); ++guard) {
-        std::uint32_t w, x;
-        corner(start, w, x);
-        const std::uint32_t prev = face_on(w, v);
-        if (prev == kNone || prev == fan_faces_[i]) break;
-        start = prev;
-      }
-      std::uint32_t f = start;
+    std::uint32_t fans = 0;
+    // Fans numbered by their lowest face id; each is one path or cycle of the link.
+    for (std::uint32_t j : fan_order_) {
+      if (fan_id_[j] != kNone) continue;
       std::uint32_t size = 0;
-      for (std::size_t guard = 0; guard <= fan_faces_.size(); ++guard) {
-        const std::size_t k = index_of(f);
-        if (fan_id_[k] != kNone) break;
-        fan_id_[k] = fans;
-        ++size;
-        std::uint32_t w, x;
-        corner(f, w, x);
-        const std::uint32_t next = face_on(v, x);
-        if (next == kNone) break;
-        f = next;
-      }
+      for (std::uint32_t m = j; m != kNone && fan_id_[m] == kNone; m = next(m)) fan_id_[m] = fans, ++size;
+      for (std::uint32_t m = prev(j); m != kNone && fan_id_[m] == kNone; m = prev(m)) fan_id_[m] = fans, ++size;
       fan_size_.push_back(size);
       ++fans;
     }
     if (fans <= 1) return 0;
-    // Largest fan; ties: the fan whose lowest face id is smallest (first discovered).
+    // Largest fan; ties: the fan whose lowest face id is smallest (first numbered).
     std::uint32_t keep = 0;
-    for (std::uint32_t k = 1; k < fans; ++k) {
-      if (fan_size_[k] > fan_size_[keep]) keep = k;
+    for (std::uint32_t f = 1; f < fans; ++f) {
+      if (fan_size_[f] > fan_size_[keep]) keep = f;
     }
     std::size_t removed = 0;
-    for (std::size_t i = 0; i < fan_faces_.size(); ++i) {
-      if (fan_id_[i] == keep) continue;
-      const std::uint32_t f = fan_faces_[i];
+    for (std::uint32_t j : fan_order_) {
+      if (fan_id_[j] == keep) continue;
+      const std::uint32_t f = c[j].f;
       for (std::uint32_t x : faces_[f]) touched.push_back(x);
       remove(f);
       ++removed;
@@ -713,39 +710,31 @@ class Repair {
     }
   }
 
-  /// Fast path of condition (2): one walk around v covers all its faces.
-  bool single_fan(std::uint32_t v) {
-    const std::uint32_t faces = vface_[v];
-    if (faces <= 1) return true;
-    std::uint32_t first = kNone;
-    for_each_out(v, [&](std::uint64_t s, std::uint32_t) {
-      if (first == kNone && slot_face_[s] != kNone) first = slot_face_[s];
-    });
-    auto corner_x = [&](std::uint32_t f) {
-      const Triangle& t = faces_[f];
-      return t[0] == v ? t[2] : (t[1] == v ? t[0] : t[1]);
-    };
-    auto corner_w = [&](std::uint32_t f) {
-      const Triangle& t = faces_[f];
-      return t[0] == v ? t[1] : (t[1] == v ? t[2] : t[0]);
-    };
-    // Back to the start of the path (or once around a cycle), then count forward.
-    // With no open edge at v every component is a cycle, so the backward walk would come
-    // round to `first` again: skip it (it reads other vertices' rows, the costly part).
-    std::uint32_t start = first;
-    for (std::uint32_t i = 0; i < faces && vopen_[v] != 0; ++i) {
-      const std::uint32_t prev = face_on(corner_w(start), v);
-      if (prev == kNone || prev == first) break;
-      start = prev;
+  /// Fast path of condition (2): one walk around v covers all its faces (from v's row).
+  bool single_fan(std::uint32_t v, std::vector<Corner>& c) const {
+    if (vface_[v] <= 1) return true;
+    gather_corners(v, c);
+    const std::uint32_t k = static_cast<std::uint32_t>(c.size());
+    // Start where a path of the link starts (no face on w→v), else anywhere on a cycle.
+    std::uint32_t start = 0;
+    for (std::uint32_t j = 0; j < k; ++j) {
+      bool has_prev = false;
+      for (std::uint32_t m = 0; m < k && !has_prev; ++m) has_prev = c[m].u == c[j].w;
+      if (!has_prev) {
+        start = j;
+        break;
+      }
     }
-    std::uint32_t f = start, count = 0;
-    while (count <= faces) {
-      ++count;
-      const std::uint32_t next = face_on(v, corner_x(f));
+    std::uint32_t count = 1;
+    for (std::uint32_t j = start; count <= k; ++count) {
+      std::uint32_t next = kNone;
+      for (std::uint32_t m = 0; m < k && next == kNone; ++m) {
+        if (c[m].w == c[j].u) next = m;
+      }
       if (next == kNone || next == start) break;
-      f = next;
+      j = next;
     }
-    return count == faces;
+    return count == k;
   }
 
   /// Condition (2) on every vertex whose faces changed since the last call.
@@ -760,7 +749,8 @@ class Repair {
       // The check is read-only, so it runs in parallel; the fixes run serially in index order.
       std::vector<std::uint8_t> ok(work.size());
       tbb::parallel_for(tbb::blocked_range<std::size_t>(0, work.size(), 1024), [&](const tbb::blocked_range<std::size_t>& r) {
-        for (std::size_t i = r.begin(); i < r.end(); ++i) ok[i] = single_fan(work[i]) ? 1 : 0;
+        std::vector<Corner> corners;
+        for (std::size_t i = r.begin(); i < r.end(); ++i) ok[i] = single_fan(work[i], corners) ? 1 : 0;
       });
       for (std::size_t i = 0; i < work.size(); ++i) {
         const std::uint32_t v = work[i];
@@ -884,48 +874,28 @@ class Repair {
   /// Step F (see the header comment): close sharp concave boundary corners ("notches").
   /// Returns the triangles added.
   std::size_t fill_notches() {
-    constexpr double kPi = 3.14159265358979323846;
-    const double cos_max_ear = std::cos(kMaxEarAngleRad);
     std::vector<std::uint32_t> next;
-    std::vector<Corner> corners;
     std::vector<std::uint32_t> work = collect_if(g_.size(), [&](std::size_t v) { return vface_[v] > 0 && vopen_[v] == 2; });
+    std::vector<std::pair<std::uint32_t, std::uint32_t>> ear;
+    std::vector<Corner> corners;
     std::size_t added = 0;
     // Each pass only revisits the two neighbours of a filled corner; a deep notch or a slit
     // closes in a few passes. The bound keeps a pathological input linear.
     for (int pass = 0; pass < 64 && !work.empty(); ++pass) {
+      // The tests before try_add read b's faces only: they run first, read-only and in
+      // parallel, and again at a vertex b that changed since.
+      const std::uint32_t pass_start = clock_;
+      ear.resize(work.size());
+      tbb::parallel_for(tbb::blocked_range<std::size_t>(0, work.size(), 1024), [&](const auto& range) {
+        std::vector<Corner> scratch;
+        for (std::size_t i = range.begin(); i != range.end(); ++i) ear[i] = notch_ear(work[i], scratch);
+      });
       next.clear();
-      for (std::uint32_t b : work) {
+      for (std::size_t i = 0; i < work.size(); ++i) {
+        const std::uint32_t b = work[i];
         if (vopen_[b] != 2) continue;
-        // The loop through b: hole half-edges a→b and b→c (unused, opposite one used), from
-        // b's corners: b→w used with w→b unused makes a = w, the reverse makes c.
-        gather_corners(b, corners);
-        std::uint32_t a = kNone, c = kNone;
-        int ins = 0, outs = 0;
-        for (const Corner& k : corners) {
-          bool has_in = false, has_out = false;
-          for (const Corner& m : corners) has_in |= m.u == k.w, has_out |= m.w == k.u;
-          if (!has_in) a = k.w, ++ins;
-          if (!has_out) c = k.u, ++outs;
-        }
-        if (ins != 1 || outs != 1 || a == c) continue;
-        const Eigen::Vector3d pb = pos_.col(b);
-        const Eigen::Vector3d pa = pos_.col(a), pc = pos_.col(c);
-        const Eigen::Vector3d ba = pa - pb, bc = pc - pb;
-        const double lab_sq = ba.squaredNorm(), lbc_sq = bc.squaredNorm();
-        if (lab_sq == 0.0 || lbc_sq == 0.0) continue;
-        const double cos_ear = ba.dot(bc) / std::sqrt(lab_sq * lbc_sq);
-        if (cos_ear < cos_max_ear) continue;  // a mild bend of the boundary: keep it
-        const double ear = std::acos(std::clamp(cos_ear, -1.0, 1.0));
-        // Angles at b of its faces (b, w, u), summed in slot order.
-        double mesh_angle = 0.0;
-        for (const Corner& k : corners) {
-          const Eigen::Vector3d e1 = pos_.col(k.w) - pb, e2 = pos_.col(k.u) - pb;
-          mesh_angle += std::atan2(e1.cross(e2).norm(), e1.dot(e2));
-        }
-        // The ear must fill the gap around b and not overlap b's faces: b's faces plus the
-        // ear make (about) a full turn.
-        if (std::abs(mesh_angle + ear - 2.0 * kPi) > kFanTurnToleranceRad) continue;
-        if (!agrees_with_normals(a, b, c)) continue;  // also refuses slivers
+        const auto [a, c] = unchanged_since(b, pass_start) ? ear[i] : notch_ear(b, corners);
+        if (a == kNone) continue;
         if (slot(c, a) == kNoSlot) {
           // No candidate edge: allowed when no longer than the ear's longest side (the angle
           // bound already keeps it under 2·sin(50°) ≈ 1.53 times that).
@@ -942,6 +912,45 @@ class Repair {
       work.swap(next);
     }
     return added;
+  }
+
+  /// Step F's tests at b before try_add: the ear (a, c) that would close b, or kNone.
+  std::pair<std::uint32_t, std::uint32_t> notch_ear(std::uint32_t b, std::vector<Corner>& corners) const {
+    constexpr double kPi = 3.14159265358979323846;
+    constexpr std::pair kNoEar{kNone, kNone};
+    if (vopen_[b] != 2) return kNoEar;
+    const double cos_max_ear = std::cos(kMaxEarAngleRad);
+    // The loop through b: hole half-edges a→b and b→c (unused, opposite one used), from
+    // b's corners: b→w used with w→b unused makes a = w, the reverse makes c.
+    gather_corners(b, corners);
+    std::uint32_t a = kNone, c = kNone;
+    int ins = 0, outs = 0;
+    for (const Corner& k : corners) {
+      bool has_in = false, has_out = false;
+      for (const Corner& m : corners) has_in |= m.u == k.w, has_out |= m.w == k.u;
+      if (!has_in) a = k.w, ++ins;
+      if (!has_out) c = k.u, ++outs;
+    }
+    if (ins != 1 || outs != 1 || a == c) return kNoEar;
+    const Eigen::Vector3d pb = pos_.col(b);
+    const Eigen::Vector3d pa = pos_.col(a), pc = pos_.col(c);
+    const Eigen::Vector3d ba = pa - pb, bc = pc - pb;
+    const double lab_sq = ba.squaredNorm(), lbc_sq = bc.squaredNorm();
+    if (lab_sq == 0.0 || lbc_sq == 0.0) return kNoEar;
+    const double cos_ear = ba.dot(bc) / std::sqrt(lab_sq * lbc_sq);
+    if (cos_ear < cos_max_ear) return kNoEar;  // a mild bend of the boundary: keep it
+    const double ear = std::acos(std::clamp(cos_ear, -1.0, 1.0));
+    // Angles at b of its faces (b, w, u), summed in slot order.
+    double mesh_angle = 0.0;
+    for (const Corner& k : corners) {
+      const Eigen::Vector3d e1 = pos_.col(k.w) - pb, e2 = pos_.col(k.u) - pb;
+      mesh_angle += std::atan2(e1.cross(e2).norm(), e1.dot(e2));
+    }
+    // The ear must fill the gap around b and not overlap b's faces: b's faces plus the
+    // ear make (about) a full turn.
+    if (std::abs(mesh_angle + ear - 2.0 * kPi) > kFanTurnToleranceRad) return kNoEar;
+    if (!agrees_with_normals(a, b, c)) return kNoEar;  // also refuses slivers
+    return {a, c};
   }
 
   /// The hole half-edge leaving v (v→u unused, u→v used), when v has exactly one.
@@ -1294,9 +1303,10 @@ class Repair {
   std::vector<Triangle> faces_;
   std::vector<std::uint8_t> alive_;
   std::vector<std::uint32_t> vface_, vopen_;
-  std::vector<std::uint32_t> fan_faces_, fan_id_, fan_size_;
+  std::vector<std::uint32_t> fan_order_, fan_id_, fan_size_;  ///< fix_vertex scratch
   std::vector<std::uint8_t> dirty_flag_;
   std::vector<std::uint32_t> loop_id_, succ_;  ///< step G scratch, kNone between calls
+  std::vector<Corner> fan_corners_;                 ///< fix_vertex scratch
   std::vector<std::uint64_t> walked_, walked_set_;  ///< step D scratch: walked slots (bits), zero between calls
   std::vector<std::uint32_t> open_at_;              ///< step D scratch, kNone between calls
   std::size_t max_row_ = 0;                    ///< longest row of the candidate graph
@@ -1308,6 +1318,7 @@ class Repair {
   std::uint32_t clock_ = 1;
   std::vector<std::uint32_t> tried_[2];
   std::unordered_map<std::uint64_t, std::uint64_t> extra_slot_;       ///< key(a, b) → slot
+  std::vector<std::uint8_t> has_extra_;  ///< per vertex: has extra slots (sized with the first one)
   std::vector<std::uint32_t> slot_target_;                             ///< target of extra slots
   std::unordered_map<std::uint32_t, std::vector<std::uint64_t>> extra_out_;  ///< vertex → extra slots
 };
