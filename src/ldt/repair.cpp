@@ -57,6 +57,8 @@
 //    the one fan at each vertex, so only the other additions and removals mark vertices;
 //  - ear clipping (step D) projects the loop once and keeps per ear what holds while its
 //    three vertices stay (convexity, allowed diagonal, a point inside it or its score).
+// RepairSettings::reference_steps runs these steps without the shortcuts, the oracle of the
+// tests (tests/ldt/repair_steps_test.cpp).
 //
 // Step A in parallel. At 1M points step A adds ~2M triangles, of which a clean sample
 // leaves nearly all, so its serial loop was most of the repair's time. Its outcome is that
@@ -217,8 +219,8 @@ LinkShape link_shape(LinkScratch& scr) {
 class Repair {
  public:
   Repair(const CandidateGraph& graph, const Eigen::Matrix3Xd& positions, const Eigen::Matrix3Xd& normals,
-         std::span<const std::uint8_t> open_cell)
-      : g_(graph), pos_(positions), nrm_(normals), open_cell_(open_cell) {
+         std::span<const std::uint8_t> open_cell, bool reference_steps = false)
+      : g_(graph), pos_(positions), nrm_(normals), open_cell_(open_cell), reference_(reference_steps) {
     const std::size_t n = g_.size();
     slot_face_.resize(g_.indices.size());
     tbb::parallel_for(tbb::blocked_range<std::size_t>(0, slot_face_.size(), 1 << 16), [&](const auto& r) {
@@ -396,7 +398,7 @@ class Repair {
       // A strict triangle extends the one fan at x (x's link is one path; the triangle's link
       // edge starts at its end or ends at its start) or is x's first face: x keeps one fan,
       // so step E need not visit it (every vertex has one fan when step E ends).
-      if (!strict) mark_dirty(x);
+      if (!strict || reference_) mark_dirty(x);
       touch(x);
     }
     return true;
@@ -680,7 +682,7 @@ class Repair {
 
   /// true when v has not changed since time t (a test at time t still holds); always false
   /// once the clock has saturated.
-  bool unchanged_since(std::uint32_t v, std::uint32_t t) const { return clock_ != kNone && stamp_[v] <= t; }
+  bool unchanged_since(std::uint32_t v, std::uint32_t t) const { return !reference_ && clock_ != kNone && stamp_[v] <= t; }
 
   /// Steps B/C, one round: try_add(strict) of the triangles seen by two, then by one
   /// vertex, in candidate order. A triangle whose three vertices have not changed since it
@@ -1316,6 +1318,7 @@ class Repair {
   /// saturates at kNone. tried_ is when each add_back() triangle was last tried (0: never).
   std::vector<std::uint32_t> stamp_;
   std::uint32_t clock_ = 1;
+  bool reference_ = false;  ///< RepairSettings::reference_steps
   std::vector<std::uint32_t> tried_[2];
   std::unordered_map<std::uint64_t, std::uint64_t> extra_slot_;       ///< key(a, b) → slot
   std::vector<std::uint8_t> has_extra_;  ///< per vertex: has extra slots (sized with the first one)
@@ -1328,7 +1331,7 @@ class Repair {
 RepairOutcome repair_mesh(const CandidateGraph& graph, std::span<const FanTriangle> candidates,
                           const Eigen::Matrix3Xd& positions, const Eigen::Matrix3Xd& normals,
                           std::span<const std::uint8_t> open_cell, const RepairSettings& settings) {
-  Repair r(graph, positions, normals, open_cell);
+  Repair r(graph, positions, normals, open_cell, settings.reference_steps);
   RepairOutcome out;
   // Face ids are candidate indices; gather_link reads them as non-negative 32-bit integers.
   if (settings.serial_step_a || candidates.size() >= (std::size_t{1} << 31)) {

@@ -40,6 +40,10 @@ struct RepairSettings {
   /// Test oracle: step A one triangle at a time, as the header comment of repair.cpp states
   /// it. The default parallel step A gives the same outcome.
   bool serial_step_a = false;
+  /// Test oracle: steps B–G without their shortcuts (every retry of step B runs, the
+  /// results of the parallel read-only passes are not used, step E visits every vertex that
+  /// changed). The default gives the same outcome.
+  bool reference_steps = false;
 };
 
 struct RepairOutcome {
