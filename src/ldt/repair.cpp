@@ -1205,7 +1205,7 @@ class Repair {
       std::size_t best = k;
       double best_score = -1.0;
       for (std::size_t i = 0; i < k; ++i) {
-        const std::size_t ia = (i + k - 1) % k, ic = (i + 1) % k;
+        const std::size_t ia = i == 0 ? k - 1 : i - 1, ic = i + 1 == k ? 0 : i + 1;  // no division
         const std::uint32_t a = loop[ia], b = loop[i], c = loop[ic];
         const Eigen::Vector2d& pa = pt[ia];
         const Eigen::Vector2d& pb = pt[i];
