@@ -1062,21 +1062,48 @@ class Repair {
     // Only labelled vertices pass the first test below: visit them in index order.
     std::vector<std::uint32_t> order = walked_all;
     std::sort(order.begin(), order.end());
-    for (std::uint32_t a : order) {
-      if (vface_[a] == 0 || vopen_[a] != 2 || loop_id[a] >= loop_stale.size() || loop_stale[loop_id[a]]) continue;
+    // The loop tests of the candidates x (of b = succ[a]) read labels fixed for this pass,
+    // and loops only go stale: they run first, read-only and in parallel; the pairs (x, y)
+    // that pass are kept per a, in row order, for the serial pass.
+    constexpr std::size_t kBlock = 1024;
+    const std::size_t blocks = (order.size() + kBlock - 1) / kBlock;
+    std::vector<std::vector<std::pair<std::uint32_t, std::uint32_t>>> pairs(blocks);
+    std::vector<std::uint32_t> pair_count(order.size(), 0);
+    tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t blk) {
+      for (std::size_t i = blk * kBlock, end = std::min(order.size(), (blk + 1) * kBlock); i < end; ++i) {
+        const std::uint32_t a = order[i];
+        if (loop_id[a] >= loop_stale.size() || loop_stale[loop_id[a]]) continue;
+        const std::uint32_t la = loop_id[a];
+        const std::uint32_t b = succ[a];
+        if (b == kNone || loop_id[b] != la) continue;
+        const std::size_t before = pairs[blk].size();
+        for (std::uint64_t s = g_.offsets[b]; s < g_.offsets[b + 1]; ++s) {
+          const std::uint32_t x = g_.indices[s];
+          const std::uint32_t lx = loop_id[x];  // kNone unless x is on a labelled loop
+          if (x == a || lx >= loop_stale.size() || loop_stale[lx] || lx == la) continue;
+          const std::uint32_t y = succ[x];
+          if (y == kNone || y == a || y == b || loop_id[y] != lx) continue;
+          pairs[blk].emplace_back(x, y);
+        }
+        pair_count[i] = static_cast<std::uint32_t>(pairs[blk].size() - before);
+      }
+    });
+    for (std::size_t i = 0, at = 0; i < order.size(); at += pair_count[i], ++i) {
+      if (i % kBlock == 0) at = 0;
+      if (pair_count[i] == 0) continue;
+      const std::uint32_t a = order[i];
+      if (vface_[a] == 0 || vopen_[a] != 2 || loop_stale[loop_id[a]]) continue;
       const std::uint32_t la = loop_id[a];
       const std::uint32_t b = succ[a];
-      if (b == kNone || loop_id[b] != la) continue;
       const Eigen::Vector3d pa = pos_.col(a), pb = pos_.col(b);
       // Candidates x of b on a boundary, with their hole half-edge x→y, y a candidate of a.
       std::uint32_t best_x = kNone, best_y = kNone;
       double best_len = std::numeric_limits<double>::infinity();
-      for (std::uint64_t s = g_.offsets[b]; s < g_.offsets[b + 1]; ++s) {
-        const std::uint32_t x = g_.indices[s];
-        const std::uint32_t lx = loop_id[x];  // kNone unless x is on a labelled loop
-        if (x == a || lx >= loop_stale.size() || loop_stale[lx] || lx == la) continue;
-        const std::uint32_t y = succ[x];
-        if (y == kNone || y == a || y == b || loop_id[y] != lx) continue;
+      const auto* list = pairs[i / kBlock].data() + at;
+      for (std::uint32_t j = 0; j < pair_count[i]; ++j) {
+        const auto [x, y] = list[j];
+        const std::uint32_t lx = loop_id[x];
+        if (loop_stale[lx]) continue;
         // Across loops of one component a quad would add a handle; across one loop it only
         // splits the hole (measured: no gain, and more loops left open on a 1M-point torus).
         // The labels are those of the mesh before the first bridge: once known, this cheap
