@@ -48,9 +48,10 @@
 //  - the boundary tests read a vertex's own row only (gather_corners: u→v is used exactly
 //    for the third vertices u of v's faces), never searching other vertices' rows;
 //  - read-only parts run first in parallel: step D's hole half-edge of every boundary
-//    vertex, step G's hole_next of every loop vertex, step F's tests before try_add; the
-//    serial pass reads them again only at vertices changed since (stamp_: the time of the
-//    last change at each vertex);
+//    vertex, step G's hole_next of every loop vertex and the loop tests of its bridge
+//    candidates, step F's tests before try_add; the serial pass reads them again only at
+//    vertices changed since (stamp_: the time of the last change at each vertex), or only
+//    keeps the tests that can change (a loop gone stale);
 //  - step B skips a triangle whose three vertices have not changed since it was last
 //    tried (try_add reads nothing else, so it would give the same answer);
 //  - step E visits only the vertices where a fan may have split: a strict try_add extends
