@@ -772,6 +772,7 @@ class Repair {
     // Only boundary vertices start a loop, and no vertex becomes one during this pass (faces
     // are added at loop vertices only, which are on the boundary already).
     const std::vector<std::uint32_t> open = collect_if(g_.size(), [&](std::size_t v) { return vface_[v] > 0 && vopen_[v] > 0; });
+    if (open.empty()) return;  // closed (a clean sample): no scratch to set up
     // Hole half-edges walked, one bit per slot (reset on return); slots created during the
     // pass (extra edges) count as walked.
     const std::uint64_t slots_at_start = slot_face_.size();
