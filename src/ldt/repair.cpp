@@ -42,6 +42,25 @@
 // Every step after A is serial and visits vertices in index order, so the result does not
 // depend on the thread count. Anything still open is reported as boundary.
 //
+// Steps B–G on noisy, overlapping scans. There a third of the samples are on a boundary
+// and step D walks ~10^5 loop vertices per round, so the serial steps were most of the
+// repair. Their outcome is unchanged; they get there with less work:
+//  - the boundary tests read a vertex's own row only (gather_corners: u→v is used exactly
+//    for the third vertices u of v's faces), never searching other vertices' rows;
+//  - read-only parts run first in parallel: step D's hole half-edge of every boundary
+//    vertex, step G's hole_next of every loop vertex and the loop tests of its bridge
+//    candidates, step F's tests before try_add; the serial pass reads them again only at
+//    vertices changed since (stamp_: the time of the last change at each vertex), or only
+//    keeps the tests that can change (a loop gone stale);
+//  - step B skips a triangle whose three vertices have not changed since it was last
+//    tried (try_add reads nothing else, so it would give the same answer);
+//  - step E visits only the vertices where a fan may have split: a strict try_add extends
+//    the one fan at each vertex, so only the other additions and removals mark vertices;
+//  - ear clipping (step D) projects the loop once and keeps per ear what holds while its
+//    three vertices stay (convexity, allowed diagonal, a point inside it or its score).
+// RepairSettings::reference_steps runs these steps without the shortcuts, the oracle of the
+// tests (tests/ldt/repair_steps_test.cpp).
+//
 // Step A in parallel. At 1M points step A adds ~2M triangles, of which a clean sample
 // leaves nearly all, so its serial loop was most of the repair's time. Its outcome is that
 // loop's, computed in parallel: a triangle is refused by (a) tests that do not depend on the
@@ -76,7 +95,6 @@
 #include <cstring>
 #include <limits>
 #include <unordered_map>
-#include <unordered_set>
 #include <utility>
 #include <vector>
 #if defined(__SSE2__)
@@ -206,8 +224,8 @@ LinkShape link_shape(LinkScratch& scr) {
 class Repair {
  public:
   Repair(const CandidateGraph& graph, const Eigen::Matrix3Xd& positions, const Eigen::Matrix3Xd& normals,
-         std::span<const std::uint8_t> open_cell)
-      : g_(graph), pos_(positions), nrm_(normals), open_cell_(open_cell) {
+         std::span<const std::uint8_t> open_cell, bool reference_steps = false)
+      : g_(graph), pos_(positions), nrm_(normals), open_cell_(open_cell), reference_(reference_steps) {
     const std::size_t n = g_.size();
     slot_face_.resize(g_.indices.size());
     tbb::parallel_for(tbb::blocked_range<std::size_t>(0, slot_face_.size(), 1 << 16), [&](const auto& r) {
@@ -217,6 +235,7 @@ class Repair {
     vface_.assign(n, 0);
     vopen_.assign(n, 0);
     dirty_flag_.assign(n, 0);
+    stamp_.assign(n, 0);
     for (std::size_t v = 0; v < n; ++v) max_row_ = std::max<std::size_t>(max_row_, g_.offsets[v + 1] - g_.offsets[v]);
   }
 
@@ -234,7 +253,7 @@ class Repair {
       }
       if (*base == b) return static_cast<std::uint64_t>(base - g_.indices.data());
     }
-    if (extra_slot_.empty()) return kNoSlot;
+    if (extra_slot_.empty() || !has_extra_[a]) return kNoSlot;
     const auto e = extra_slot_.find(key(a, b));
     return e == extra_slot_.end() ? kNoSlot : e->second;
   }
@@ -245,6 +264,9 @@ class Repair {
   /// candidate sets): such edges get slots past the graph's.
   void add_extra_edge(std::uint32_t a, std::uint32_t b) {
     if (slot(a, b) != kNoSlot) return;
+    touch(a), touch(b);  // slot(a, b) changes
+    if (has_extra_.empty()) has_extra_.assign(g_.size(), 0);
+    has_extra_[a] = has_extra_[b] = 1;
     for (auto [x, y] : {std::pair{a, b}, std::pair{b, a}}) {
       extra_slot_.emplace(key(x, y), slot_face_.size());
       slot_face_.push_back(kNone);
@@ -257,10 +279,65 @@ class Repair {
   template <class F>
   void for_each_out(std::uint32_t v, F&& fn) const {
     for (std::uint64_t s = g_.offsets[v]; s < g_.offsets[v + 1]; ++s) fn(s, g_.indices[s]);
-    if (extra_out_.empty()) return;
+    if (extra_out_.empty() || !has_extra_[v]) return;
     const auto it = extra_out_.find(v);
     if (it == extra_out_.end()) return;
     for (std::uint64_t s : it->second) fn(s, slot_target_[s - g_.indices.size()]);
+  }
+
+  /// A face at v seen from v: it holds the slot v→w and its third vertex is u, so it also
+  /// uses the directed edge u→v.
+  struct Corner {
+    std::uint64_t slot;
+    std::uint32_t w, u, f;  ///< f: the face
+  };
+
+  /// The faces at v in slot order (v's graph row, then its extra slots). Only v's own row is
+  /// read: u→v is used exactly for the u of v's corners (condition (1)), so the boundary
+  /// tests of steps D, E, F and G need no search in other vertices' rows.
+  void gather_corners(std::uint32_t v, std::vector<Corner>& out) const {
+    out.clear();
+    const std::uint32_t* face = slot_face_.data();
+    auto take = [&](std::uint64_t s, std::uint32_t w) {
+      assert(face[s] < faces_.size());
+      const Triangle& t = faces_[face[s]];
+      out.push_back({s, w, t[0] == v ? t[2] : (t[1] == v ? t[0] : t[1]), face[s]});
+    };
+    std::uint64_t s = g_.offsets[v];
+    const std::uint64_t end = g_.offsets[v + 1];
+#if defined(__SSE2__)
+    // Most slots are free: skip them four at a time.
+    const __m128i none = _mm_set1_epi32(-1);
+    for (; s + 4 <= end; s += 4) {
+      const __m128i row = _mm_loadu_si128(reinterpret_cast<const __m128i*>(face + s));
+      unsigned used = ~static_cast<unsigned>(_mm_movemask_ps(_mm_castsi128_ps(_mm_cmpeq_epi32(row, none)))) & 0xFu;
+      for (; used != 0; used &= used - 1) {
+        const std::uint64_t t = s + static_cast<std::uint64_t>(__builtin_ctz(used));
+        take(t, g_.indices[t]);
+      }
+    }
+#endif
+    for (; s < end; ++s) {
+      if (face[s] != kNone) take(s, g_.indices[s]);
+    }
+    if (extra_out_.empty() || !has_extra_[v]) return;
+    const auto it = extra_out_.find(v);
+    if (it == extra_out_.end()) return;
+    for (std::uint64_t t : it->second) {
+      if (face[t] != kNone) take(t, slot_target_[t - g_.indices.size()]);
+    }
+  }
+
+  /// The hole half-edges leaving v (v→u unused, u→v used) from v's corners, as (slot, u) in
+  /// slot order: the u of a corner that is no corner's w.
+  void hole_out(std::uint32_t v, const std::vector<Corner>& corners, std::vector<std::pair<std::uint64_t, std::uint32_t>>& out) const {
+    out.clear();
+    for (const Corner& c : corners) {
+      bool inner = false;
+      for (const Corner& d : corners) inner |= d.w == c.u;
+      if (!inner) out.emplace_back(slot(v, c.u), c.u);
+    }
+    if (out.size() > 1) std::sort(out.begin(), out.end());
   }
 
   std::uint32_t face_on(std::uint32_t a, std::uint32_t b) const {
@@ -273,16 +350,24 @@ class Repair {
   }
 
   /// strict: also require that the triangle attaches to the existing fan at each vertex.
+  /// Its outcome depends only on the state at a, b and c (their counts, the slots between
+  /// them), which steps B and D use to skip repeated tests (stamp_).
   bool try_add(std::uint32_t a, std::uint32_t b, std::uint32_t c, bool strict) {
     if (a == b || b == c || c == a) return false;
-    if (zero_area(a, b, c)) return false;  // three samples on one scan line: no face
     const std::uint32_t v[3] = {a, b, c};
     std::uint64_t s[3], r[3];
+    // The tests are a conjunction: the cheapest and most often failing come first (a vertex
+    // whose fan is a closed disc already, a used directed edge).
+    for (std::uint32_t x : v) {
+      if (vface_[x] > 0 && vopen_[x] == 0) return false;
+    }
     for (int i = 0; i < 3; ++i) {
       s[i] = slot(v[i], v[(i + 1) % 3]);
+      if (s[i] == kNoSlot || slot_face_[s[i]] != kNone) return false;  // condition (1)
+    }
+    for (int i = 0; i < 3; ++i) {
       r[i] = slot(v[(i + 1) % 3], v[i]);
-      if (s[i] == kNoSlot || r[i] == kNoSlot) return false;
-      if (slot_face_[s[i]] != kNone) return false;  // condition (1)
+      if (r[i] == kNoSlot) return false;
     }
     // The same triangle with the other orientation (seen from flipped normals) would pass (1)
     // and form a two-face "pillow": refuse it.
@@ -292,7 +377,6 @@ class Repair {
     for (int i = 0; i < 3; ++i) {
       const std::uint32_t x = v[i];
       if (vface_[x] == 0) continue;
-      if (vopen_[x] == 0) return false;  // its fan is a closed disc already
       if (strict) {
         // Edges at x: (x, next) is s[i]/r[i]; (prev, x) is s[(i+2)%3]/r[(i+2)%3].
         const int j = (i + 2) % 3;
@@ -300,6 +384,7 @@ class Repair {
         if (!shares) return false;  // would start a second fan at x
       }
     }
+    if (zero_area(a, b, c)) return false;  // three samples on one scan line: no face
     const std::uint32_t f = static_cast<std::uint32_t>(faces_.size());
     faces_.push_back({a, b, c});
     alive_.push_back(1);
@@ -315,7 +400,11 @@ class Repair {
         ++vopen_[y];
       }
       ++vface_[x];
-      mark_dirty(x);
+      // A strict triangle extends the one fan at x (x's link is one path; the triangle's link
+      // edge starts at its end or ends at its start) or is x's first face: x keeps one fan,
+      // so step E need not visit it (every vertex has one fan when step E ends).
+      if (!strict || reference_) mark_dirty(x);
+      touch(x);
     }
     return true;
   }
@@ -555,74 +644,93 @@ class Repair {
       }
       --vface_[x];
       mark_dirty(x);
+      touch(x);
     }
   }
 
   /// Condition (2) at vertex v: keep the largest fan. Returns the faces removed.
   std::size_t fix_vertex(std::uint32_t v, std::vector<std::uint32_t>& touched) {
     if (vface_[v] == 0) return 0;
-    // Faces at v = the faces of v's outgoing directed edges.
-    fan_faces_.clear();
-    for_each_out(v, [&](std::uint64_t s, std::uint32_t) {
-      if (slot_face_[s] != kNone) fan_faces_.push_back(slot_face_[s]);
-    });
-    if (fan_faces_.size() <= 1) return 0;
-    std::sort(fan_faces_.begin(), fan_faces_.end());
-    // next(f) across edge (v, x_f), where f = (v, w_f, x_f).
-    auto corner = [&](std::uint32_t f, std::uint32_t& w, std::uint32_t& x) {
-      const Triangle& t = faces_[f];
-      const int i = t[0] == v ? 0 : (t[1] == v ? 1 : 2);
-      w = t[static_cast<std::size_t>((i + 1) % 3)];
-      x = t[static_cast<std::size_t>((i + 2) % 3)];
+    // Faces at v, from v's row (gather_corners), visited by face id.
+    gather_corners(v, fan_corners_);
+    const std::vector<Corner>& c = fan_corners_;
+    const std::size_t k = c.size();
+    if (k <= 1) return 0;
+    fan_order_.resize(k);
+    for (std::uint32_t i = 0; i < k; ++i) fan_order_[i] = i;
+    std::sort(fan_order_.begin(), fan_order_.end(), [&](std::uint32_t i, std::uint32_t j) { return c[i].f < c[j].f; });
+    // The link at v: corner j = (v, w_j, u_j) is followed by the face on v→u_j (the corner
+    // whose w is u_j) and preceded by the face on w_j→v (the corner whose u is w_j).
+    auto next = [&](std::uint32_t j) {
+      for (std::uint32_t m = 0; m < k; ++m) {
+        if (c[m].w == c[j].u) return m;
+      }
+      return kNone;
     };
-    fan_id_.assign(fan_faces_.size(), kNone);
-    auto index_of = [&](std::uint32_t f) {
-      return static_cast<std::size_t>(std::lower_bound(fan_faces_.begin(), fan_faces_.end(), f) - fan_faces_.begin());
+    auto prev = [&](std::uint32_t j) {
+      for (std::uint32_t m = 0; m < k; ++m) {
+        if (c[m].u == c[j].w) return m;
+      }
+      return kNone;
     };
-    std::uint32_t fans = 0;
+    fan_id_.assign(k, kNone);
     fan_size_.clear();
-    for (std::size_t i = 0; i < fan_faces_.size(); ++i) {
-      if (fan_id_[i] != kNone) continue;
-      // Walk back to the start of this path (or around the cycle), then forward.
-      std::uint32_t start = fan_faces_[i];
-      for (std::size_t guard = 0; guard < fan_faces_.size(); ++guard) {
-        std::uint32_t w, x;
-        corner(start, w, x);
-        const std::uint32_t prev = face_on(w, v);
-        if (prev == kNone || prev == fan_faces_[i]) break;
-        start = prev;
-      }
-      std::uint32_t f = start;
+    std::uint32_t fans = 0;
+    // Fans numbered by their lowest face id; each is one path or cycle of the link.
+    for (std::uint32_t j : fan_order_) {
+      if (fan_id_[j] != kNone) continue;
       std::uint32_t size = 0;
-      for (std::size_t guard = 0; guard <= fan_faces_.size(); ++guard) {
-        const std::size_t k = index_of(f);
-        if (fan_id_[k] != kNone) break;
-        fan_id_[k] = fans;
-        ++size;
-        std::uint32_t w, x;
-        corner(f, w, x);
-        const std::uint32_t next = face_on(v, x);
-        if (next == kNone) break;
-        f = next;
-      }
+      for (std::uint32_t m = j; m != kNone && fan_id_[m] == kNone; m = next(m)) fan_id_[m] = fans, ++size;
+      for (std::uint32_t m = prev(j); m != kNone && fan_id_[m] == kNone; m = prev(m)) fan_id_[m] = fans, ++size;
       fan_size_.push_back(size);
       ++fans;
     }
     if (fans <= 1) return 0;
-    // Largest fan; ties: the fan whose lowest face id is smallest (first discovered).
+    // Largest fan; ties: the fan whose lowest face id is smallest (first numbered).
     std::uint32_t keep = 0;
-    for (std::uint32_t k = 1; k < fans; ++k) {
-      if (fan_size_[k] > fan_size_[keep]) keep = k;
+    for (std::uint32_t f = 1; f < fans; ++f) {
+      if (fan_size_[f] > fan_size_[keep]) keep = f;
     }
     std::size_t removed = 0;
-    for (std::size_t i = 0; i < fan_faces_.size(); ++i) {
-      if (fan_id_[i] == keep) continue;
-      const std::uint32_t f = fan_faces_[i];
+    for (std::uint32_t j : fan_order_) {
+      if (fan_id_[j] == keep) continue;
+      const std::uint32_t f = c[j].f;
       for (std::uint32_t x : faces_[f]) touched.push_back(x);
       remove(f);
       ++removed;
     }
     return removed;
+  }
+
+  /// Records a change at v (its counts, its slots or the faces in them) at the current time.
+  void touch(std::uint32_t v) {
+    if (clock_ == kNone) return;  // stamps saturated: every test below then runs
+    stamp_[v] = ++clock_;
+  }
+
+  /// true when v has not changed since time t (a test at time t still holds); always false
+  /// once the clock has saturated.
+  bool unchanged_since(std::uint32_t v, std::uint32_t t) const { return !reference_ && clock_ != kNone && stamp_[v] <= t; }
+
+  /// Steps B/C, one round: try_add(strict) of the triangles seen by two, then by one
+  /// vertex, in candidate order. A triangle whose three vertices have not changed since it
+  /// was last tried gets the same answer (try_add reads only their state; a triangle added
+  /// then would repeat its own edges): it is skipped.
+  std::size_t add_back_round() {
+    std::size_t added = 0;
+    for (int want : {2, 1}) {
+      const std::vector<std::uint32_t>& list = add_back_[want - 1];
+      std::vector<std::uint32_t>& tried = tried_[want - 1];
+      tried.resize(list.size(), 0);  // 0: never tried
+      for (std::size_t k = 0; k < list.size(); ++k) {
+        const Triangle t = candidate(list[k]);  // by value: try_add may move the face list
+        const std::uint32_t at = tried[k];
+        if (at != 0 && unchanged_since(t[0], at) && unchanged_since(t[1], at) && unchanged_since(t[2], at)) continue;
+        if (try_add(t[0], t[1], t[2], true)) ++added;
+        tried[k] = clock_;
+      }
+    }
+    return added;
   }
 
   void mark_dirty(std::uint32_t v) {
@@ -632,39 +740,31 @@ class Repair {
     }
   }
 
-  /// Fast path of condition (2): one walk around v covers all its faces.
-  bool single_fan(std::uint32_t v) {
-    const std::uint32_t faces = vface_[v];
-    if (faces <= 1) return true;
-    std::uint32_t first = kNone;
-    for_each_out(v, [&](std::uint64_t s, std::uint32_t) {
-      if (first == kNone && slot_face_[s] != kNone) first = slot_face_[s];
-    });
-    auto corner_x = [&](std::uint32_t f) {
-      const Triangle& t = faces_[f];
-      return t[0] == v ? t[2] : (t[1] == v ? t[0] : t[1]);
-    };
-    auto corner_w = [&](std::uint32_t f) {
-      const Triangle& t = faces_[f];
-      return t[0] == v ? t[1] : (t[1] == v ? t[2] : t[0]);
-    };
-    // Back to the start of the path (or once around a cycle), then count forward.
-    // With no open edge at v every component is a cycle, so the backward walk would come
-    // round to `first` again: skip it (it reads other vertices' rows, the costly part).
-    std::uint32_t start = first;
-    for (std::uint32_t i = 0; i < faces && vopen_[v] != 0; ++i) {
-      const std::uint32_t prev = face_on(corner_w(start), v);
-      if (prev == kNone || prev == first) break;
-      start = prev;
+  /// Fast path of condition (2): one walk around v covers all its faces (from v's row).
+  bool single_fan(std::uint32_t v, std::vector<Corner>& c) const {
+    if (vface_[v] <= 1) return true;
+    gather_corners(v, c);
+    const std::uint32_t k = static_cast<std::uint32_t>(c.size());
+    // Start where a path of the link starts (no face on w→v), else anywhere on a cycle.
+    std::uint32_t start = 0;
+    for (std::uint32_t j = 0; j < k; ++j) {
+      bool has_prev = false;
+      for (std::uint32_t m = 0; m < k && !has_prev; ++m) has_prev = c[m].u == c[j].w;
+      if (!has_prev) {
+        start = j;
+        break;
+      }
     }
-    std::uint32_t f = start, count = 0;
-    while (count <= faces) {
-      ++count;
-      const std::uint32_t next = face_on(v, corner_x(f));
+    std::uint32_t count = 1;
+    for (std::uint32_t j = start; count <= k; ++count) {
+      std::uint32_t next = kNone;
+      for (std::uint32_t m = 0; m < k && next == kNone; ++m) {
+        if (c[m].w == c[j].u) next = m;
+      }
       if (next == kNone || next == start) break;
-      f = next;
+      j = next;
     }
-    return count == faces;
+    return count == k;
   }
 
   /// Condition (2) on every vertex whose faces changed since the last call.
@@ -679,7 +779,8 @@ class Repair {
       // The check is read-only, so it runs in parallel; the fixes run serially in index order.
       std::vector<std::uint8_t> ok(work.size());
       tbb::parallel_for(tbb::blocked_range<std::size_t>(0, work.size(), 1024), [&](const tbb::blocked_range<std::size_t>& r) {
-        for (std::size_t i = r.begin(); i < r.end(); ++i) ok[i] = single_fan(work[i]) ? 1 : 0;
+        std::vector<Corner> corners;
+        for (std::size_t i = r.begin(); i < r.end(); ++i) ok[i] = single_fan(work[i], corners) ? 1 : 0;
       });
       for (std::size_t i = 0; i < work.size(); ++i) {
         const std::uint32_t v = work[i];
@@ -698,21 +799,70 @@ class Repair {
     // Only boundary vertices start a loop, and no vertex becomes one during this pass (faces
     // are added at loop vertices only, which are on the boundary already).
     const std::vector<std::uint32_t> open = collect_if(g_.size(), [&](std::size_t v) { return vface_[v] > 0 && vopen_[v] > 0; });
-    // Hole half-edges walked; slots created during the pass (extra edges) count as walked.
+    if (open.empty()) return;  // closed (a clean sample): no scratch to set up
+    // Hole half-edges walked, one bit per slot (reset on return); slots created during the
+    // pass (extra edges) count as walked.
     const std::uint64_t slots_at_start = slot_face_.size();
-    std::unordered_set<std::uint64_t> walked;
-    auto visited = [&](std::uint64_t s) { return s >= slots_at_start || walked.count(s) != 0; };
+    walked_.resize((slots_at_start + 63) / 64, 0);
+    struct Reset {
+      std::vector<std::uint64_t>& bits;
+      std::vector<std::uint64_t>& set;
+      ~Reset() {
+        for (std::uint64_t s : set) bits[s / 64] = 0;
+        set.clear();
+      }
+    } reset{walked_, walked_set_};
+    auto visited = [&](std::uint64_t s) { return s >= slots_at_start || (walked_[s / 64] >> (s % 64) & 1) != 0; };
+    auto walk = [&](std::uint64_t s) {
+      walked_[s / 64] |= std::uint64_t{1} << (s % 64);
+      walked_set_.push_back(s);
+    };
+    // The hole half-edges of every open vertex, read-only, in parallel: its only one (the
+    // common case), or none when it has several. A vertex changed since (stamp_) is read
+    // again when the walk reaches it. open_at_ maps a vertex to its place in `open`.
+    const std::uint32_t pass_start = clock_;
+    std::vector<std::pair<std::uint64_t, std::uint32_t>> single(open.size());
+    if (open_at_.size() != g_.size()) open_at_.assign(g_.size(), kNone);
+    struct ResetAt {
+      std::vector<std::uint32_t>& at;
+      const std::vector<std::uint32_t>& open;
+      ~ResetAt() {
+        for (std::uint32_t v : open) at[v] = kNone;
+      }
+    } reset_at{open_at_, open};
+    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, open.size(), 1024), [&](const auto& range) {
+      std::vector<Corner> corners;
+      std::vector<std::pair<std::uint64_t, std::uint32_t>> outs;
+      for (std::size_t i = range.begin(); i != range.end(); ++i) {
+        gather_corners(open[i], corners);
+        hole_out(open[i], corners, outs);
+        single[i] = outs.size() == 1 ? outs[0] : std::pair{kNoSlot, kNone};
+        open_at_[open[i]] = static_cast<std::uint32_t>(i);
+      }
+    });
+    std::vector<Corner> corners;
+    // The hole half-edges at v now: those of the parallel pass when v is unchanged.
+    auto current = [&](std::uint32_t v, std::vector<std::pair<std::uint64_t, std::uint32_t>>& outs) {
+      const std::uint32_t i = open_at_[v];
+      if (i != kNone && single[i].second != kNone && unchanged_since(v, pass_start)) {
+        outs.assign(1, single[i]);
+        return;
+      }
+      gather_corners(v, corners);
+      hole_out(v, corners, outs);
+    };
     std::vector<std::uint32_t> loop;
-    std::vector<std::pair<std::uint64_t, std::uint32_t>> starts;
+    std::vector<std::pair<std::uint64_t, std::uint32_t>> starts, outs;
     for (std::uint32_t a : open) {
       if (vface_[a] == 0 || vopen_[a] == 0) continue;
-      starts.clear();
-      for_each_out(a, [&](std::uint64_t s, std::uint32_t b) { starts.emplace_back(s, b); });
+      // The hole half-edges at a; filling a loop never makes a new one (its diagonals get
+      // faces on both sides, and a failed fill is rolled back), so each is re-checked only.
+      current(a, starts);
       for (auto [s, b] : starts) {
         // Hole half-edge a→b: unused, while b→a has a face.
         if (visited(s) || slot_face_[s] != kNone) continue;
         if (face_on(b, a) == kNone) continue;
-        walked.insert(s);
+        walk(s);
         loop.assign({a});
         std::uint32_t cur = b;
         bool ok = true;
@@ -722,21 +872,13 @@ class Repair {
             ok = false;  // too long to be a small hole; later starts stop at visited slots
             break;
           }
-          std::uint64_t next_slot = kNoSlot;
-          std::uint32_t next_vertex = kNone;
-          int count = 0;
-          for_each_out(cur, [&](std::uint64_t t, std::uint32_t w) {
-            if (slot_face_[t] != kNone || face_on(w, cur) == kNone) return;
-            ++count;
-            next_slot = t;
-            next_vertex = w;
-          });
-          if (count != 1 || visited(next_slot)) {
+          current(cur, outs);
+          if (outs.size() != 1 || visited(outs[0].first)) {
             ok = false;  // pinched vertex or a walk into another loop: leave it
             break;
           }
-          walked.insert(next_slot);
-          cur = next_vertex;
+          walk(outs[0].first);
+          cur = outs[0].second;
         }
         if (!ok || loop.size() < 3 || loop.size() > max_edges) continue;
         {
@@ -763,47 +905,28 @@ class Repair {
   /// Step F (see the header comment): close sharp concave boundary corners ("notches").
   /// Returns the triangles added.
   std::size_t fill_notches() {
-    constexpr double kPi = 3.14159265358979323846;
-    const double cos_max_ear = std::cos(kMaxEarAngleRad);
     std::vector<std::uint32_t> next;
     std::vector<std::uint32_t> work = collect_if(g_.size(), [&](std::size_t v) { return vface_[v] > 0 && vopen_[v] == 2; });
+    std::vector<std::pair<std::uint32_t, std::uint32_t>> ear;
+    std::vector<Corner> corners;
     std::size_t added = 0;
     // Each pass only revisits the two neighbours of a filled corner; a deep notch or a slit
     // closes in a few passes. The bound keeps a pathological input linear.
     for (int pass = 0; pass < 64 && !work.empty(); ++pass) {
+      // The tests before try_add read b's faces only: they run first, read-only and in
+      // parallel, and again at a vertex b that changed since.
+      const std::uint32_t pass_start = clock_;
+      ear.resize(work.size());
+      tbb::parallel_for(tbb::blocked_range<std::size_t>(0, work.size(), 1024), [&](const auto& range) {
+        std::vector<Corner> scratch;
+        for (std::size_t i = range.begin(); i != range.end(); ++i) ear[i] = notch_ear(work[i], scratch);
+      });
       next.clear();
-      for (std::uint32_t b : work) {
+      for (std::size_t i = 0; i < work.size(); ++i) {
+        const std::uint32_t b = work[i];
         if (vopen_[b] != 2) continue;
-        // The loop through b: hole half-edges a→b and b→c (unused, opposite one used).
-        std::uint32_t a = kNone, c = kNone;
-        int ins = 0, outs = 0;
-        double mesh_angle = 0.0;
-        const Eigen::Vector3d pb = pos_.col(b);
-        for_each_out(b, [&](std::uint64_t s, std::uint32_t w) {
-          const std::uint32_t f = slot_face_[s];
-          const bool back = face_on(w, b) != kNone;
-          if (f == kNone && back) c = w, ++outs;
-          if (f != kNone && !back) a = w, ++ins;
-          if (f != kNone) {
-            // Angle at b of face f = (b, w, x).
-            const Triangle& t = faces_[f];
-            const std::uint32_t x = t[0] == b ? t[2] : (t[1] == b ? t[0] : t[1]);
-            const Eigen::Vector3d e1 = pos_.col(w) - pb, e2 = pos_.col(x) - pb;
-            mesh_angle += std::atan2(e1.cross(e2).norm(), e1.dot(e2));
-          }
-        });
-        if (ins != 1 || outs != 1 || a == c) continue;
-        const Eigen::Vector3d pa = pos_.col(a), pc = pos_.col(c);
-        const Eigen::Vector3d ba = pa - pb, bc = pc - pb;
-        const double lab_sq = ba.squaredNorm(), lbc_sq = bc.squaredNorm();
-        if (lab_sq == 0.0 || lbc_sq == 0.0) continue;
-        const double cos_ear = ba.dot(bc) / std::sqrt(lab_sq * lbc_sq);
-        if (cos_ear < cos_max_ear) continue;  // a mild bend of the boundary: keep it
-        const double ear = std::acos(std::clamp(cos_ear, -1.0, 1.0));
-        // The ear must fill the gap around b and not overlap b's faces: b's faces plus the
-        // ear make (about) a full turn.
-        if (std::abs(mesh_angle + ear - 2.0 * kPi) > kFanTurnToleranceRad) continue;
-        if (!agrees_with_normals(a, b, c)) continue;  // also refuses slivers
+        const auto [a, c] = unchanged_since(b, pass_start) ? ear[i] : notch_ear(b, corners);
+        if (a == kNone) continue;
         if (slot(c, a) == kNoSlot) {
           // No candidate edge: allowed when no longer than the ear's longest side (the angle
           // bound already keeps it under 2·sin(50°) ≈ 1.53 times that).
@@ -822,13 +945,55 @@ class Repair {
     return added;
   }
 
-  /// The hole half-edge leaving v (v→w unused, w→v used), when v has exactly one.
-  std::uint32_t hole_next(std::uint32_t v) const {
+  /// Step F's tests at b before try_add: the ear (a, c) that would close b, or kNone.
+  std::pair<std::uint32_t, std::uint32_t> notch_ear(std::uint32_t b, std::vector<Corner>& corners) const {
+    constexpr double kPi = 3.14159265358979323846;
+    constexpr std::pair kNoEar{kNone, kNone};
+    if (vopen_[b] != 2) return kNoEar;
+    const double cos_max_ear = std::cos(kMaxEarAngleRad);
+    // The loop through b: hole half-edges a→b and b→c (unused, opposite one used), from
+    // b's corners: b→w used with w→b unused makes a = w, the reverse makes c.
+    gather_corners(b, corners);
+    std::uint32_t a = kNone, c = kNone;
+    int ins = 0, outs = 0;
+    for (const Corner& k : corners) {
+      bool has_in = false, has_out = false;
+      for (const Corner& m : corners) has_in |= m.u == k.w, has_out |= m.w == k.u;
+      if (!has_in) a = k.w, ++ins;
+      if (!has_out) c = k.u, ++outs;
+    }
+    if (ins != 1 || outs != 1 || a == c) return kNoEar;
+    const Eigen::Vector3d pb = pos_.col(b);
+    const Eigen::Vector3d pa = pos_.col(a), pc = pos_.col(c);
+    const Eigen::Vector3d ba = pa - pb, bc = pc - pb;
+    const double lab_sq = ba.squaredNorm(), lbc_sq = bc.squaredNorm();
+    if (lab_sq == 0.0 || lbc_sq == 0.0) return kNoEar;
+    const double cos_ear = ba.dot(bc) / std::sqrt(lab_sq * lbc_sq);
+    if (cos_ear < cos_max_ear) return kNoEar;  // a mild bend of the boundary: keep it
+    const double ear = std::acos(std::clamp(cos_ear, -1.0, 1.0));
+    // Angles at b of its faces (b, w, u), summed in slot order.
+    double mesh_angle = 0.0;
+    for (const Corner& k : corners) {
+      const Eigen::Vector3d e1 = pos_.col(k.w) - pb, e2 = pos_.col(k.u) - pb;
+      mesh_angle += std::atan2(e1.cross(e2).norm(), e1.dot(e2));
+    }
+    // The ear must fill the gap around b and not overlap b's faces: b's faces plus the
+    // ear make (about) a full turn.
+    if (std::abs(mesh_angle + ear - 2.0 * kPi) > kFanTurnToleranceRad) return kNoEar;
+    if (!agrees_with_normals(a, b, c)) return kNoEar;  // also refuses slivers
+    return {a, c};
+  }
+
+  /// The hole half-edge leaving v (v→u unused, u→v used), when v has exactly one.
+  std::uint32_t hole_next(std::uint32_t v, std::vector<Corner>& corners) const {
+    gather_corners(v, corners);
     std::uint32_t next = kNone;
     int count = 0;
-    for_each_out(v, [&](std::uint64_t s, std::uint32_t w) {
-      if (slot_face_[s] == kNone && face_on(w, v) != kNone) next = w, ++count;
-    });
+    for (const Corner& c : corners) {
+      bool inner = false;
+      for (const Corner& d : corners) inner |= d.w == c.u;
+      if (!inner) next = c.u, ++count;
+    }
     return count == 1 ? next : kNone;
   }
 
@@ -864,7 +1029,7 @@ class Repair {
     // pieces a crack cut apart). Labels go stale after a bridge: the loops it touched are
     // skipped for the rest of this pass (the next round relabels).
     // loop_id_ and succ_ (hole_next, valid while the loop is not stale) are kNone except at
-    // the vertices in `walked_all`, and are reset on return.
+    // the vertices in `walked_all` (= starts), and are reset on return.
     // Walks start at boundary vertices with one hole (the mesh does not change here).
     const std::vector<std::uint32_t> starts = collect_if(n, [&](std::size_t v) { return vface_[v] > 0 && vopen_[v] == 2; });
     if (starts.empty()) return 0;
@@ -883,6 +1048,12 @@ class Repair {
     std::vector<std::uint32_t> loop_component;
     std::vector<std::uint8_t> loop_stale;
     std::vector<std::uint32_t> walk;
+    // Every walk below visits starts only (a vertex reached with vopen_ ≠ 2 ends it), so
+    // each start's hole_next is found first, read-only and in parallel.
+    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, starts.size(), 1024), [&](const auto& range) {
+      std::vector<Corner> corners;
+      for (std::size_t i = range.begin(); i != range.end(); ++i) succ[starts[i]] = hole_next(starts[i], corners);
+    });
     for (std::uint32_t v : starts) {
       if (loop_id[v] != kNone) continue;
       walk.clear();
@@ -891,9 +1062,7 @@ class Repair {
       while (walk.size() <= n) {
         walk.push_back(cur);
         loop_id[cur] = kNone - 1;  // visiting
-        const std::uint32_t nxt = hole_next(cur);
-        succ[cur] = nxt;
-        cur = nxt;
+        cur = succ[cur];
         if (cur == kNone || vopen_[cur] != 2) break;
         if (cur == v) {
           closed = true;
@@ -922,26 +1091,56 @@ class Repair {
     // Only labelled vertices pass the first test below: visit them in index order.
     std::vector<std::uint32_t> order = walked_all;
     std::sort(order.begin(), order.end());
-    for (std::uint32_t a : order) {
-      if (vface_[a] == 0 || vopen_[a] != 2 || loop_id[a] >= loop_stale.size() || loop_stale[loop_id[a]]) continue;
+    // The loop tests of the candidates x (of b = succ[a]) read labels fixed for this pass,
+    // and loops only go stale: they run first, read-only and in parallel; the pairs (x, y)
+    // that pass are kept per a, in row order, for the serial pass.
+    constexpr std::size_t kBlock = 1024;
+    const std::size_t blocks = (order.size() + kBlock - 1) / kBlock;
+    std::vector<std::vector<std::pair<std::uint32_t, std::uint32_t>>> pairs(blocks);
+    std::vector<std::uint32_t> pair_count(order.size(), 0);
+    tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t blk) {
+      for (std::size_t i = blk * kBlock, end = std::min(order.size(), (blk + 1) * kBlock); i < end; ++i) {
+        const std::uint32_t a = order[i];
+        if (loop_id[a] >= loop_stale.size() || loop_stale[loop_id[a]]) continue;
+        const std::uint32_t la = loop_id[a];
+        const std::uint32_t b = succ[a];
+        if (b == kNone || loop_id[b] != la) continue;
+        const std::size_t before = pairs[blk].size();
+        for (std::uint64_t s = g_.offsets[b]; s < g_.offsets[b + 1]; ++s) {
+          const std::uint32_t x = g_.indices[s];
+          const std::uint32_t lx = loop_id[x];  // kNone unless x is on a labelled loop
+          if (x == a || lx >= loop_stale.size() || loop_stale[lx] || lx == la) continue;
+          const std::uint32_t y = succ[x];
+          if (y == kNone || y == a || y == b || loop_id[y] != lx) continue;
+          pairs[blk].emplace_back(x, y);
+        }
+        pair_count[i] = static_cast<std::uint32_t>(pairs[blk].size() - before);
+      }
+    });
+    for (std::size_t i = 0, at = 0; i < order.size(); at += pair_count[i], ++i) {
+      if (i % kBlock == 0) at = 0;
+      if (pair_count[i] == 0) continue;
+      const std::uint32_t a = order[i];
+      if (vface_[a] == 0 || vopen_[a] != 2 || loop_stale[loop_id[a]]) continue;
       const std::uint32_t la = loop_id[a];
       const std::uint32_t b = succ[a];
-      if (b == kNone || loop_id[b] != la) continue;
       const Eigen::Vector3d pa = pos_.col(a), pb = pos_.col(b);
       // Candidates x of b on a boundary, with their hole half-edge x→y, y a candidate of a.
       std::uint32_t best_x = kNone, best_y = kNone;
       double best_len = std::numeric_limits<double>::infinity();
-      for (std::uint64_t s = g_.offsets[b]; s < g_.offsets[b + 1]; ++s) {
-        const std::uint32_t x = g_.indices[s];
-        const std::uint32_t lx = loop_id[x];  // kNone unless x is on a labelled loop
-        if (x == a || lx >= loop_stale.size() || loop_stale[lx] || lx == la) continue;
-        const std::uint32_t y = succ[x];
-        if (y == kNone || y == a || y == b || loop_id[y] != lx) continue;
+      const auto* list = pairs[i / kBlock].data() + at;
+      for (std::uint32_t j = 0; j < pair_count[i]; ++j) {
+        const auto [x, y] = list[j];
+        const std::uint32_t lx = loop_id[x];
+        if (loop_stale[lx]) continue;
+        // Across loops of one component a quad would add a handle; across one loop it only
+        // splits the hole (measured: no gain, and more loops left open on a 1M-point torus).
+        // The labels are those of the mesh before the first bridge: once known, this cheap
+        // test goes first (the tests are a conjunction).
+        if (labelled && loop_component[lx] == loop_component[la]) continue;
         if (edge_has_face(b, x) || edge_has_face(a, x)) continue;
         if (slot(a, y) == kNoSlot || slot(a, x) == kNoSlot || edge_has_face(a, y)) continue;
         if (!agrees_with_normals(a, b, x) || !agrees_with_normals(a, x, y)) continue;
-        // Across loops of one component a quad would add a handle; across one loop it only
-        // splits the hole (measured: no gain, and more loops left open on a 1M-point torus).
         components();
         if (loop_component[lx] == loop_component[la]) continue;
         // Shortest diagonals: the pair closest to a Delaunay split of the quad.
@@ -1031,6 +1230,29 @@ class Repair {
       max_diagonal_sq = std::max(max_diagonal_sq, (pos_.col(loop[i]) - pos_.col(loop[(i + 1) % loop.size()])).squaredNorm());
     }
     max_diagonal_sq *= 4.0;
+    // Projected points, and whether the mesh allows the diagonal of the ear at i (the mesh
+    // does not change while the ears are planned), kept aligned with `loop`: only the two
+    // neighbours of a clipped ear get a new diagonal.
+    std::vector<Eigen::Vector2d> pt(loop.size());
+    for (std::size_t i = 0; i < loop.size(); ++i) pt[i] = p2(loop[i]);
+    auto diagonal_allowed = [&](std::uint32_t a, std::uint32_t c) {
+      if (edge_has_face(a, c)) return false;  // the diagonal exists already
+      return slot(c, a) != kNoSlot || !((pos_.col(a) - pos_.col(c)).squaredNorm() > max_diagonal_sq);
+    };
+    std::vector<std::uint8_t> allowed(loop.size());
+    for (std::size_t i = 0, k = loop.size(); i < k; ++i) allowed[i] = diagonal_allowed(loop[(i + k - 1) % k], loop[(i + 1) % k]) ? 1 : 0;
+    // Per ear, while its three vertices stay: convex or not, and a loop point inside it (its
+    // "blocker", by place in the original loop) or its score. An empty ear stays empty as
+    // points are clipped; a blocked one is tested again only once its blocker is clipped.
+    struct Ear {
+      bool known = false, convex = false;
+      std::uint32_t blocker = 0;  // 0: not tested; kNone: empty; else 1 + its place
+      double score = 0.0;
+    };
+    std::vector<Ear> ear(loop.size());
+    std::vector<std::uint32_t> place(loop.size());  // original place of each loop point
+    for (std::size_t i = 0; i < loop.size(); ++i) place[i] = static_cast<std::uint32_t>(i);
+    std::vector<std::uint8_t> clipped(loop.size(), 0);
     std::vector<std::array<std::uint32_t, 3>> planned;
     // Diagonals planned but not yet in the mesh, to refuse using one twice.
     std::vector<std::pair<std::uint32_t, std::uint32_t>> diagonals;
@@ -1039,29 +1261,40 @@ class Repair {
       std::size_t best = k;
       double best_score = -1.0;
       for (std::size_t i = 0; i < k; ++i) {
-        const std::uint32_t a = loop[(i + k - 1) % k], b = loop[i], c = loop[(i + 1) % k];
-        const Eigen::Vector2d pa = p2(a), pb = p2(b), pc = p2(c);
-        if (cross2(pb - pa, pc - pb) <= 0.0) continue;  // reflex vertex
-        if (edge_has_face(a, c)) continue;  // the diagonal exists already
-        if (slot(c, a) == kNoSlot && (pos_.col(a) - pos_.col(c)).squaredNorm() > max_diagonal_sq) continue;
+        const std::size_t ia = i == 0 ? k - 1 : i - 1, ic = i + 1 == k ? 0 : i + 1;  // no division
+        const std::uint32_t a = loop[ia], b = loop[i], c = loop[ic];
+        const Eigen::Vector2d& pa = pt[ia];
+        const Eigen::Vector2d& pb = pt[i];
+        const Eigen::Vector2d& pc = pt[ic];
+        Ear& e = ear[i];
+        if (!e.known) {
+          e.known = true;
+          e.convex = !(cross2(pb - pa, pc - pb) <= 0.0);  // else a reflex vertex
+          e.blocker = 0;                                  // not tested yet
+        }
+        if (!e.convex) continue;
+        if (!allowed[i]) continue;
         const auto key = std::minmax(a, c);
         if (std::find(diagonals.begin(), diagonals.end(), std::pair{key.first, key.second}) != diagonals.end()) continue;
-        bool empty = true;
-        for (std::size_t j = 0; j < k && empty; ++j) {
-          const std::uint32_t x = loop[j];
-          if (x == a || x == b || x == c) continue;
-          const Eigen::Vector2d px = p2(x);
-          if (cross2(pb - pa, px - pa) >= 0.0 && cross2(pc - pb, px - pb) >= 0.0 && cross2(pa - pc, px - pc) >= 0.0) {
-            empty = false;
+        if (e.blocker != kNone && (e.blocker == 0 || clipped[e.blocker - 1])) {
+          e.blocker = kNone;
+          for (std::size_t j = 0; j < k; ++j) {
+            const std::uint32_t x = loop[j];
+            if (x == a || x == b || x == c) continue;
+            const Eigen::Vector2d& px = pt[j];
+            if (cross2(pb - pa, px - pa) >= 0.0 && cross2(pc - pb, px - pb) >= 0.0 && cross2(pa - pc, px - pc) >= 0.0) {
+              e.blocker = place[j] + 1;
+              break;
+            }
           }
+          // Prefer the best-shaped ear: the largest smallest angle (via normalised area).
+          const double area = cross2(pb - pa, pc - pa);
+          const double perim_sq = (pb - pa).squaredNorm() + (pc - pb).squaredNorm() + (pa - pc).squaredNorm();
+          e.score = area / perim_sq;
         }
-        if (!empty) continue;
-        // Prefer the best-shaped ear: the largest smallest angle (via normalised area).
-        const double area = cross2(pb - pa, pc - pa);
-        const double perim_sq = (pb - pa).squaredNorm() + (pc - pb).squaredNorm() + (pa - pc).squaredNorm();
-        const double score = area / perim_sq;
-        if (score > best_score) {
-          best_score = score;
+        if (e.blocker != kNone) continue;
+        if (e.score > best_score) {
+          best_score = e.score;
           best = i;
         }
       }
@@ -1070,7 +1303,18 @@ class Repair {
       planned.push_back({a, b, c});
       const auto key = std::minmax(a, c);
       diagonals.emplace_back(key.first, key.second);
-      loop.erase(loop.begin() + static_cast<std::ptrdiff_t>(best));
+      clipped[place[best]] = 1;
+      const auto at = static_cast<std::ptrdiff_t>(best);
+      loop.erase(loop.begin() + at);
+      pt.erase(pt.begin() + at);
+      allowed.erase(allowed.begin() + at);
+      ear.erase(ear.begin() + at);
+      place.erase(place.begin() + at);
+      const std::size_t m = loop.size();
+      for (std::size_t i : {(best + m - 1) % m, best % m}) {
+        allowed[i] = diagonal_allowed(loop[(i + m - 1) % m], loop[(i + 1) % m]) ? 1 : 0;
+        ear[i] = Ear{};
+      }
     }
     planned.push_back({loop[0], loop[1], loop[2]});
     const std::size_t first = faces_.size();
@@ -1126,13 +1370,23 @@ class Repair {
   std::vector<Triangle> serial_candidates_;      ///< the candidates, with serial_step_a only
   std::vector<std::uint8_t> alive_;
   std::vector<std::uint32_t> vface_, vopen_;
-  std::vector<std::uint32_t> fan_faces_, fan_id_, fan_size_;
+  std::vector<std::uint32_t> fan_order_, fan_id_, fan_size_;  ///< fix_vertex scratch
   std::vector<std::uint8_t> dirty_flag_;
   std::vector<std::uint32_t> loop_id_, succ_;  ///< step G scratch, kNone between calls
+  std::vector<Corner> fan_corners_;                 ///< fix_vertex scratch
+  std::vector<std::uint64_t> walked_, walked_set_;  ///< step D scratch: walked slots (bits), zero between calls
+  std::vector<std::uint32_t> open_at_;              ///< step D scratch, kNone between calls
   std::size_t max_row_ = 0;                    ///< longest row of the candidate graph
   std::vector<std::uint32_t> add_back_[2];     ///< see add_back()
   std::vector<std::uint32_t> dirty_;
+  /// Time of the last change at each vertex (touch()); clock_ counts changes from 1 and
+  /// saturates at kNone. tried_ is when each add_back() triangle was last tried (0: never).
+  std::vector<std::uint32_t> stamp_;
+  std::uint32_t clock_ = 1;
+  bool reference_ = false;  ///< RepairSettings::reference_steps
+  std::vector<std::uint32_t> tried_[2];
   std::unordered_map<std::uint64_t, std::uint64_t> extra_slot_;       ///< key(a, b) → slot
+  std::vector<std::uint8_t> has_extra_;  ///< per vertex: has extra slots (sized with the first one)
   std::vector<std::uint32_t> slot_target_;                             ///< target of extra slots
   std::unordered_map<std::uint32_t, std::vector<std::uint64_t>> extra_out_;  ///< vertex → extra slots
 };
@@ -1155,7 +1409,7 @@ RepairOutcome repair_mesh(const CandidateGraph& graph, std::span<const FanTriang
 RepairOutcome repair_mesh(const CandidateGraph& graph, CandidateTriangles&& candidates,
                           const Eigen::Matrix3Xd& positions, const Eigen::Matrix3Xd& normals,
                           std::span<const std::uint8_t> open_cell, const RepairSettings& settings) {
-  Repair r(graph, positions, normals, open_cell);
+  Repair r(graph, positions, normals, open_cell, settings.reference_steps);
   RepairOutcome out;
   const std::size_t count = candidates.faces.size();
   r.adopt(std::move(candidates));
@@ -1168,12 +1422,7 @@ RepairOutcome repair_mesh(const CandidateGraph& graph, CandidateTriangles&& cand
   out.removed_nonmanifold += r.fix_dirty_vertices();
   if (settings.add_back) {
     for (int round = 0; round < 3; ++round) {
-      for (int want : {2, 1}) {
-        for (std::uint32_t i : r.add_back(want)) {
-          const Triangle t = r.candidate(i);  // by value: try_add may move the face list
-          if (r.try_add(t[0], t[1], t[2], true)) ++out.added_back;
-        }
-      }
+      out.added_back += r.add_back_round();
       out.bridges += r.bridge_strips();
       r.fill_holes(std::max<std::size_t>(settings.max_hole_edges, 3), out);
       const std::size_t removed = r.fix_dirty_vertices();
