@@ -375,7 +375,10 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
     std::vector<std::uint8_t> exact_row(n, 0);
     constexpr std::size_t kBlock = 4096;
     const std::size_t blocks = (n + kBlock - 1) / kBlock;
-    std::vector<std::vector<std::uint32_t>> block_rows(blocks);
+    // Each block's rows in a mapping of its own, unmapped as soon as the symmetric graph holds
+    // them: freed heap blocks of this size stayed resident, so the rows (~85 MB at 1M) and the
+    // graph (~100 MB) were alive in full together, the stage's peak.
+    std::vector<detail::MappedArray<std::uint32_t>> block_rows(blocks);
     tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t blk) {
       std::vector<std::uint32_t> ridx;
       std::vector<double> rd;
@@ -434,7 +437,7 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
           exact_row[p] = 1;
           cand_count[p] = count;
           detail::sort_distinct_ids(passing.data(), count, sort_tmp.data());
-          rows_out.insert(rows_out.end(), passing.begin(), passing.begin() + count);
+          rows_out.append(passing.data(), count);
           continue;
         }
         near.clear();
@@ -485,7 +488,7 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
         for (std::uint32_t i = 0; i < count; ++i) out[i] = near[i].q;
         cand_count[p] = count;
         detail::sort_distinct_ids(out.data(), count, sort_tmp.data());
-        rows_out.insert(rows_out.end(), out.begin(), out.begin() + count);
+        rows_out.append(out.data(), count);
       }
     });
     ball_grid = detail::BallGrid{};  // ~60 bytes per point, not read after this
@@ -537,7 +540,8 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
     });
     graph.offsets.assign(n + 1, 0);
     for (std::size_t p = 0; p < n; ++p) graph.offsets[p + 1] = graph.offsets[p] + cand_count[p] + extra[p];
-    graph.indices.resize(graph.offsets[n]);  // uninitialised: first touched below, in parallel
+    // Uninitialised (first touched below, in parallel), with the huge-page hint.
+    detail::resize_fresh(graph.indices, graph.offsets[n]);
     tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t blk) {
       const std::size_t lo = blk * kBlock, hi = std::min(n, (blk + 1) * kBlock);
       for (std::size_t p = lo; p < hi; ++p) {
@@ -547,7 +551,7 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
       }
       for (const auto& [q, p] : incoming[blk]) graph.indices[graph.offsets[q] + extra[q]++] = p;
       std::vector<std::pair<std::uint32_t, std::uint32_t>>().swap(incoming[blk]);
-      std::vector<std::uint32_t>().swap(block_rows[blk]);
+      block_rows[blk].release();  // back to the system now (see block_rows)
       // A widened row is its sorted one-sided part followed by its additions, ascending
       // too: one merge from the back sorts it.
       for (std::size_t p = lo; p < hi; ++p) {

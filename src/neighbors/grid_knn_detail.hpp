@@ -6,9 +6,15 @@
 // distances bit for bit, same canonical tie rule), which tests check.
 
 #include <Eigen/Core>
+#include <algorithm>
 #include <cstddef>
 #include <cstdint>
+#include <cstdlib>
+#include <cstring>
 #include <memory>
+#include <new>
+#include <type_traits>
+#include <utility>
 #include <vector>
 
 #if defined(__linux__)
@@ -23,8 +29,8 @@ namespace tessera::detail {
 /// pages where it is large: the kNN graph's arrays are hundreds of MB at 1M points, and
 /// faulting them in 4 KiB pages cost more than the zeroing itself. Only a hint (Linux,
 /// transparent huge pages in madvise mode); the contents are the same either way.
-template <class T>
-void resize_fresh(std::vector<T>& v, std::size_t n) {
+template <class T, class Alloc>
+void resize_fresh(std::vector<T, Alloc>& v, std::size_t n) {
   v.reserve(n);
 #if defined(__linux__) && defined(MADV_HUGEPAGE)
   constexpr std::uintptr_t kHuge = std::uintptr_t{2} << 20;
@@ -37,6 +43,75 @@ void resize_fresh(std::vector<T>& v, std::size_t n) {
 #endif
   v.resize(n);
 }
+
+/// A growable array of trivially copyable T in its own memory mapping (Linux; elsewhere
+/// malloc/realloc): freeing it hands the pages back to the system at once, where the heap
+/// keeps a freed block of a few hundred KB resident until a trim. For per-block lists that
+/// are freed one by one while their joined copy is written (the LDT candidate rows: both
+/// alive in full were the candidate stage's peak). Contents beyond size() are unspecified.
+template <class T>
+class MappedArray {
+  static_assert(std::is_trivially_copyable_v<T>);
+
+ public:
+  MappedArray() = default;
+  MappedArray(const MappedArray&) = delete;
+  MappedArray& operator=(const MappedArray&) = delete;
+  MappedArray(MappedArray&& o) noexcept
+      : data_(std::exchange(o.data_, nullptr)), size_(std::exchange(o.size_, 0)), bytes_(std::exchange(o.bytes_, 0)) {}
+  MappedArray& operator=(MappedArray&& o) noexcept {
+    if (this != &o) {
+      release();
+      data_ = std::exchange(o.data_, nullptr);
+      size_ = std::exchange(o.size_, 0);
+      bytes_ = std::exchange(o.bytes_, 0);
+    }
+    return *this;
+  }
+  ~MappedArray() { release(); }
+
+  /// Room for at least n entries, keeping the contents. Throws std::bad_alloc.
+  void reserve(std::size_t n) {
+    if (n * sizeof(T) <= bytes_) return;
+    constexpr std::size_t kPage = 4096;
+    const std::size_t bytes = (n * sizeof(T) + kPage - 1) / kPage * kPage;
+    void* at;
+#if defined(__linux__)
+    at = data_ == nullptr ? mmap(nullptr, bytes, PROT_READ | PROT_WRITE, MAP_PRIVATE | MAP_ANONYMOUS, -1, 0)
+                          : mremap(data_, bytes_, bytes, MREMAP_MAYMOVE);
+    if (at == MAP_FAILED) throw std::bad_alloc();
+#else
+    at = std::realloc(data_, bytes);
+    if (at == nullptr) throw std::bad_alloc();
+#endif
+    data_ = static_cast<T*>(at);
+    bytes_ = bytes;
+  }
+  /// Appends src[0, count) (src must not point into this array).
+  void append(const T* src, std::size_t count) {
+    if ((size_ + count) * sizeof(T) > bytes_) reserve(std::max(size_ + count, 2 * (bytes_ / sizeof(T))));
+    if (count > 0) std::memcpy(data_ + size_, src, count * sizeof(T));
+    size_ += count;
+  }
+  const T* data() const noexcept { return data_; }
+  std::size_t size() const noexcept { return size_; }
+  /// Frees the storage (the pages go back to the system); the array is then empty.
+  void release() noexcept {
+    if (data_ != nullptr) {
+#if defined(__linux__)
+      munmap(data_, bytes_);
+#else
+      std::free(data_);
+#endif
+    }
+    data_ = nullptr;
+    size_ = bytes_ = 0;
+  }
+
+ private:
+  T* data_ = nullptr;
+  std::size_t size_ = 0, bytes_ = 0;
+};
 
 /// Fills graph.indices / graph.dist_sq (n × k, k ≤ n − 1 already clamped by the caller;
 /// dist_sq may be left empty, it is then not written)
