@@ -17,16 +17,12 @@
 #include <vector>
 
 #include "ldt/repair.hpp"
+#include "repair_input.hpp"
 
 namespace tessera::detail {
 namespace {
 
-struct Input {
-  CandidateGraph graph;
-  std::vector<FanTriangle> candidates;
-  Eigen::Matrix3Xd positions, normals;
-  std::vector<std::uint8_t> open_cell;
-};
+using Input = RepairInput;
 
 /// A periodic nu × nv grid on a torus (major radius 2, minor 0.7) with outward normals; the
 /// candidate graph joins grid neighbours up to two steps apart in each direction.

@@ -21,16 +21,12 @@
 #include <vector>
 
 #include "ldt/repair.hpp"
+#include "repair_input.hpp"
 
 namespace tessera::detail {
 namespace {
 
-struct Input {
-  CandidateGraph graph;
-  std::vector<FanTriangle> candidates;
-  Eigen::Matrix3Xd positions, normals;
-  std::vector<std::uint8_t> open_cell;
-};
+using Input = RepairInput;
 
 void set_graph(Input& in, const std::vector<std::set<std::uint32_t>>& rows) {
   in.graph.offsets.assign(1, 0);
