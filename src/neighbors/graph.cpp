@@ -4,7 +4,12 @@
 #include <tbb/parallel_for.h>
 
 #include <algorithm>
+#include <bit>
 #include <string>
+
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
 
 #include "core/parallel.hpp"
 #include "tessera/core/error.hpp"
@@ -23,6 +28,25 @@ inline std::size_t rank_in_row(const std::uint32_t* row, std::size_t k, std::uin
   return at;
 }
 
+// The same rank, four entries per compare (SSE2, the x86-64 baseline): the scalar walk was
+// about 40% of the mask's time. Reads the first k rounded up to 4 entries from `row`, so the
+// caller checks they lie in the array; k ≤ 64.
+inline std::size_t rank_in_row_wide(const std::uint32_t* row, std::size_t k, std::uint32_t i) {
+#if defined(__SSE2__)
+  const __m128i key = _mm_set1_epi32(static_cast<int>(i));
+  std::uint64_t hits = 0;
+  for (std::size_t t = 0; t < k; t += 4) {
+    const __m128i four = _mm_loadu_si128(reinterpret_cast<const __m128i*>(row + t));
+    const auto m = static_cast<unsigned>(_mm_movemask_ps(_mm_castsi128_ps(_mm_cmpeq_epi32(four, key))));
+    hits |= std::uint64_t{m} << t;
+  }
+  if (k < 64) hits &= (std::uint64_t{1} << k) - 1;
+  return hits == 0 ? k : static_cast<std::size_t>(std::countr_zero(hits));
+#else
+  return rank_in_row(row, k, i);
+#endif
+}
+
 }  // namespace
 
 SymmetricEdgeMask symmetric_edge_mask(const KnnGraph& graph, const SymmetricEdgesOptions& options) {
@@ -38,6 +62,8 @@ SymmetricEdgeMask symmetric_edge_mask(const KnnGraph& graph, const SymmetricEdge
                                                  std::to_string(n) + " rows");
   }
   const std::uint32_t* indices = graph.indices.data();
+  const std::size_t total = graph.indices.size(), k_wide = (k + 3) / 4 * 4;
+  const bool wide = k <= 64;
   // Row i emits (i, j) for j > i, and (j, i) for j < i unless row j already lists i. Only
   // row i lists the pair when j < i (that is why it emits), or for j > i when row j does not
   // list i: row j's own look at i (as its lower neighbour) marks the pair as listed twice.
@@ -65,7 +91,9 @@ SymmetricEdgeMask symmetric_edge_mask(const KnnGraph& graph, const SymmetricEdge
           const std::uint32_t j = indices[i * stride + t];
           if (j == i) continue;
           if (j < i) {
-            const std::size_t at = rank_in_row(indices + std::size_t{j} * stride, k, ii);
+            const std::size_t row_j = std::size_t{j} * stride;
+            const std::size_t at = wide && row_j + k_wide <= total ? rank_in_row_wide(indices + row_j, k, ii)
+                                                                    : rank_in_row(indices + row_j, k, ii);
             if (at < k) {
               if (options.one_sided) {
                 const std::size_t pj = position.empty() ? std::size_t{j} : std::size_t{position[j]};

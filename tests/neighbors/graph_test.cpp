@@ -45,6 +45,25 @@ TEST(SymmetricEdges, EachUndirectedPairExactlyOnce) {
   }
   EXPECT_EQ(got, expected);
   EXPECT_EQ(symmetric_edges(KnnGraph{}).size(), 0u);
+  // Prefixes whose width is not a multiple of the four entries compared at once, so the wide
+  // row test reads past the prefix (entries that must not count) and, on the last rows, would
+  // read past the array (the plain walk is taken there).
+  for (std::size_t k : {std::size_t{3}, std::size_t{5}, std::size_t{6}}) {
+    std::set<std::pair<std::uint32_t, std::uint32_t>> want, have;
+    for (std::uint32_t i = 0; i < g.size(); ++i) {
+      for (std::size_t t = 0; t < k; ++t) {
+        const std::uint32_t j = g.indices[i * g.k + t];
+        want.insert({std::min(i, j), std::max(i, j)});
+      }
+    }
+    for (int threads : {1, 2}) {
+      const auto e = symmetric_edges(g, {.threads = threads, .k = k});
+      ASSERT_EQ(e.size(), want.size()) << "k = " << k;
+      have.clear();
+      for (std::size_t a = 0; a < e.size(); ++a) have.insert({e.u[a], e.v[a]});
+      EXPECT_EQ(have, want) << "k = " << k;
+    }
+  }
 }
 
 // A unit lattice jittered by ~1e-10: distances to the lattice neighbours differ in double
@@ -123,7 +142,7 @@ TEST(SymmetricEdges, MaskListsTheEdgesAndTheOneSidedOnes) {
   const auto g = knn_graph(index, {.k = 12, .threads = 2});
   ASSERT_EQ(g.order.size(), g.size());
   const std::size_t n = g.size();
-  for (std::size_t k : {std::size_t{7}, std::size_t{12}}) {
+  for (std::size_t k : {std::size_t{5}, std::size_t{7}, std::size_t{12}}) {
     const auto edges = symmetric_edges(g, {.threads = 1, .k = k});
     auto lists = [&](std::uint32_t row, std::uint32_t p) {
       for (std::size_t t = 0; t < k; ++t) {
