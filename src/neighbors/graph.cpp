@@ -67,7 +67,6 @@ SymmetricEdgeMask symmetric_edge_mask(const KnnGraph& graph, const SymmetricEdge
   // Row i emits (i, j) for j > i, and (j, i) for j < i unless row j already lists i. Only
   // row i lists the pair when j < i (that is why it emits), or for j > i when row j does not
   // list i: row j's own look at i (as its lower neighbour) marks the pair as listed twice.
-  auto row = [&](std::size_t s) -> std::size_t { return graph.order.size() == n ? graph.order[s] : s; };
   std::vector<std::uint32_t> position;
   if (options.one_sided && graph.order.size() == n) {
     position.resize(n);
@@ -81,24 +80,32 @@ SymmetricEdgeMask symmetric_edge_mask(const KnnGraph& graph, const SymmetricEdge
   const std::size_t blocks = (n + kRows - 1) / kRows;
   std::vector<std::vector<std::size_t>> later(options.one_sided ? blocks : 0);
   auto set = [](std::vector<std::uint64_t>& bits, std::size_t bit) { bits[bit >> 6] |= std::uint64_t{1} << (bit & 63); };
+  const std::uint32_t* order = graph.order.size() == n ? graph.order.data() : nullptr;
+  const std::uint32_t* position_of = position.empty() ? nullptr : position.data();
+  const bool one_sided = options.one_sided;
+  std::uint64_t* emit = mask.emit.data();
+  std::uint64_t* marked = one_sided ? mask.one_sided.data() : nullptr;
   detail::with_threads(options.threads, [&] {
     tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t b) {
       const std::size_t begin = b * kRows, end = std::min(n, (b + 1) * kRows);
       for (std::size_t s = begin; s < end; ++s) {
-        const std::size_t i = row(s);
+        const std::size_t i = order != nullptr ? order[s] : s;
         const auto ii = static_cast<std::uint32_t>(i);
+        const std::uint32_t* row_i = indices + i * stride;
+        // A row's emit bits gathered in a register (k ≤ 64) and stored once, not per entry.
+        std::uint64_t row_bits = 0;
         for (std::size_t t = 0; t < k; ++t) {
-          const std::uint32_t j = indices[i * stride + t];
+          const std::uint32_t j = row_i[t];
           if (j == i) continue;
           if (j < i) {
             const std::size_t row_j = std::size_t{j} * stride;
             const std::size_t at = wide && row_j + k_wide <= total ? rank_in_row_wide(indices + row_j, k, ii)
                                                                     : rank_in_row(indices + row_j, k, ii);
             if (at < k) {
-              if (options.one_sided) {
-                const std::size_t pj = position.empty() ? std::size_t{j} : std::size_t{position[j]};
+              if (one_sided) {
+                const std::size_t pj = position_of == nullptr ? std::size_t{j} : std::size_t{position_of[j]};
                 if (pj >= begin && pj < end) {
-                  set(mask.one_sided, pj * k + at);
+                  marked[(pj * k + at) >> 6] |= std::uint64_t{1} << ((pj * k + at) & 63);
                 } else {
                   later[b].push_back(pj * k + at);
                 }
@@ -106,7 +113,16 @@ SymmetricEdgeMask symmetric_edge_mask(const KnnGraph& graph, const SymmetricEdge
               continue;
             }
           }
-          set(mask.emit, s * k + t);
+          if (wide) {
+            row_bits |= std::uint64_t{1} << t;
+          } else {
+            set(mask.emit, s * k + t);
+          }
+        }
+        if (row_bits != 0) {
+          const std::size_t at = s * k;
+          emit[at >> 6] |= row_bits << (at & 63);
+          if ((at & 63) + k > 64 && (at & 63) != 0) emit[(at >> 6) + 1] |= row_bits >> (64 - (at & 63));
         }
       }
     });
