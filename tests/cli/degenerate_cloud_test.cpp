@@ -8,20 +8,25 @@
 namespace tessera::test {
 namespace {
 
-void expect_refused(const std::string& name, const std::string& xyz) {
+/// `tessera reconstruct FILE` with `content` must fail with exit 1 and one line that names the
+/// file and contains `needle`, leaving neither the output nor a temporary file behind.
+void expect_refused(const std::string& file, const std::string& content, const std::string& needle) {
   ScratchDir dir("tessera-degenerate");
-  write_file(dir / (name + ".xyz"), xyz);
+  write_file(dir / file, content);
   const auto out = dir / "out.ply";
-  const CommandResult r =
-      run_cli("reconstruct '" + (dir / (name + ".xyz")).string() + "' -o '" + out.string() + "' --quiet");
+  const CommandResult r = run_cli("reconstruct '" + (dir / file).string() + "' -o '" + out.string() + "' --quiet");
   EXPECT_EQ(r.exit_code, 1) << r.err;
-  EXPECT_NE(r.err.find("no surface could be reconstructed"), std::string::npos) << r.err;
-  EXPECT_NE(r.err.find(name + ".xyz"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find(needle), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find(file + ":"), std::string::npos) << r.err;
   EXPECT_EQ(r.err.find('\n'), r.err.size() - 1) << "one line expected: " << r.err;
   EXPECT_FALSE(std::filesystem::exists(out));
   for (const auto& entry : std::filesystem::directory_iterator(dir.path())) {
     EXPECT_EQ(entry.path().string().find(".tmp"), std::string::npos) << entry.path();
   }
+}
+
+void expect_refused(const std::string& name, const std::string& xyz) {
+  expect_refused(name + ".xyz", xyz, "no surface could be reconstructed");
 }
 
 TEST(CliDegenerateCloud, CollinearPointsAreRefused) {
@@ -37,16 +42,7 @@ TEST(CliDegenerateCloud, CoincidentPointsAreRefused) {
 }
 
 TEST(CliDegenerateCloud, TooFewPointsNameTheFile) {
-  ScratchDir dir("tessera-two");
-  write_file(dir / "two.xyz", "0 0 0\n1 1 1\n");
-  const auto out = dir / "out.ply";
-  const CommandResult r =
-      run_cli("reconstruct '" + (dir / "two.xyz").string() + "' -o '" + out.string() + "' --quiet");
-  EXPECT_EQ(r.exit_code, 1) << r.err;
-  EXPECT_NE(r.err.find("two.xyz: "), std::string::npos) << r.err;
-  EXPECT_NE(r.err.find("at least 3 points"), std::string::npos) << r.err;
-  EXPECT_EQ(r.err.find('\n'), r.err.size() - 1) << "one line expected: " << r.err;
-  EXPECT_FALSE(std::filesystem::exists(out));
+  expect_refused("two.xyz", "0 0 0\n1 1 1\n", "at least 3 points");
 }
 
 TEST(CliDegenerateCloud, MeshGivenWhereACloudIsRequired) {
@@ -63,14 +59,7 @@ TEST(CliDegenerateCloud, MeshGivenWhereACloudIsRequired) {
 }
 
 TEST(CliDegenerateCloud, InfiniteCoordinateNamesTheLine) {
-  ScratchDir dir("tessera-inf");
-  write_file(dir / "inf.xyz", "0 0 0\n1 0 0\n0 1 inf\n");
-  const auto out = dir / "out.ply";
-  const CommandResult r =
-      run_cli("reconstruct '" + (dir / "inf.xyz").string() + "' -o '" + out.string() + "' --quiet");
-  EXPECT_EQ(r.exit_code, 1) << r.err;
-  EXPECT_NE(r.err.find("inf.xyz:3:"), std::string::npos) << r.err;
-  EXPECT_FALSE(std::filesystem::exists(out));
+  expect_refused("inf.xyz", "0 0 0\n1 0 0\n0 1 inf\n", "inf.xyz:3:");
 }
 
 }  // namespace
