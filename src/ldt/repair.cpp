@@ -227,6 +227,11 @@ class Repair {
          std::span<const std::uint8_t> open_cell, bool reference_steps = false)
       : g_(graph), pos_(positions), nrm_(normals), open_cell_(open_cell), reference_(reference_steps) {
     const std::size_t n = g_.size();
+    // Hole filling appends slots for extra edges (add_extra_edge). Reserve room for them up
+    // front: untouched capacity costs address space, not memory, whereas a push_back past an
+    // exact-size vector would double it and briefly hold both copies (+185 MB at 1M uniform
+    // samples, which need many extra diagonals; measured with heaptrack).
+    slot_face_.reserve(g_.indices.size() + g_.indices.size() / 8 + 1024);
     slot_face_.resize(g_.indices.size());
     tbb::parallel_for(tbb::blocked_range<std::size_t>(0, slot_face_.size(), 1 << 16), [&](const auto& r) {
       std::fill(slot_face_.begin() + static_cast<std::ptrdiff_t>(r.begin()),
