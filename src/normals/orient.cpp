@@ -13,16 +13,19 @@
 #include <tbb/parallel_reduce.h>
 
 #include <algorithm>
+#include <array>
 #include <atomic>
 #include <bit>
 #include <cmath>
 #include <functional>
 #include <limits>
 #include <numeric>
+#include <mutex>
 #include <optional>
 #include <string>
 
 #include "core/parallel.hpp"
+#include "neighbors/grid_knn_detail.hpp"
 #include "normals/normals_detail.hpp"
 #include "tessera/core/error.hpp"
 #include "tessera/neighbors/graph.hpp"
@@ -212,6 +215,23 @@ class GraphEdges {
       if (record) set_bit(kept_, bit);
       const double w = std::max(0.0, 1.0 - std::abs(nu.dot(nv)) + align);
       f(make_key(std::bit_cast<std::uint32_t>(static_cast<float>(w)), slot), u, v);
+    });
+  }
+  /// first_scan with `record` for the edges whose row-(s) end and neighbour j pass take(j)
+  /// (tested before the edge is evaluated): f(key, u, v), in slot order; writes their kept
+  /// bits (whole words per call: s0 a multiple of 64).
+  template <class Take, class F>
+  void kept_scan(std::size_t s0, std::size_t s1, Take&& take, F&& f) const {
+    for_set_bits(mask_.emit, s0, s1, [&](std::size_t s, std::uint32_t i, std::size_t t, std::size_t bit) {
+      const std::uint32_t j = neighbour(i, t);
+      if (!take(j)) return;
+      const std::uint32_t u = std::min(i, j), v = std::max(i, j);
+      const Eigen::Vector3d nu = normals_.col(u), nv = normals_.col(v);
+      const double align = normal_alignment(pos_.col(u), pos_.col(v), nu, nv);
+      if (!(align <= max_alignment_)) return;
+      set_bit(kept_, bit);
+      const double w = std::max(0.0, 1.0 - std::abs(nu.dot(nv)) + align);
+      f(make_key(std::bit_cast<std::uint32_t>(static_cast<float>(w)), std::uint64_t{s} << shift_ | t), u, v);
     });
   }
   /// Calls f(key, u, v) for the kept edges of row positions [s0, s1) with pred(u, v), in slot order.
@@ -542,6 +562,28 @@ void boruvka(const Source& src, std::vector<std::vector<std::uint64_t>>& arcs, c
   if (zero_dot.load()) f.zero_dot = true;
 }
 
+// The grown forest as comp / parity arrays (every word holds its root).
+SpanningForest finished(GrowingForest& forest, int threads) {
+  const std::size_t n = forest.word.size();
+  SpanningForest out;
+  std::vector<std::uint32_t>().swap(forest.up);
+  std::vector<std::uint64_t>().swap(forest.best);
+  out.comp.resize(n);
+  out.parity.resize(n);
+  detail::with_threads(threads, [&] {
+    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 8192), [&](const tbb::blocked_range<std::size_t>& r) {
+      for (std::size_t i = r.begin(); i != r.end(); ++i) {
+        out.comp[i] = forest.word[i] & kIndexMask;
+        out.parity[i] = static_cast<std::uint8_t>(forest.word[i] >> 31);
+      }
+    });
+  });
+  out.in_tree = std::move(forest.in_tree);
+  out.tree_edges = forest.tree_edges;
+  out.zero_dot = forest.zero_dot;
+  return out;
+}
+
 // The minimum spanning forest of the source's kept edges by filter rounds (Osipov, Sanders,
 // Singler 2009, "The filter-Kruskal minimum spanning tree algorithm"): each round takes the
 // ~`budget` lightest keys still joining two trees (a key bound from a fixed sample of
@@ -611,23 +653,174 @@ SpanningForest grow_forest(const Source& src, const Eigen::Matrix3Xd& normals, s
     if (hi == kNoKey) break;
     lo = hi;
   }
-  SpanningForest out;
-  std::vector<std::uint32_t>().swap(forest.up);
-  std::vector<std::uint64_t>().swap(forest.best);
-  out.comp.resize(n);
-  out.parity.resize(n);
-  detail::with_threads(threads, [&] {
-    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 8192), [&](const tbb::blocked_range<std::size_t>& r) {
-      for (std::size_t i = r.begin(); i != r.end(); ++i) {
-        out.comp[i] = forest.word[i] & kIndexMask;
-        out.parity[i] = static_cast<std::uint8_t>(forest.word[i] >> 31);
+  return finished(forest, threads);
+}
+
+// A kept edge with both ends in one block of rows: its key and the ends' offsets in the block.
+struct LocalArc {
+  std::uint64_t key;
+  std::uint16_t u, v;
+};
+
+// Stable LSD radix sort of arcs by their keys' 31 weight bits (3 digits of 11, 11 and 9
+// bits; a digit all arcs share is skipped). The arcs come in slot order, so this is key order.
+void sort_by_weight(std::vector<LocalArc>& arcs, std::vector<LocalArc>& tmp) {
+  constexpr int kDigitBits[] = {11, 11, 9};
+  std::array<std::uint32_t, 2048> count{};
+  int shift = kSlotBits;
+  tmp.resize(arcs.size());
+  for (const int bits : kDigitBits) {
+    const std::uint64_t mask = (std::uint64_t{1} << bits) - 1;
+    count.fill(0);
+    for (const LocalArc& a : arcs) ++count[(a.key >> shift) & mask];
+    if (count[(arcs.front().key >> shift) & mask] != arcs.size()) {
+      std::uint32_t sum = 0;
+      for (std::uint32_t& c : count) {
+        const std::uint32_t here = c;
+        c = sum;
+        sum += here;
       }
+      for (const LocalArc& a : arcs) tmp[count[(a.key >> shift) & mask]++] = a;
+      arcs.swap(tmp);
+    }
+    shift += bits;
+  }
+}
+
+// The minimum spanning forest of the kept edges, mostly found block by block (rows in
+// blocks of `block_rows`, a multiple of 64; the rows are spatially sorted, so a block is a
+// compact patch and most edges have both ends in it). Per block, Kruskal's scan of its
+// local edges in key order (in cache) keeps two union–finds: `conn` over every edge taken so
+// far and `cert` over the edges known to be in the forest. An edge whose ends `conn`
+// already joins is the heaviest of a cycle, so it is in no minimum spanning forest (cycle
+// property) and is dropped. Otherwise it is certain when it is lighter than every other
+// edge leaving the `cert` tree of one of its ends (cut property; Osipov, Sanders & Singler
+// 2009 use the same two properties to filter): `least` bounds those from below, from the
+// edges to other blocks (their exact keys, gathered first) and from the local edges left
+// uncertain. The uncertain edges and the edges between blocks are then joined by parallel
+// Borůvka rounds over the contracted trees. Certain edges are in the (unique) forest and
+// dropped ones are not, so the result is exactly Kruskal's forest for any block size and
+// thread count; the signs are carried along as parities as in GrowingForest.
+SpanningForest grow_forest_blocks(const GraphEdges& g, const Eigen::Matrix3Xd& normals, std::size_t block_rows, int threads) {
+  const std::size_t n = g.units();
+  GrowingForest forest;
+  forest.word.resize(n);
+  std::iota(forest.word.begin(), forest.word.end(), 0u);
+  forest.up = forest.word;
+  forest.best.assign(n, kNoKey);
+  forest.in_tree.assign((g.bit_count() + 63) / 64, 0);
+  const std::size_t blocks = (n + block_rows - 1) / block_rows;
+  auto block_of = [&](std::uint32_t i) { return g.position(i) / block_rows; };
+  // 1. The edges between blocks: kept bits, keys (the Borůvka arcs of step 3) and, per
+  //    point, the lightest of them at it (`least`, an atomic minimum: order-free).
+  std::vector<std::vector<std::uint64_t>> arcs(blocks);
+  std::vector<std::uint64_t>& least = forest.best;  // reused as Borůvka's offers in step 3
+  auto lower = [&](std::uint32_t i, std::uint64_t key) { forest.offer(i, key); };
+  detail::with_threads(threads, [&] {
+    tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t b) {
+      const std::size_t s0 = b * block_rows, s1 = std::min(n, s0 + block_rows);
+      g.kept_scan(
+          s0, s1, [&](std::uint32_t j) { return block_of(j) != b; },
+          [&](std::uint64_t key, std::uint32_t u, std::uint32_t v) {
+            arcs[b].push_back(key);
+            lower(u, key);
+            lower(v, key);
+          });
     });
   });
-  out.in_tree = std::move(forest.in_tree);
-  out.tree_edges = forest.tree_edges;
-  out.zero_dot = forest.zero_dot;
-  return out;
+  // 2. Per block, Kruskal's scan of the local edges (see above).
+  std::atomic<std::size_t> certain{0};
+  std::atomic<bool> zero_dot{false};
+  detail::with_threads(threads, [&] {
+    tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t b) {
+      const std::size_t s0 = b * block_rows, s1 = std::min(n, s0 + block_rows), m = s1 - s0;
+      std::vector<LocalArc> local, tmp;
+      local.reserve(8 * m);
+      g.kept_scan(
+          s0, s1, [&](std::uint32_t j) { return block_of(j) == b; },
+          [&](std::uint64_t key, std::uint32_t u, std::uint32_t v) {
+            local.push_back({key, static_cast<std::uint16_t>(g.position(u) - s0), static_cast<std::uint16_t>(g.position(v) - s0)});
+          });
+      if (local.empty()) return;
+      sort_by_weight(local, tmp);
+      std::vector<LocalArc>().swap(tmp);
+      std::vector<std::uint32_t> conn(m), cert(m);  // cert: parent | parity << 31
+      std::vector<std::uint64_t> bound(m);          // per cert root: `least` of its tree
+      std::iota(conn.begin(), conn.end(), 0u);
+      std::iota(cert.begin(), cert.end(), 0u);
+      for (std::size_t x = 0; x < m; ++x) bound[x] = least[g.row(s0 + x)];
+      auto find_conn = [&](std::uint32_t x) {
+        while (conn[x] != x) {
+          conn[x] = conn[conn[x]];
+          x = conn[x];
+        }
+        return x;
+      };
+      auto find_cert = [&](std::uint32_t x) {  // root | parity of x relative to it
+        std::uint32_t parity = 0;
+        for (;;) {
+          const std::uint32_t wx = cert[x], p = wx & kIndexMask;
+          if (p == x) return x | parity;
+          const std::uint32_t wp = cert[p], gp = wp & kIndexMask;
+          if (gp == p) return p | (parity ^ (wx & kParityBit));
+          cert[x] = gp | ((wx ^ wp) & kParityBit);  // path halving, parities composed
+          parity ^= (wx ^ wp) & kParityBit;
+          x = gp;
+        }
+      };
+      std::size_t added = 0;
+      bool zero = false;
+      for (const LocalArc& a : local) {
+        const std::uint32_t cu = find_conn(a.u), cv = find_conn(a.v);
+        if (cu == cv) continue;
+        conn[std::max(cu, cv)] = std::min(cu, cv);
+        const std::uint32_t ru = find_cert(a.u), rv = find_cert(a.v);
+        const std::uint32_t ra = ru & kIndexMask, rb = rv & kIndexMask;
+        if (a.key < bound[ra] || a.key < bound[rb]) {
+          const std::uint64_t slot = a.key & kSlotMask;
+          const std::uint32_t u = g.row(s0 + a.u), v = g.row(s0 + a.v);
+          bool z = false;
+          const std::uint32_t rel = flips_across(normals, u, v, z) ^ ((ru ^ rv) >> 31);
+          zero = zero || z;
+          const std::uint32_t keep = std::min(ra, rb), hooked = std::max(ra, rb);
+          cert[hooked] = keep | (rel << 31);
+          bound[keep] = std::min(bound[ra], bound[rb]);
+          set_bit(forest.in_tree, g.bit_of(slot));
+          ++added;
+        } else {
+          bound[ra] = std::min(bound[ra], a.key);
+          bound[rb] = std::min(bound[rb], a.key);
+          arcs[b].push_back(a.key);
+        }
+      }
+      for (std::uint32_t x = 0; x < m; ++x) {
+        const std::uint32_t r = find_cert(x);
+        forest.word[g.row(s0 + x)] = g.row(s0 + (r & kIndexMask)) | (r & kParityBit);
+      }
+      certain.fetch_add(added, std::memory_order_relaxed);
+      if (zero) zero_dot.store(true, std::memory_order_relaxed);
+    });
+  });
+  forest.tree_edges = certain.load();
+  forest.zero_dot = zero_dot.load();
+  // 3. The rest by Borůvka's rounds over the blocks' trees: offer every arc to both trees.
+  std::fill(least.begin(), least.end(), kNoKey);
+  std::size_t total = 0;
+  for (const auto& chunk : arcs) total += chunk.size();
+  if (total > 0) {
+    detail::with_threads(threads, [&] {
+      tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t b) {
+        for (const std::uint64_t key : arcs[b]) {
+          std::uint32_t u = 0, v = 0;
+          g.endpoints(key & kSlotMask, u, v);
+          forest.offer(forest.word[u] & kIndexMask, key);
+          forest.offer(forest.word[v] & kIndexMask, key);
+        }
+      });
+    });
+    boruvka(g, arcs, normals, forest, threads);
+  }
+  return finished(forest, threads);
 }
 
 // Hoppe's propagated signs from each component's lowest point (+1), i.e. each point's
@@ -674,10 +867,17 @@ constexpr double kSeamMaxAlignment = 0.05;
 
 constexpr int kRepairSweeps = 8;
 
-// Each filter round of the spanning forest takes about this many edges per point (a
-// surface's spanning tree has one per point; the lightest two per point leave few trees to
-// join).
-constexpr std::size_t kLightEdgesPerPoint = 2;
+// The bridge search's grid: declined when more than this many points share a point's cell
+// on average (too uneven: the kd-tree is used); a ball of more than this × (2k + 2) points
+// is cut to its nearest by selection rather than sorted.
+constexpr double kBridgeGridOccupancy = 256.0;
+constexpr std::size_t kBridgeMaxBall = 64;
+// ... unless the large balls taken so far hold fewer than this × n points together.
+constexpr std::size_t kBridgeBigBallBudget = 4;
+
+// The spanning forest's blocks of rows (a multiple of 64; ≤ 2^16 for LocalArc's offsets):
+// a block's local edges and union–finds stay in cache.
+constexpr std::size_t kBlockRows = 4096;
 
 // Every graph edge votes in the sign repair, discounted by how far it leaves the tangent
 // planes (so a point whose own edges were all dropped is still repaired by its neighbours).
@@ -966,10 +1166,18 @@ struct BridgeCandidate {
 // foreign component, the nearest one within bridge_factor × its k-th-neighbour distance
 // (`kth_sq(i)`). Proposals are merged Kruskal-style by (distance, u, v), so the result is
 // deterministic.
+//
+// Only the nearest points within the reach matter, so they are found by a ball query on a
+// grid (BallGrid: the same squared distances as the kNN search, bit for bit), sorted by
+// (distance, index) and cut to the 2k + 2 nearest: exactly the prefix of KnnIndex::knn
+// within the reach, without building a kd-tree of the whole cloud for a few querying points
+// (that build was a fifth of the orientation on the noisy bunny scans). A kd-tree is still
+// built when the grid declines the points, or when far outliers' huge balls add up to too
+// many points.
 template <class KthSq>
 std::size_t bridge_components(const PointCloud& cloud, const Eigen::Matrix3Xd& normals, const KthSq& kth_sq, std::size_t k,
-                              const OrientOptions& options, DisjointSets& sets, std::vector<std::uint32_t>& tree_u,
-                              std::vector<std::uint32_t>& tree_v) {
+                              const OrientOptions& options, const std::vector<std::uint32_t>& morton_order, DisjointSets& sets,
+                              std::vector<std::uint32_t>& tree_u, std::vector<std::uint32_t>& tree_v) {
   const std::size_t n = cloud.size();
   if (k == 0) return 0;
   std::vector<std::uint32_t> label(n);
@@ -981,21 +1189,67 @@ std::size_t bridge_components(const PointCloud& cloud, const Eigen::Matrix3Xd& n
     }
   }
   const std::uint32_t largest_label = label[largest];
-  const KnnIndex index(cloud.positions, options.threads);  // the index does not depend on the thread count
   const std::size_t kb = std::min(n, 2 * k + 2);
+  // The grid's cell: the median reach of the querying points (any cell gives the same hits).
+  std::vector<double> reaches;
+  for (std::uint32_t i = 0; i < n; ++i) {
+    if (label[i] != largest_label) reaches.push_back(options.bridge_factor * std::sqrt(static_cast<double>(kth_sq(i))));
+  }
+  if (reaches.empty()) return 0;
+  std::nth_element(reaches.begin(), reaches.begin() + static_cast<std::ptrdiff_t>(reaches.size() / 2), reaches.end());
+  const double cell = reaches[reaches.size() / 2];
+  std::vector<double>().swap(reaches);
+  detail::BallGrid grid;
+  const bool on_grid = grid.build(cloud.positions, morton_order, cell, kBridgeGridOccupancy, options.threads);
+  // The kd-tree fallback, built at most once (the index does not depend on the thread count).
+  std::once_flag tree_once;
+  std::optional<KnnIndex> tree;
+  auto kd_tree = [&]() -> const KnnIndex& {
+    std::call_once(tree_once, [&] { tree.emplace(cloud.positions, 1); });
+    return *tree;
+  };
+  std::atomic<std::size_t> big_ball_points{0};
   constexpr std::size_t kBlock = 256;
   std::vector<std::vector<BridgeCandidate>> proposals((n + kBlock - 1) / kBlock);
   detail::with_threads(options.threads, [&] {
     tbb::parallel_for(std::size_t{0}, proposals.size(), [&](std::size_t b) {
       std::vector<std::uint32_t> idx, seen;
       std::vector<double> d2;
+      detail::BallGrid::Hits hits;
+      std::vector<std::pair<double, std::uint32_t>> near;
       for (std::size_t i = b * kBlock; i < std::min(n, (b + 1) * kBlock); ++i) {
         if (label[i] == largest_label) continue;
         const Eigen::Vector3d pi = cloud.positions.col(static_cast<Eigen::Index>(i));
         const Eigen::Vector3d ni = normals.col(static_cast<Eigen::Index>(i));
         const double reach = options.bridge_factor * std::sqrt(static_cast<double>(kth_sq(static_cast<std::uint32_t>(i))));
         const double reach_sq = reach * reach;
-        index.knn(pi, kb, idx, d2);
+        bool found = false;
+        if (on_grid) {
+          grid.ball(pi.data(), reach_sq, hits);
+          // A large ball (a far outlier's reach) is only taken while the large balls' points
+          // add up to a few times the cloud: beyond that the kd-tree is cheaper.
+          const bool small = hits.count <= kBridgeMaxBall * kb;
+          if (small || big_ball_points.fetch_add(hits.count, std::memory_order_relaxed) + hits.count <= kBridgeBigBallBudget * n) {
+            near.clear();
+            for (std::size_t h = 0; h < hits.count; ++h) near.emplace_back(hits.d_sq[h], hits.ids[h]);
+            const std::size_t keep = std::min(kb, near.size());
+            const auto cut = near.begin() + static_cast<std::ptrdiff_t>(keep);
+            if (small) {
+              std::partial_sort(near.begin(), cut, near.end());
+            } else {
+              std::nth_element(near.begin(), cut, near.end());
+              std::sort(near.begin(), cut);
+            }
+            idx.resize(keep);
+            d2.resize(keep);
+            for (std::size_t t = 0; t < keep; ++t) {
+              d2[t] = near[t].first;
+              idx[t] = near[t].second;
+            }
+            found = true;
+          }
+        }
+        if (!found) kd_tree().knn(pi, kb, idx, d2);
         seen.clear();
         for (std::size_t t = 0; t < idx.size() && d2[t] <= reach_sq; ++t) {
           const std::uint32_t j = idx[t];
@@ -1127,7 +1381,7 @@ OrientResult orient_normals_with_graph(const PointCloud& cloud, const KnnGraph& 
   //    Kruskal's forest (distinct keys), with the signs of Hoppe's propagation carried along
   //    as parities.
   report(options.progress, "orient", 0.3);
-  SpanningForest forest = grow_forest(g, normals, n, kLightEdgesPerPoint * n, threads);
+  SpanningForest forest = grow_forest_blocks(g, normals, kBlockRows, threads);
   report(options.progress, "orient", 0.5);
 
   // Tree edges as lists (bridges are appended), for the bridge step and the tree walk.
@@ -1173,7 +1427,9 @@ OrientResult orient_normals_with_graph(const PointCloud& cloud, const KnnGraph& 
       sets.emplace(forest.comp);
     }
     const std::size_t before = tree_u.size();
-    result.bridges = bridge_components(cloud, normals, kth_sq, k, options, *sets, tree_u, tree_v);
+    const std::vector<std::uint32_t> index_order;  // empty: the points are in index order
+    result.bridges = bridge_components(cloud, normals, kth_sq, k, options, graph.order.size() == n ? graph.order : index_order,
+                                       *sets, tree_u, tree_v);
     // Merge the parities across the bridges: a union–find with parity over the trees'
     // representatives (few bridges, sequential).
     if (result.bridges > 0) {
