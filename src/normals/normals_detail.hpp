@@ -106,6 +106,17 @@ bool spanning_forest_signs(const UndirectedEdges& edges, const std::vector<std::
                            const Eigen::Matrix3Xd& normals, std::size_t light, int threads, std::vector<std::uint8_t>& in_tree,
                            std::vector<std::int8_t>& sign, std::vector<std::uint32_t>& component);
 
+/// orient_normals' own spanning forest of the symmetrised kNN graph (the first k entries of
+/// `graph`'s rows over `positions`, unit `normals`, both 3 × n), its rows taken in blocks of
+/// `block_rows` (a multiple of 64 in [64, 65536], else Error(kInvalidArgument); orient_normals
+/// uses 4096). Per edge e of symmetric_edges(graph, {.k = k}): keys[e] = its float weight bits
+/// << 32 | e, all ones when it is left out (alignment above `max_alignment`), and
+/// in_tree[e] = 1 for the forest's edges, which are Kruskal's on those keys whatever the block
+/// size and thread count. For tests; n < 2^31, k ≤ graph.k.
+void orientation_forest(const Eigen::Matrix3Xd& positions, const Eigen::Matrix3Xd& normals, const KnnGraph& graph,
+                        std::size_t k, double max_alignment, std::size_t block_rows, int threads,
+                        std::vector<std::uint64_t>& keys, std::vector<std::uint8_t>& in_tree);
+
 /// compute_oriented_normals, moving `cloud` into the result (OrientedNormals::cloud) instead
 /// of copying it; results identical. The LDT pipeline hands it its sorted copy.
 OrientedNormals compute_oriented_normals_consuming(PointCloud&& cloud, const OrientedNormalsOptions& options);

@@ -178,6 +178,7 @@ class GraphEdges {
     kept_.assign(mask_.emit.size(), 0);  // filled by first_scan
   }
 
+  bool is_kept(std::size_t bit) const noexcept { return test_bit(kept_, bit); }
   std::uint32_t row(std::size_t s) const noexcept { return order_ ? (*order_)[s] : static_cast<std::uint32_t>(s); }
   std::size_t position(std::uint32_t i) const noexcept { return position_.empty() ? i : position_[i]; }
   std::uint32_t neighbour(std::uint32_t i, std::size_t t) const noexcept { return graph_.indices[i * stride_ + t]; }
@@ -1304,6 +1305,27 @@ bool spanning_forest_signs(const UndirectedEdges& edges, const std::vector<std::
   if (forest.zero_dot) return false;
   parity_signs(forest, threads, sign, component);
   return true;
+}
+
+void orientation_forest(const Eigen::Matrix3Xd& positions, const Eigen::Matrix3Xd& normals, const KnnGraph& graph,
+                        std::size_t k, double max_alignment, std::size_t block_rows, int threads,
+                        std::vector<std::uint64_t>& keys, std::vector<std::uint8_t>& in_tree) {
+  if (block_rows < 64 || block_rows > 65536 || block_rows % 64 != 0) {
+    throw Error(ErrorCode::kInvalidArgument, "orientation_forest: block_rows must be a multiple of 64 in [64, 65536]");
+  }
+  if (static_cast<std::size_t>(normals.cols()) != graph.size() || positions.cols() != normals.cols() || k > graph.k ||
+      graph.size() >= (std::size_t{1} << 31)) {
+    throw Error(ErrorCode::kInvalidArgument, "orientation_forest: mismatched sizes");
+  }
+  GraphEdges g(graph, k, positions, normals, max_alignment, threads);
+  const SpanningForest forest = grow_forest_blocks(g, normals, block_rows, threads);
+  keys.clear();
+  in_tree.clear();
+  g.for_edges(0, graph.size(), false, [&](std::uint64_t, std::uint32_t u, std::uint32_t v, std::size_t bit) {
+    const std::uint64_t e = keys.size();
+    keys.push_back(g.is_kept(bit) ? std::uint64_t{g.weight_bits(u, v)} << 32 | e : kNoKey);
+    in_tree.push_back(test_bit(forest.in_tree, bit) ? 1 : 0);
+  });
 }
 
 Eigen::Matrix3Xd normalized_normals(const PointCloud& cloud, const char* what) {

@@ -212,6 +212,66 @@ TEST(Orient, SpanningForestIsKruskalsWithPropagatedSigns) {
   }
 }
 
+// The orientation's own forest (rows in blocks: Kruskal's scan per block, Borůvka across)
+// is Kruskal's on its keys: a flat lattice with equal normals (every weight 0, so all ties,
+// broken by the edge order), a noisy torus with PCA normals under random signs (seeds 91,
+// 92), each with the graph's spatial row order and without it; blocks of 64, 192 and 4096
+// rows (many, a few and one block: edges between blocks and left-uncertain local ones), 1
+// and 2 threads.
+TEST(Orient, BlockForestIsKruskals) {
+  std::vector<PointCloud> clouds;
+  {
+    PointCloud lattice;
+    constexpr int kSide = 90;
+    lattice.positions.resize(3, kSide * kSide);
+    lattice.normals.resize(3, kSide * kSide);
+    for (int y = 0; y < kSide; ++y) {
+      for (int x = 0; x < kSide; ++x) {
+        lattice.positions.col(y * kSide + x) = Eigen::Vector3d(0.01 * x, 0.01 * y, 0.0);
+        lattice.normals.col(y * kSide + x) = Eigen::Vector3d(0.0, 0.0, 1.0);
+      }
+    }
+    clouds.push_back(lattice);
+  }
+  {
+    PointCloud torus = test::analytic_cloud(Analytic::kTorus, 9000, 91, 0.003);
+    torus.normals = estimate_normals(torus, {.k = 15, .threads = 2, .progress = {}}).normals;
+    std::mt19937_64 rng(92);
+    for (Eigen::Index i = 0; i < torus.normals.cols(); ++i) {
+      if (rng() & 1) torus.normals.col(i) *= -1.0;
+    }
+    clouds.push_back(torus);
+  }
+  for (std::size_t c = 0; c < clouds.size(); ++c) {
+    const PointCloud& cloud = clouds[c];
+    const KnnIndex index(cloud.positions);
+    KnnGraph graph = knn_graph(index, {.k = 15, .threads = 2});
+    for (const bool spatial : {true, false}) {
+      if (!spatial) graph.order.clear();
+      const UndirectedEdges edges = symmetric_edges(graph, {.threads = 2, .k = 15});
+      std::vector<std::uint64_t> want_keys;
+      std::vector<std::uint8_t> in_tree;
+      detail::orientation_forest(cloud.positions, cloud.normals, graph, 15, 0.25, 4096, 1, want_keys, in_tree);
+      ASSERT_EQ(want_keys.size(), edges.size());
+      const ForestOracle want = kruskal_oracle(edges, want_keys, cloud.normals);
+      const auto tree_edges = std::count(want.in_tree.begin(), want.in_tree.end(), std::uint8_t{1});
+      EXPECT_GT(tree_edges, static_cast<std::ptrdiff_t>(cloud.size() * 9 / 10)) << c;
+      for (const std::size_t block_rows : {std::size_t{64}, std::size_t{192}, std::size_t{4096}}) {
+        for (int threads : {1, 2}) {
+          std::vector<std::uint64_t> keys;
+          detail::orientation_forest(cloud.positions, cloud.normals, graph, 15, 0.25, block_rows, threads, keys, in_tree);
+          EXPECT_EQ(keys, want_keys) << c << " " << spatial << " " << block_rows << " " << threads;
+          EXPECT_EQ(in_tree, want.in_tree) << c << " " << spatial << " " << block_rows << " " << threads;
+        }
+      }
+    }
+  }
+  std::vector<std::uint64_t> keys;
+  std::vector<std::uint8_t> in_tree;
+  const KnnGraph graph = knn_graph(KnnIndex(clouds[0].positions), {.k = 15, .threads = 1});
+  EXPECT_THROW(detail::orientation_forest(clouds[0].positions, clouds[0].normals, graph, 15, 0.25, 100, 1, keys, in_tree), Error);
+}
+
 // A cube with its exact face normals under random signs: edges across two faces have
 // exactly perpendicular normals, so the propagation is not a parity there and walks the
 // tree instead. (Such edges carry no sign information, so the faces' sides are not
