@@ -27,6 +27,71 @@
 
 namespace tessera::detail {
 
+void prefault(void* data, std::size_t bytes, int threads) {
+#if defined(__linux__) && defined(MADV_POPULATE_WRITE)
+  // Whole 2 MiB pieces (a huge page each, when the hint took): the threads then never
+  // fault the same page. Small blocks are left to the first touch.
+  constexpr std::uintptr_t kPiece = std::uintptr_t{2} << 20;
+  if (data == nullptr || bytes < 2 * kPiece) return;
+  const auto at = reinterpret_cast<std::uintptr_t>(data);
+  const std::uintptr_t begin = at & ~(std::uintptr_t{4095}), end = at + bytes;
+  const std::uintptr_t first = (begin + kPiece - 1) & ~(kPiece - 1);
+  const std::size_t pieces = (end - first + kPiece - 1) / kPiece;
+  with_threads(threads, [&] {
+    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, pieces + 1, 1), [&](const tbb::blocked_range<std::size_t>& r) {
+      for (std::size_t p = r.begin(); p != r.end(); ++p) {
+        // Piece 0 is the head before the first 2 MiB boundary.
+        const std::uintptr_t lo = p == 0 ? begin : first + (p - 1) * kPiece;
+        const std::uintptr_t hi = p == 0 ? first : std::min<std::uintptr_t>(end, lo + kPiece);
+        const std::uintptr_t hi_page = (hi + 4095) & ~(std::uintptr_t{4095});
+        if (hi_page > lo) madvise(reinterpret_cast<void*>(lo), hi_page - lo, MADV_POPULATE_WRITE);
+      }
+    });
+  });
+#else
+  (void)data;
+  (void)bytes;
+  (void)threads;
+#endif
+}
+
+bool bounding_box(const Eigen::Matrix3Xd& points, int threads, Eigen::Vector3d& lo, Eigen::Vector3d& hi) {
+  const auto n = static_cast<std::size_t>(points.cols());
+  constexpr std::size_t kChunk = 65536;
+  const std::size_t chunks = (n + kChunk - 1) / kChunk;
+  std::vector<Eigen::Vector3d> chunk_lo(chunks), chunk_hi(chunks);
+  std::vector<std::uint8_t> chunk_nan(chunks, 0);
+  with_threads(threads, [&] {
+    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, chunks, 1), [&](const tbb::blocked_range<std::size_t>& r) {
+      for (std::size_t c = r.begin(); c != r.end(); ++c) {
+        const std::size_t b = c * kChunk, e = std::min(n, b + kChunk);
+        const double* p = points.col(static_cast<Eigen::Index>(b)).data();
+        double l[3] = {p[0], p[1], p[2]}, u[3] = {p[0], p[1], p[2]};
+        bool nan = false;
+        for (std::size_t s = b; s < e; ++s) {
+          p = points.col(static_cast<Eigen::Index>(s)).data();
+          for (int a = 0; a < 3; ++a) {
+            l[a] = std::min(l[a], p[a]);
+            u[a] = std::max(u[a], p[a]);
+            nan = nan || p[a] != p[a];
+          }
+        }
+        chunk_lo[c] = Eigen::Vector3d(l[0], l[1], l[2]);
+        chunk_hi[c] = Eigen::Vector3d(u[0], u[1], u[2]);
+        chunk_nan[c] = nan ? 1 : 0;
+      }
+    });
+  });
+  lo = chunk_lo[0];
+  hi = chunk_hi[0];
+  for (std::size_t c = 0; c < chunks; ++c) {
+    if (chunk_nan[c] != 0) return false;
+    lo = lo.cwiseMin(chunk_lo[c]);
+    hi = hi.cwiseMax(chunk_hi[c]);
+  }
+  return true;
+}
+
 namespace {
 
 // Cell edge = this × the typical k-th-neighbour distance: the 3 × 3 × 3 block around a
@@ -112,18 +177,13 @@ inline bool before(const Candidate& a, const Candidate& b) { return a.d_sq < b.d
 template <class T>
 class FreshArray {
  public:
-  void allocate(std::size_t n, bool zeroed) {
+  /// `threads` ≥ 0: the block is also faulted in by prefault() on that many threads (for
+  /// an array whose first touch is a serial pass).
+  void allocate(std::size_t n, bool zeroed, int threads = -1) {
     void* raw = zeroed ? std::calloc(n, sizeof(T)) : std::malloc(n * sizeof(T));
     if (raw == nullptr && n > 0) throw std::bad_alloc();
-#if defined(__linux__) && defined(MADV_HUGEPAGE)
-    constexpr std::uintptr_t kHuge = std::uintptr_t{2} << 20;
-    const std::size_t bytes = n * sizeof(T);
-    if (bytes >= 2 * kHuge) {
-      const auto at = reinterpret_cast<std::uintptr_t>(raw);
-      const std::uintptr_t begin = (at + kHuge - 1) & ~(kHuge - 1), end = (at + bytes) & ~(kHuge - 1);
-      if (end > begin) madvise(reinterpret_cast<void*>(begin), end - begin, MADV_HUGEPAGE);
-    }
-#endif
+    huge_page_hint(raw, n * sizeof(T));
+    if (threads >= 0) prefault(raw, n * sizeof(T), threads);
     data_.reset(static_cast<T*>(raw));
   }
   T& operator[](std::size_t i) { return data_.get()[i]; }
@@ -540,8 +600,10 @@ bool build_cells(const Eigen::Matrix3Xd& points, const std::vector<std::uint32_t
   const auto n = static_cast<std::size_t>(points.cols());
   const bool listed = !morton_order.empty();
   auto ordered = [&](std::size_t s) { return listed ? morton_order[s] : static_cast<std::uint32_t>(s); };
-  g.lo = points.rowwise().minCoeff();
-  const Eigen::Vector3d extent = points.rowwise().maxCoeff() - g.lo;
+  // The bounding box in parallel: two serial passes over the positions were ~10 ms at 1M.
+  Eigen::Vector3d hi;
+  if (n == 0 || !bounding_box(points, threads, g.lo, hi)) return false;
+  const Eigen::Vector3d extent = hi - g.lo;
   if (!(cell > 0.0) || !std::isfinite(cell) || !extent.allFinite()) return false;
   g.h = cell;
   const double max_cells = kMaxCellsPerPoint * static_cast<double>(n) + 1024.0;
@@ -572,7 +634,7 @@ bool build_cells(const Eigen::Matrix3Xd& points, const std::vector<std::uint32_t
   // Counts, then each cell's end (inclusive prefix sums); filling the cells from their ends
   // with the points in descending Morton order leaves start[c] at the cell's beginning, no
   // copy of the offsets needed.
-  g.start.allocate(cells + 1, true);
+  g.start.allocate(cells + 1, true, threads);
   for (std::size_t s = 0; s < n; ++s) ++g.start[cell_of[s]];
   std::uint64_t occupancy = 0;  // Σ over points of how many share their cell
   {
@@ -620,7 +682,7 @@ bool build_cells(const Eigen::Matrix3Xd& points, const std::vector<std::uint32_t
   if (static_cast<double>(occupancy) / static_cast<double>(n) > max_mean_occupancy) return false;
   // kLanes spare entries (+inf coordinates): a vector loop may read a whole lane group past
   // the last point.
-  g.id.allocate(n + kLanes, false);
+  g.id.allocate(n + kLanes, false, threads);
   for (std::size_t s = n; s-- > 0;) g.id[--g.start[cell_of[s]]] = ordered(s);
   g.x.allocate(n + kLanes, false);
   g.y.allocate(n + kLanes, false);

@@ -25,24 +25,74 @@
 
 namespace tessera::detail {
 
-/// v.resize(n) of an empty vector, first asking the kernel to back the new block with huge
-/// pages where it is large: the kNN graph's arrays are hundreds of MB at 1M points, and
-/// faulting them in 4 KiB pages cost more than the zeroing itself. Only a hint (Linux,
-/// transparent huge pages in madvise mode); the contents are the same either way.
-template <class T, class Alloc>
-void resize_fresh(std::vector<T, Alloc>& v, std::size_t n) {
-  v.reserve(n);
+/// Asks the kernel to back [data, data + bytes) with huge pages where it is large (Linux,
+/// transparent huge pages in madvise mode; elsewhere nothing). Only a hint.
+inline void huge_page_hint(const void* data, std::size_t bytes) {
 #if defined(__linux__) && defined(MADV_HUGEPAGE)
   constexpr std::uintptr_t kHuge = std::uintptr_t{2} << 20;
-  const std::size_t bytes = n * sizeof(T);
   if (bytes >= 2 * kHuge) {
-    const auto at = reinterpret_cast<std::uintptr_t>(v.data());
+    const auto at = reinterpret_cast<std::uintptr_t>(data);
     const std::uintptr_t begin = (at + kHuge - 1) & ~(kHuge - 1), end = (at + bytes) & ~(kHuge - 1);
     if (end > begin) madvise(reinterpret_cast<void*>(begin), end - begin, MADV_HUGEPAGE);
   }
+#else
+  (void)data;
+  (void)bytes;
 #endif
+}
+
+/// v.resize(n) of an empty vector, first asking the kernel to back the new block with huge
+/// pages where it is large: the kNN graph's arrays are hundreds of MB at 1M points, and
+/// faulting them in 4 KiB pages cost more than the zeroing itself. Only a hint; the
+/// contents are the same either way.
+template <class T, class Alloc>
+void resize_fresh(std::vector<T, Alloc>& v, std::size_t n) {
+  v.reserve(n);
+  huge_page_hint(v.data(), n * sizeof(T));
   v.resize(n);
 }
+
+/// Faults in [data, data + bytes) writable ahead of use, split over `threads` (0 = all
+/// cores): a fresh block of tens of MB is zeroed by the kernel page by page on first touch,
+/// and a serial first touch (a vector's value-initialising resize, a serial scatter) did that
+/// zeroing on one core. Only a hint (Linux ≥ 5.14, MADV_POPULATE_WRITE; ignored elsewhere
+/// and for small blocks); the memory's contents are unchanged.
+void prefault(void* data, std::size_t bytes, int threads);
+
+/// resize_fresh(v, n) with the new block faulted in by prefault() first: the resize's zero
+/// fill then writes pages that are already there.
+template <class T, class Alloc>
+void resize_fresh(std::vector<T, Alloc>& v, std::size_t n, int threads) {
+  const bool fresh = v.empty();
+  v.reserve(n);
+  huge_page_hint(v.data(), n * sizeof(T));
+  if (fresh) prefault(v.data(), n * sizeof(T), threads);
+  v.resize(n);
+}
+
+/// n T's (trivially copyable) without a zero fill, for arrays written in full (in parallel)
+/// before they are read: the first touch then faults the pages in on every thread. Large
+/// blocks get the huge-page hint.
+template <class T>
+class UninitArray {
+  static_assert(std::is_trivially_copyable_v<T>);
+
+ public:
+  UninitArray() = default;
+  explicit UninitArray(std::size_t n) : data_(new T[n]) { huge_page_hint(data_.get(), n * sizeof(T)); }
+  T& operator[](std::size_t i) noexcept { return data_[i]; }
+  const T& operator[](std::size_t i) const noexcept { return data_[i]; }
+  T* data() noexcept { return data_.get(); }
+  void swap(UninitArray& o) noexcept { data_.swap(o.data_); }
+
+ private:
+  std::unique_ptr<T[]> data_;
+};
+
+/// The bounding box of `points` (3 × n, n ≥ 1) by fixed chunks on `threads` (min and max are
+/// exact, so the box does not depend on the chunking). Returns false when a coordinate is
+/// NaN (lo, hi then unspecified).
+bool bounding_box(const Eigen::Matrix3Xd& points, int threads, Eigen::Vector3d& lo, Eigen::Vector3d& hi);
 
 /// A growable array of trivially copyable T in its own memory mapping (Linux; elsewhere
 /// malloc/realloc): freeing it hands the pages back to the system at once, where the heap

@@ -115,9 +115,11 @@ std::vector<std::uint32_t> spatial_order(const Eigen::Matrix3Xd& points, int thr
     throw Error(ErrorCode::kInvalidArgument, "spatial_order: more than 2^32 points");
   }
   const auto n = static_cast<std::size_t>(points.cols());
-  std::vector<std::uint32_t> order(n);
+  std::vector<std::uint32_t> order;
   if (n == 0) return order;
-  const Eigen::Vector3d lo = points.rowwise().minCoeff(), hi = points.rowwise().maxCoeff();
+  detail::resize_fresh(order, n, threads);
+  Eigen::Vector3d lo, hi;
+  detail::bounding_box(points, threads, lo, hi);
   const double extent = std::max((hi - lo).maxCoeff(), 1e-300);
   const double scale = static_cast<double>((1u << 21) - 1) / extent;
   // Stable LSD radix sort of the codes, the points entering in index order: the result is
@@ -130,8 +132,11 @@ std::vector<std::uint32_t> spatial_order(const Eigen::Matrix3Xd& points, int thr
   static constexpr std::size_t kBuckets = std::size_t{1} << kDigitBits;
   static constexpr std::size_t kChunk = 32768;
   const std::size_t chunks = (n + kChunk - 1) / kChunk;
-  std::vector<std::uint64_t> key(n), key_next(n);
-  std::vector<std::uint32_t> order_next(n);
+  // The codes without a zero fill (written in full by the first pass, in parallel); the
+  // second buffers only when the codes are not in order already (the pipelines' sorted
+  // copies need none).
+  detail::UninitArray<std::uint64_t> key(n), key_next;
+  std::vector<std::uint32_t> order_next;
   std::vector<std::uint64_t> chunk_or(chunks, 0), chunk_and(chunks, ~std::uint64_t{0});
   std::vector<std::uint8_t> chunk_sorted(chunks, 1);  // codes non-decreasing within the chunk
   std::vector<std::uint32_t> offset(chunks * kBuckets);
@@ -168,6 +173,10 @@ std::vector<std::uint32_t> spatial_order(const Eigen::Matrix3Xd& points, int thr
       in_order = chunk_sorted[c] != 0 && (c == 0 || key[c * kChunk - 1] <= key[c * kChunk]);
     }
     const std::uint64_t varying = in_order ? 0 : any ^ all;
+    if (varying != 0) {
+      key_next = detail::UninitArray<std::uint64_t>(n);
+      detail::resize_fresh(order_next, n, threads);
+    }
     bool first = true;  // order is still the identity (not yet written)
     for (int shift = 0; shift < 64; shift += kDigitBits) {
       if (((varying >> shift) & (kBuckets - 1)) == 0) continue;
@@ -201,7 +210,11 @@ std::vector<std::uint32_t> spatial_order(const Eigen::Matrix3Xd& points, int thr
       order.swap(order_next);
       first = false;
     }
-    if (first) std::iota(order.begin(), order.end(), 0u);
+    if (first) {
+      tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 65536), [&](const tbb::blocked_range<std::size_t>& r) {
+        for (std::size_t i = r.begin(); i != r.end(); ++i) order[i] = static_cast<std::uint32_t>(i);
+      });
+    }
   });
   return order;
 }
@@ -228,8 +241,17 @@ KnnIndex::KnnIndex(const Eigen::Matrix3Xd& points, int threads) : impl_(std::mak
   if (points.cols() > static_cast<Eigen::Index>(UINT32_MAX)) {
     throw Error(ErrorCode::kInvalidArgument, "KnnIndex: more than 2^32 points");
   }
-  impl_->points = points;
   const auto n = static_cast<std::size_t>(points.cols());
+  // The copy without a serial first touch: uninitialised (Eigen does not fill), then written
+  // by fixed chunks on `threads`.
+  impl_->points.resize(3, points.cols());
+  detail::huge_page_hint(impl_->points.data(), 3 * n * sizeof(double));
+  detail::with_threads(threads, [&] {
+    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 16384), [&](const tbb::blocked_range<std::size_t>& r) {
+      const auto b = static_cast<Eigen::Index>(r.begin()), e = static_cast<Eigen::Index>(r.end());
+      impl_->points.middleCols(b, e - b) = points.middleCols(b, e - b);
+    });
+  });
   bool identity = true;
   if (n > 0) {
     impl_->order = tessera::spatial_order(points, threads);
@@ -308,8 +330,8 @@ KnnGraph knn_graph_relabelled(const Eigen::Matrix3Xd& points, const std::vector<
   if (n < 2) return graph;
   const std::size_t k = std::min(options.k, n - 1);
   graph.k = k;
-  detail::resize_fresh(graph.indices, n * k);
-  if (options.distances) detail::resize_fresh(graph.dist_sq, n * k);
+  detail::resize_fresh(graph.indices, n * k, options.threads);
+  if (options.distances) detail::resize_fresh(graph.dist_sq, n * k, options.threads);
   // The identity (points already in Morton order): no relabelling lookups.
   bool identity = true;
   for (std::size_t i = 0; i < n && identity; ++i) identity = rank[i] == i;
@@ -347,8 +369,8 @@ KnnGraph knn_graph(const KnnIndex& index, const KnnGraphOptions& options) {
   if (n < 2) return graph;
   const std::size_t k = std::min(options.k, n - 1);
   graph.k = k;
-  detail::resize_fresh(graph.indices, n * k);
-  if (options.distances) detail::resize_fresh(graph.dist_sq, n * k);
+  detail::resize_fresh(graph.indices, n * k, options.threads);
+  if (options.distances) detail::resize_fresh(graph.dist_sq, n * k, options.threads);
   const Eigen::Matrix3Xd& pts = index.points();
   const std::vector<std::uint32_t>& order = index.spatial_order();
   graph.order = order;

@@ -74,6 +74,10 @@ std::vector<std::uint32_t> inverse_permutation(const std::vector<std::uint32_t>&
 /// Columns m.col(order[0]), m.col(order[1]), …
 Eigen::Matrix3Xd permuted_columns(const Eigen::Matrix3Xd& m, const std::vector<std::uint32_t>& order, int threads);
 
+/// A copy of m (3 × n) written by fixed chunks on `threads`: a serial copy of the normals
+/// at 1M points (24 MB, first touch included) was several ms of one core.
+Eigen::Matrix3Xd copied_columns(const Eigen::Matrix3Xd& m, int threads);
+
 /// A unit vector ⟂ `dir` (unit), chosen deterministically from its smallest component.
 Eigen::Vector3d any_perpendicular(const Eigen::Vector3d& dir);
 

@@ -55,8 +55,9 @@ void estimate_on_sorted_copy(const PointCloud& cloud, PointCloud* movable, const
   PointCloud sorted;
   sorted.positions = detail::permuted_columns(cloud.positions, order, options.threads);
   NormalResult est = detail::estimate_on_graph(sorted, sorted_graph, {.k = options.k, .threads = options.threads, .progress = options.progress});
-  sorted.normals = est.normals;
+  sorted.normals.swap(est.normals);  // lent to the orientation, not copied
   OrientResult ori = orient_normals_with_graph(sorted, sorted_graph, {.k = options.k, .max_normal_alignment = 0.25, .bridge_factor = 2.0, .threads = options.threads, .progress = options.progress});
+  sorted.normals.swap(est.normals);
 
   out.estimated = true;
   out.estimate = detail::map_back(est, order, options.threads);
@@ -98,7 +99,7 @@ void estimate_on_sorted_copy(const PointCloud& cloud, PointCloud* movable, const
     });
   });
   out.cloud = movable != nullptr ? std::move(*movable) : cloud;  // `cloud` is not read after this
-  out.cloud.normals = out.orientation.normals;
+  out.cloud.normals = detail::copied_columns(out.orientation.normals, options.threads);
   out.cloud.attributes["confidence"] = out.estimate.confidence;
   std::vector<double> status(n);
   for (std::size_t i = 0; i < n; ++i) status[i] = static_cast<double>(out.estimate.status[i]);
@@ -152,9 +153,12 @@ OrientedNormals oriented_normals(const PointCloud& cloud, PointCloud* movable, c
   out.estimated = true;
   out.estimate = estimate_normals_with_graph(cloud, graph, {.k = options.k, .threads = options.threads, .progress = options.progress});
   out.cloud = movable != nullptr ? std::move(*movable) : cloud;  // `cloud` is not read after this
-  out.cloud.normals = out.estimate.normals;
+  // The orientation reads the estimate as the cloud's normals: lent (swapped in and back
+  // out), not copied.
+  out.cloud.normals.swap(out.estimate.normals);
   out.orientation = orient_normals_with_graph(out.cloud, graph, {.k = options.k, .max_normal_alignment = 0.25, .bridge_factor = 2.0, .threads = options.threads, .progress = options.progress});
-  out.cloud.normals = out.orientation.normals;
+  out.cloud.normals.swap(out.estimate.normals);
+  out.cloud.normals = detail::copied_columns(out.orientation.normals, options.threads);
   out.cloud.attributes["confidence"] = out.estimate.confidence;
   std::vector<double> status(out.estimate.status.size());
   for (std::size_t i = 0; i < status.size(); ++i) status[i] = static_cast<double>(out.estimate.status[i]);

@@ -290,6 +290,55 @@ TEST(PcaNormal, EstimateNormalsEqualsTheIndexGraphPath) {
   }
 }
 
+TEST(PcaNormal, CopiedColumnsEqualTheInput) {
+  std::mt19937_64 rng(41);  // seed 41; sizes around the 16384-column chunk
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  for (const Eigen::Index n : {Eigen::Index{0}, Eigen::Index{1}, Eigen::Index{16385}, Eigen::Index{100001}}) {
+    Eigen::Matrix3Xd m(3, n);
+    for (Eigen::Index j = 0; j < m.size(); ++j) m.data()[j] = u(rng);
+    for (int threads : {1, 2}) EXPECT_EQ(detail::copied_columns(m, threads), m) << n << " columns";
+  }
+}
+
+TEST(PcaNormal, OrientedNormalsLendTheEstimateWithoutChangingIt) {
+  // compute_oriented_normals hands the estimate to the orientation without a copy: the
+  // estimate it returns is still estimate_normals' (bit for bit), and the cloud's normals
+  // are the orientation's, on a sorted and on a shuffled cloud, with and without input
+  // normals to replace (kEstimate over present normals).
+  std::mt19937_64 rng(43);  // seed 43
+  std::normal_distribution<double> gauss(0.0, 1.0);
+  PointCloud shuffled;
+  shuffled.positions.resize(3, 6000);
+  for (Eigen::Index j = 0; j < shuffled.positions.cols(); ++j) {
+    const Eigen::Vector3d v(gauss(rng), gauss(rng), gauss(rng));
+    shuffled.positions.col(j) = v.normalized() * (1.0 + 0.002 * gauss(rng));
+  }
+  PointCloud sorted;
+  sorted.positions = detail::permuted_columns(shuffled.positions, spatial_order(shuffled.positions, 1), 1);
+  PointCloud with_input = sorted;
+  with_input.normals = Eigen::Matrix3Xd::Constant(3, sorted.positions.cols(), 0.0);
+  with_input.normals.row(0).setOnes();
+  for (const PointCloud* in : {&sorted, &shuffled, &with_input}) {
+    const auto est = estimate_normals(*in, {.k = 15, .threads = 1, .progress = {}});
+    for (int threads : {1, 2}) {
+      const auto out = compute_oriented_normals(*in, {.policy = NormalsPolicy::kEstimate, .k = 15, .graph_k = 0, .threads = threads, .progress = {}});
+      ASSERT_TRUE(out.estimated);
+      EXPECT_EQ(out.estimate.normals, est.normals) << "threads " << threads;
+      EXPECT_EQ(out.estimate.confidence, est.confidence);
+      EXPECT_EQ(out.cloud.normals, out.orientation.normals);
+      EXPECT_EQ(out.cloud.positions, in->positions);
+      if (in == &shuffled) continue;  // (oriented on the sorted copy: ties may go another way)
+      // The orientation saw exactly the estimate: the same as orienting a cloud that
+      // carries it.
+      PointCloud carrying;
+      carrying.positions = in->positions;
+      carrying.normals = est.normals;
+      const auto ori = orient_normals_with_graph(carrying, out.graph, {.k = 15, .max_normal_alignment = 0.25, .bridge_factor = 2.0, .threads = 1, .progress = {}});
+      EXPECT_EQ(out.orientation.normals, ori.normals);
+    }
+  }
+}
+
 TEST(PcaNormal, BadInputThrows) {
   const auto tiny = cloud_of({{0, 0, 0}, {1, 0, 0}});
   EXPECT_THROW(estimate_normals(tiny), Error);
