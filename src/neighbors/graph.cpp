@@ -12,6 +12,7 @@
 #endif
 
 #include "core/parallel.hpp"
+#include "neighbors/grid_knn_detail.hpp"
 #include "tessera/core/error.hpp"
 
 namespace tessera {
@@ -69,8 +70,13 @@ SymmetricEdgeMask symmetric_edge_mask(const KnnGraph& graph, const SymmetricEdge
   // list i: row j's own look at i (as its lower neighbour) marks the pair as listed twice.
   std::vector<std::uint32_t> position;
   if (options.one_sided && graph.order.size() == n) {
-    position.resize(n);
-    for (std::size_t s = 0; s < n; ++s) position[graph.order[s]] = static_cast<std::uint32_t>(s);
+    // A permutation's inverse: disjoint writes, in parallel (a serial pass of ~3 ms at 1M).
+    detail::resize_fresh(position, n, options.threads);
+    detail::with_threads(options.threads, [&] {
+      tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 65536), [&](const tbb::blocked_range<std::size_t>& r) {
+        for (std::size_t s = r.begin(); s != r.end(); ++s) position[graph.order[s]] = static_cast<std::uint32_t>(s);
+      });
+    });
   }
   mask.emit.assign((n * k + 63) / 64, 0);
   if (options.one_sided) mask.one_sided.assign(mask.emit.size(), 0);
