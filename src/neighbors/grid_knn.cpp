@@ -188,6 +188,7 @@ class FreshArray {
   }
   T& operator[](std::size_t i) { return data_.get()[i]; }
   const T& operator[](std::size_t i) const { return data_.get()[i]; }
+  T* data() { return data_.get(); }
   const T* data() const { return data_.get(); }
 
  private:
@@ -616,11 +617,10 @@ bool build_cells(const Eigen::Matrix3Xd& points, const std::vector<std::uint32_t
   for (int a = 0; a < 3; ++a) g.dims[static_cast<std::size_t>(a)] = static_cast<std::int64_t>(std::floor(extent(a) / g.h)) + 1;
   const std::size_t cells = static_cast<std::size_t>(g.dims[0] * g.dims[1] * g.dims[2]);
 
-  // Counting sort by cell; within a cell in Morton order, so the layout is deterministic
-  // (the graph does not depend on it: candidates are ranked by (distance, index)). Going
-  // through the points in Morton order makes the serial counting and filling passes walk
-  // the cell array nearly in order, and a cell's queries come out in Morton order: their
-  // rows (at Morton ranks when relabelled) are then written nearly in sequence.
+  // Sorted by cell; within a cell in Morton order, so the layout is deterministic (the
+  // graph does not depend on it: candidates are ranked by (distance, index)), and a cell's
+  // queries come out in Morton order: their rows (at Morton ranks when relabelled) are then
+  // written nearly in sequence.
   FreshArray<std::uint32_t> cell_of;  // of the point morton_order[s]
   cell_of.allocate(n, false);
   detail::with_threads(threads, [&] {
@@ -631,59 +631,111 @@ bool build_cells(const Eigen::Matrix3Xd& points, const std::vector<std::uint32_t
       }
     });
   });
-  // Counts, then each cell's end (inclusive prefix sums); filling the cells from their ends
-  // with the points in descending Morton order leaves start[c] at the cell's beginning, no
-  // copy of the offsets needed.
-  g.start.allocate(cells + 1, true, threads);
-  for (std::size_t s = 0; s < n; ++s) ++g.start[cell_of[s]];
+  // The points by cell, ties by Morton rank: a stable LSD radix sort of (cell, rank) by
+  // 12-bit digits of the cell (two passes up to 16M cells), each pass by fixed chunks that
+  // count their digits, lay their buckets out chunk after chunk and scatter in order, so
+  // the result is the unique stable order for any thread count. It replaced a serial
+  // counting sort (a count and a fill pass over the points, ~18 ms of one core at 1M) and
+  // the prefix sums over the whole cell array.
+  constexpr int kDigitBits = 12;
+  constexpr std::size_t kBuckets = std::size_t{1} << kDigitBits;
+  constexpr std::size_t kChunk = 32768;
+  const std::size_t chunks = (n + kChunk - 1) / kChunk;
+  int passes = 0;
+  while (passes * kDigitBits < 32 && (cells - 1) >> (passes * kDigitBits) != 0) ++passes;
+  // Pass p writes (a_key, a_rank) when p is even, else (cell_of, g.id): cell_of is read
+  // only by the first pass, and g.id, when it holds the last ranks, is mapped in place.
+  g.id.allocate(n + kLanes, false);
+  FreshArray<std::uint32_t> a_key, a_rank;
+  if (passes > 0) {
+    a_key.allocate(n, false);
+    a_rank.allocate(n, false);
+  }
+  const std::uint32_t* key_in = cell_of.data();
+  const std::uint32_t* rank_in = nullptr;  // null: the identity (before the first pass)
+  {
+    std::vector<std::uint32_t> offset(chunks * kBuckets);
+    detail::with_threads(threads, [&] {
+      for (int pass = 0; pass < passes; ++pass) {
+        std::uint32_t* key_out = pass % 2 == 0 ? a_key.data() : cell_of.data();
+        std::uint32_t* rank_out = pass % 2 == 0 ? a_rank.data() : g.id.data();
+        const int shift = pass * kDigitBits;
+        auto digit = [shift](std::uint32_t c) { return static_cast<std::size_t>(c >> shift) & (kBuckets - 1); };
+        tbb::parallel_for(tbb::blocked_range<std::size_t>(0, chunks, 1), [&](const tbb::blocked_range<std::size_t>& r) {
+          for (std::size_t c = r.begin(); c != r.end(); ++c) {
+            std::uint32_t* count = offset.data() + c * kBuckets;
+            std::fill(count, count + kBuckets, 0u);
+            for (std::size_t i = c * kChunk, end = std::min(n, i + kChunk); i < end; ++i) ++count[digit(key_in[i])];
+          }
+        });
+        std::uint32_t total = 0;
+        for (std::size_t b = 0; b < kBuckets; ++b) {
+          for (std::size_t c = 0; c < chunks; ++c) {
+            const std::uint32_t count = offset[c * kBuckets + b];
+            offset[c * kBuckets + b] = total;
+            total += count;
+          }
+        }
+        tbb::parallel_for(tbb::blocked_range<std::size_t>(0, chunks, 1), [&](const tbb::blocked_range<std::size_t>& r) {
+          for (std::size_t c = r.begin(); c != r.end(); ++c) {
+            std::uint32_t* at = offset.data() + c * kBuckets;
+            for (std::size_t i = c * kChunk, end = std::min(n, i + kChunk); i < end; ++i) {
+              const std::uint32_t to = at[digit(key_in[i])]++;
+              key_out[to] = key_in[i];
+              rank_out[to] = rank_in != nullptr ? rank_in[i] : static_cast<std::uint32_t>(i);
+            }
+          }
+        });
+        key_in = key_out;
+        rank_in = rank_out;
+      }
+    });
+  }
+  // Sorted keys key_in[t] (cells ascending) and ranks rank_in[t] (the identity when no pass
+  // ran: a single cell). A cell's first slot is the lower bound of its id among the keys:
+  // each run boundary writes the offsets of the cells between the two keys, so every entry
+  // is written exactly once, by whichever chunk holds the boundary.
+  g.start.allocate(cells + 1, false);
+  const std::uint32_t* keys = key_in;
   std::uint64_t occupancy = 0;  // Σ over points of how many share their cell
   {
-    // Prefix sums in parallel by fixed blocks of cells (block totals, their serial scan,
-    // then each block's own prefix from its offset): integer sums, the same for any
-    // thread count. The cell array is ~8 entries per point, so this was the longest serial
-    // pass of the setup.
-    constexpr std::size_t kBlock = 65536;
-    const std::size_t blocks = (cells + kBlock - 1) / kBlock;
-    std::vector<std::uint32_t> block_total(blocks);
-    std::vector<std::uint64_t> block_occupancy(blocks);
+    std::vector<std::uint64_t> chunk_occupancy(chunks, 0);
     detail::with_threads(threads, [&] {
-      tbb::parallel_for(tbb::blocked_range<std::size_t>(0, blocks, 1), [&](const tbb::blocked_range<std::size_t>& r) {
-        for (std::size_t b = r.begin(); b != r.end(); ++b) {
-          std::uint32_t total = 0;
-          std::uint64_t occ = 0;
-          for (std::size_t c = b * kBlock, end = std::min(cells, c + kBlock); c < end; ++c) {
-            const std::uint64_t count = g.start[c];
-            occ += count * count;
-            total += g.start[c];
+      tbb::parallel_for(tbb::blocked_range<std::size_t>(0, chunks, 1), [&](const tbb::blocked_range<std::size_t>& r) {
+        for (std::size_t c = r.begin(); c != r.end(); ++c) {
+          for (std::size_t t = c * kChunk, end = std::min(n, t + kChunk); t < end; ++t) {
+            const std::size_t from = t == 0 ? 0 : std::size_t{keys[t - 1]} + 1;
+            for (std::size_t cell = from; cell <= keys[t]; ++cell) g.start[cell] = static_cast<std::uint32_t>(t);
           }
-          block_total[b] = total;
-          block_occupancy[b] = occ;
+          if (std::min(n, (c + 1) * kChunk) == n) {
+            for (std::size_t cell = std::size_t{keys[n - 1]} + 1; cell <= cells; ++cell) g.start[cell] = static_cast<std::uint32_t>(n);
+          }
         }
       });
-      std::uint32_t total = 0;
-      for (std::size_t b = 0; b < blocks; ++b) {
-        occupancy += block_occupancy[b];
-        const std::uint32_t t = block_total[b];
-        block_total[b] = total;  // the block's offset
-        total += t;
-      }
-      g.start[cells] = total;
-      tbb::parallel_for(tbb::blocked_range<std::size_t>(0, blocks, 1), [&](const tbb::blocked_range<std::size_t>& r) {
-        for (std::size_t b = r.begin(); b != r.end(); ++b) {
-          std::uint32_t run = block_total[b];
-          for (std::size_t c = b * kBlock, end = std::min(cells, c + kBlock); c < end; ++c) {
-            run += g.start[c];
-            g.start[c] = run;
+      tbb::parallel_for(tbb::blocked_range<std::size_t>(0, chunks, 1), [&](const tbb::blocked_range<std::size_t>& r) {
+        for (std::size_t c = r.begin(); c != r.end(); ++c) {
+          std::uint64_t occ = 0;
+          for (std::size_t t = c * kChunk, end = std::min(n, t + kChunk); t < end; ++t) {
+            occ += g.start[std::size_t{keys[t]} + 1] - g.start[keys[t]];
           }
+          chunk_occupancy[c] = occ;
+        }
+      });
+    });
+    for (std::uint64_t occ : chunk_occupancy) occupancy += occ;
+  }
+  if (static_cast<double>(occupancy) / static_cast<double>(n) > max_mean_occupancy) return false;
+  // Slot → caller index (the ranks are Morton ranks).
+  {
+    const std::uint32_t* ranks = rank_in;
+    detail::with_threads(threads, [&] {
+      tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 8192), [&](const tbb::blocked_range<std::size_t>& r) {
+        for (std::size_t t = r.begin(); t != r.end(); ++t) {
+          g.id[t] = ordered(ranks != nullptr ? ranks[t] : static_cast<std::uint32_t>(t));
         }
       });
     });
   }
-  if (static_cast<double>(occupancy) / static_cast<double>(n) > max_mean_occupancy) return false;
-  // kLanes spare entries (+inf coordinates): a vector loop may read a whole lane group past
-  // the last point.
-  g.id.allocate(n + kLanes, false, threads);
-  for (std::size_t s = n; s-- > 0;) g.id[--g.start[cell_of[s]]] = ordered(s);
   g.x.allocate(n + kLanes, false);
   g.y.allocate(n + kLanes, false);
   g.z.allocate(n + kLanes, false);
