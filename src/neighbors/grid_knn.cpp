@@ -27,6 +27,71 @@
 
 namespace tessera::detail {
 
+void prefault(void* data, std::size_t bytes, int threads) {
+#if defined(__linux__) && defined(MADV_POPULATE_WRITE)
+  // Whole 2 MiB pieces (a huge page each, when the hint took): the threads then never
+  // fault the same page. Small blocks are left to the first touch.
+  constexpr std::uintptr_t kPiece = std::uintptr_t{2} << 20;
+  if (data == nullptr || bytes < 2 * kPiece) return;
+  const auto at = reinterpret_cast<std::uintptr_t>(data);
+  const std::uintptr_t begin = at & ~(std::uintptr_t{4095}), end = at + bytes;
+  const std::uintptr_t first = (begin + kPiece - 1) & ~(kPiece - 1);
+  const std::size_t pieces = (end - first + kPiece - 1) / kPiece;
+  with_threads(threads, [&] {
+    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, pieces + 1, 1), [&](const tbb::blocked_range<std::size_t>& r) {
+      for (std::size_t p = r.begin(); p != r.end(); ++p) {
+        // Piece 0 is the head before the first 2 MiB boundary.
+        const std::uintptr_t lo = p == 0 ? begin : first + (p - 1) * kPiece;
+        const std::uintptr_t hi = p == 0 ? first : std::min<std::uintptr_t>(end, lo + kPiece);
+        const std::uintptr_t hi_page = (hi + 4095) & ~(std::uintptr_t{4095});
+        if (hi_page > lo) madvise(reinterpret_cast<void*>(lo), hi_page - lo, MADV_POPULATE_WRITE);
+      }
+    });
+  });
+#else
+  (void)data;
+  (void)bytes;
+  (void)threads;
+#endif
+}
+
+bool bounding_box(const Eigen::Matrix3Xd& points, int threads, Eigen::Vector3d& lo, Eigen::Vector3d& hi) {
+  const auto n = static_cast<std::size_t>(points.cols());
+  constexpr std::size_t kChunk = 65536;
+  const std::size_t chunks = (n + kChunk - 1) / kChunk;
+  std::vector<Eigen::Vector3d> chunk_lo(chunks), chunk_hi(chunks);
+  std::vector<std::uint8_t> chunk_nan(chunks, 0);
+  with_threads(threads, [&] {
+    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, chunks, 1), [&](const tbb::blocked_range<std::size_t>& r) {
+      for (std::size_t c = r.begin(); c != r.end(); ++c) {
+        const std::size_t b = c * kChunk, e = std::min(n, b + kChunk);
+        const double* p = points.col(static_cast<Eigen::Index>(b)).data();
+        double l[3] = {p[0], p[1], p[2]}, u[3] = {p[0], p[1], p[2]};
+        bool nan = false;
+        for (std::size_t s = b; s < e; ++s) {
+          p = points.col(static_cast<Eigen::Index>(s)).data();
+          for (int a = 0; a < 3; ++a) {
+            l[a] = std::min(l[a], p[a]);
+            u[a] = std::max(u[a], p[a]);
+            nan = nan || p[a] != p[a];
+          }
+        }
+        chunk_lo[c] = Eigen::Vector3d(l[0], l[1], l[2]);
+        chunk_hi[c] = Eigen::Vector3d(u[0], u[1], u[2]);
+        chunk_nan[c] = nan ? 1 : 0;
+      }
+    });
+  });
+  lo = chunk_lo[0];
+  hi = chunk_hi[0];
+  for (std::size_t c = 0; c < chunks; ++c) {
+    if (chunk_nan[c] != 0) return false;
+    lo = lo.cwiseMin(chunk_lo[c]);
+    hi = hi.cwiseMax(chunk_hi[c]);
+  }
+  return true;
+}
+
 namespace {
 
 // Cell edge = this × the typical k-th-neighbour distance: the 3 × 3 × 3 block around a
@@ -112,22 +177,18 @@ inline bool before(const Candidate& a, const Candidate& b) { return a.d_sq < b.d
 template <class T>
 class FreshArray {
  public:
-  void allocate(std::size_t n, bool zeroed) {
+  /// `threads` ≥ 0: the block is also faulted in by prefault() on that many threads (for
+  /// an array whose first touch is a serial pass).
+  void allocate(std::size_t n, bool zeroed, int threads = -1) {
     void* raw = zeroed ? std::calloc(n, sizeof(T)) : std::malloc(n * sizeof(T));
     if (raw == nullptr && n > 0) throw std::bad_alloc();
-#if defined(__linux__) && defined(MADV_HUGEPAGE)
-    constexpr std::uintptr_t kHuge = std::uintptr_t{2} << 20;
-    const std::size_t bytes = n * sizeof(T);
-    if (bytes >= 2 * kHuge) {
-      const auto at = reinterpret_cast<std::uintptr_t>(raw);
-      const std::uintptr_t begin = (at + kHuge - 1) & ~(kHuge - 1), end = (at + bytes) & ~(kHuge - 1);
-      if (end > begin) madvise(reinterpret_cast<void*>(begin), end - begin, MADV_HUGEPAGE);
-    }
-#endif
+    huge_page_hint(raw, n * sizeof(T));
+    if (threads >= 0) prefault(raw, n * sizeof(T), threads);
     data_.reset(static_cast<T*>(raw));
   }
   T& operator[](std::size_t i) { return data_.get()[i]; }
   const T& operator[](std::size_t i) const { return data_.get()[i]; }
+  T* data() { return data_.get(); }
   const T* data() const { return data_.get(); }
 
  private:
@@ -540,8 +601,10 @@ bool build_cells(const Eigen::Matrix3Xd& points, const std::vector<std::uint32_t
   const auto n = static_cast<std::size_t>(points.cols());
   const bool listed = !morton_order.empty();
   auto ordered = [&](std::size_t s) { return listed ? morton_order[s] : static_cast<std::uint32_t>(s); };
-  g.lo = points.rowwise().minCoeff();
-  const Eigen::Vector3d extent = points.rowwise().maxCoeff() - g.lo;
+  // The bounding box in parallel: two serial passes over the positions were ~10 ms at 1M.
+  Eigen::Vector3d hi;
+  if (n == 0 || !bounding_box(points, threads, g.lo, hi)) return false;
+  const Eigen::Vector3d extent = hi - g.lo;
   if (!(cell > 0.0) || !std::isfinite(cell) || !extent.allFinite()) return false;
   g.h = cell;
   const double max_cells = kMaxCellsPerPoint * static_cast<double>(n) + 1024.0;
@@ -554,11 +617,10 @@ bool build_cells(const Eigen::Matrix3Xd& points, const std::vector<std::uint32_t
   for (int a = 0; a < 3; ++a) g.dims[static_cast<std::size_t>(a)] = static_cast<std::int64_t>(std::floor(extent(a) / g.h)) + 1;
   const std::size_t cells = static_cast<std::size_t>(g.dims[0] * g.dims[1] * g.dims[2]);
 
-  // Counting sort by cell; within a cell in Morton order, so the layout is deterministic
-  // (the graph does not depend on it: candidates are ranked by (distance, index)). Going
-  // through the points in Morton order makes the serial counting and filling passes walk
-  // the cell array nearly in order, and a cell's queries come out in Morton order: their
-  // rows (at Morton ranks when relabelled) are then written nearly in sequence.
+  // Sorted by cell; within a cell in Morton order, so the layout is deterministic (the
+  // graph does not depend on it: candidates are ranked by (distance, index)), and a cell's
+  // queries come out in Morton order: their rows (at Morton ranks when relabelled) are then
+  // written nearly in sequence.
   FreshArray<std::uint32_t> cell_of;  // of the point morton_order[s]
   cell_of.allocate(n, false);
   detail::with_threads(threads, [&] {
@@ -569,59 +631,111 @@ bool build_cells(const Eigen::Matrix3Xd& points, const std::vector<std::uint32_t
       }
     });
   });
-  // Counts, then each cell's end (inclusive prefix sums); filling the cells from their ends
-  // with the points in descending Morton order leaves start[c] at the cell's beginning, no
-  // copy of the offsets needed.
-  g.start.allocate(cells + 1, true);
-  for (std::size_t s = 0; s < n; ++s) ++g.start[cell_of[s]];
+  // The points by cell, ties by Morton rank: a stable LSD radix sort of (cell, rank) by
+  // 12-bit digits of the cell (two passes up to 16M cells), each pass by fixed chunks that
+  // count their digits, lay their buckets out chunk after chunk and scatter in order, so
+  // the result is the unique stable order for any thread count. It replaced a serial
+  // counting sort (a count and a fill pass over the points, ~18 ms of one core at 1M) and
+  // the prefix sums over the whole cell array.
+  constexpr int kDigitBits = 12;
+  constexpr std::size_t kBuckets = std::size_t{1} << kDigitBits;
+  constexpr std::size_t kChunk = 32768;
+  const std::size_t chunks = (n + kChunk - 1) / kChunk;
+  int passes = 0;
+  while (passes * kDigitBits < 32 && (cells - 1) >> (passes * kDigitBits) != 0) ++passes;
+  // Pass p writes (a_key, a_rank) when p is even, else (cell_of, g.id): cell_of is read
+  // only by the first pass, and g.id, when it holds the last ranks, is mapped in place.
+  g.id.allocate(n + kLanes, false);
+  FreshArray<std::uint32_t> a_key, a_rank;
+  if (passes > 0) {
+    a_key.allocate(n, false);
+    a_rank.allocate(n, false);
+  }
+  const std::uint32_t* key_in = cell_of.data();
+  const std::uint32_t* rank_in = nullptr;  // null: the identity (before the first pass)
+  {
+    std::vector<std::uint32_t> offset(chunks * kBuckets);
+    detail::with_threads(threads, [&] {
+      for (int pass = 0; pass < passes; ++pass) {
+        std::uint32_t* key_out = pass % 2 == 0 ? a_key.data() : cell_of.data();
+        std::uint32_t* rank_out = pass % 2 == 0 ? a_rank.data() : g.id.data();
+        const int shift = pass * kDigitBits;
+        auto digit = [shift](std::uint32_t c) { return static_cast<std::size_t>(c >> shift) & (kBuckets - 1); };
+        tbb::parallel_for(tbb::blocked_range<std::size_t>(0, chunks, 1), [&](const tbb::blocked_range<std::size_t>& r) {
+          for (std::size_t c = r.begin(); c != r.end(); ++c) {
+            std::uint32_t* count = offset.data() + c * kBuckets;
+            std::fill(count, count + kBuckets, 0u);
+            for (std::size_t i = c * kChunk, end = std::min(n, i + kChunk); i < end; ++i) ++count[digit(key_in[i])];
+          }
+        });
+        std::uint32_t total = 0;
+        for (std::size_t b = 0; b < kBuckets; ++b) {
+          for (std::size_t c = 0; c < chunks; ++c) {
+            const std::uint32_t count = offset[c * kBuckets + b];
+            offset[c * kBuckets + b] = total;
+            total += count;
+          }
+        }
+        tbb::parallel_for(tbb::blocked_range<std::size_t>(0, chunks, 1), [&](const tbb::blocked_range<std::size_t>& r) {
+          for (std::size_t c = r.begin(); c != r.end(); ++c) {
+            std::uint32_t* at = offset.data() + c * kBuckets;
+            for (std::size_t i = c * kChunk, end = std::min(n, i + kChunk); i < end; ++i) {
+              const std::uint32_t to = at[digit(key_in[i])]++;
+              key_out[to] = key_in[i];
+              rank_out[to] = rank_in != nullptr ? rank_in[i] : static_cast<std::uint32_t>(i);
+            }
+          }
+        });
+        key_in = key_out;
+        rank_in = rank_out;
+      }
+    });
+  }
+  // Sorted keys key_in[t] (cells ascending) and ranks rank_in[t] (the identity when no pass
+  // ran: a single cell). A cell's first slot is the lower bound of its id among the keys:
+  // each run boundary writes the offsets of the cells between the two keys, so every entry
+  // is written exactly once, by whichever chunk holds the boundary.
+  g.start.allocate(cells + 1, false);
+  const std::uint32_t* keys = key_in;
   std::uint64_t occupancy = 0;  // Σ over points of how many share their cell
   {
-    // Prefix sums in parallel by fixed blocks of cells (block totals, their serial scan,
-    // then each block's own prefix from its offset): integer sums, the same for any
-    // thread count. The cell array is ~8 entries per point, so this was the longest serial
-    // pass of the setup.
-    constexpr std::size_t kBlock = 65536;
-    const std::size_t blocks = (cells + kBlock - 1) / kBlock;
-    std::vector<std::uint32_t> block_total(blocks);
-    std::vector<std::uint64_t> block_occupancy(blocks);
+    std::vector<std::uint64_t> chunk_occupancy(chunks, 0);
     detail::with_threads(threads, [&] {
-      tbb::parallel_for(tbb::blocked_range<std::size_t>(0, blocks, 1), [&](const tbb::blocked_range<std::size_t>& r) {
-        for (std::size_t b = r.begin(); b != r.end(); ++b) {
-          std::uint32_t total = 0;
-          std::uint64_t occ = 0;
-          for (std::size_t c = b * kBlock, end = std::min(cells, c + kBlock); c < end; ++c) {
-            const std::uint64_t count = g.start[c];
-            occ += count * count;
-            total += g.start[c];
+      tbb::parallel_for(tbb::blocked_range<std::size_t>(0, chunks, 1), [&](const tbb::blocked_range<std::size_t>& r) {
+        for (std::size_t c = r.begin(); c != r.end(); ++c) {
+          for (std::size_t t = c * kChunk, end = std::min(n, t + kChunk); t < end; ++t) {
+            const std::size_t from = t == 0 ? 0 : std::size_t{keys[t - 1]} + 1;
+            for (std::size_t cell = from; cell <= keys[t]; ++cell) g.start[cell] = static_cast<std::uint32_t>(t);
           }
-          block_total[b] = total;
-          block_occupancy[b] = occ;
+          if (std::min(n, (c + 1) * kChunk) == n) {
+            for (std::size_t cell = std::size_t{keys[n - 1]} + 1; cell <= cells; ++cell) g.start[cell] = static_cast<std::uint32_t>(n);
+          }
         }
       });
-      std::uint32_t total = 0;
-      for (std::size_t b = 0; b < blocks; ++b) {
-        occupancy += block_occupancy[b];
-        const std::uint32_t t = block_total[b];
-        block_total[b] = total;  // the block's offset
-        total += t;
-      }
-      g.start[cells] = total;
-      tbb::parallel_for(tbb::blocked_range<std::size_t>(0, blocks, 1), [&](const tbb::blocked_range<std::size_t>& r) {
-        for (std::size_t b = r.begin(); b != r.end(); ++b) {
-          std::uint32_t run = block_total[b];
-          for (std::size_t c = b * kBlock, end = std::min(cells, c + kBlock); c < end; ++c) {
-            run += g.start[c];
-            g.start[c] = run;
+      tbb::parallel_for(tbb::blocked_range<std::size_t>(0, chunks, 1), [&](const tbb::blocked_range<std::size_t>& r) {
+        for (std::size_t c = r.begin(); c != r.end(); ++c) {
+          std::uint64_t occ = 0;
+          for (std::size_t t = c * kChunk, end = std::min(n, t + kChunk); t < end; ++t) {
+            occ += g.start[std::size_t{keys[t]} + 1] - g.start[keys[t]];
           }
+          chunk_occupancy[c] = occ;
+        }
+      });
+    });
+    for (std::uint64_t occ : chunk_occupancy) occupancy += occ;
+  }
+  if (static_cast<double>(occupancy) / static_cast<double>(n) > max_mean_occupancy) return false;
+  // Slot → caller index (the ranks are Morton ranks).
+  {
+    const std::uint32_t* ranks = rank_in;
+    detail::with_threads(threads, [&] {
+      tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 8192), [&](const tbb::blocked_range<std::size_t>& r) {
+        for (std::size_t t = r.begin(); t != r.end(); ++t) {
+          g.id[t] = ordered(ranks != nullptr ? ranks[t] : static_cast<std::uint32_t>(t));
         }
       });
     });
   }
-  if (static_cast<double>(occupancy) / static_cast<double>(n) > max_mean_occupancy) return false;
-  // kLanes spare entries (+inf coordinates): a vector loop may read a whole lane group past
-  // the last point.
-  g.id.allocate(n + kLanes, false);
-  for (std::size_t s = n; s-- > 0;) g.id[--g.start[cell_of[s]]] = ordered(s);
   g.x.allocate(n + kLanes, false);
   g.y.allocate(n + kLanes, false);
   g.z.allocate(n + kLanes, false);
