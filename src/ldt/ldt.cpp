@@ -128,9 +128,9 @@ inline void tangent_frame(const Eigen::Vector3d& n, Eigen::Vector3d& u, Eigen::V
 /// kd-tree where needed (ldt.knn).
 constexpr std::size_t kShortRow = 15;
 /// Cell edge of the candidate-ball grid, in typical ball radii m·L_p: a ball then overlaps
-/// about five cells per axis, and its cell range holds about twice its points (at one radius
-/// per cell, three times).
-constexpr double kBallCellPerRadius = 0.5;
+/// three or four cells per axis, the box of cells a query scans (BallGrid::Block) is small
+/// and still shared by the next few queries (0.7 measured faster than 0.5 and 1.0).
+constexpr double kBallCellPerRadius = 0.7;
 /// Points sharing a cell, on average, beyond which the grid is declined (far outliers
 /// stretched the box) and the balls are searched with the kd-tree.
 constexpr double kBallMaxOccupancy = 256.0;
@@ -356,6 +356,8 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
     // The balls are searched on a grid whose cell edge is a fraction of the typical ball
     // radius m·L_p (median over a fixed sample of the samples); points too unevenly spread
     // for one grid take the kd-tree's radius query instead (same sets, slower).
+    // Eq. 6.23 needs q's normal and spacing: applied after the fused scan (below).
+    const bool prune = anisotropic && options.normal_angle_pruning;
     detail::BallGrid ball_grid;
     {
       std::vector<double> sample;
@@ -383,6 +385,7 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
       std::vector<std::uint32_t> ridx;
       std::vector<double> rd;
       detail::BallGrid::Hits hits;
+      detail::BallGrid::Block ball_block;
       // A sample of the ball with its squared distance and the index ties are ranked by.
       struct Near {
         double d_sq;
@@ -403,6 +406,30 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
         // The radius query's own ball (KnnIndex::radius squares the radius it is given).
         const double radius = std::sqrt(limit), radius_sq = radius * radius;
         const double reach_sq = std::max(limit, radius_sq);
+        if (!ball_grid.empty()) {
+          // The usual case in one scan: the ball ‖q−p‖² ≤ m²·L_p² with the Q test applied
+          // lane by lane (Q_p(q) ≤ m²·L_p², the very arithmetic of passes()), and how many
+          // samples the ball holds. Fewer than K others (or K = n − 1) and at most
+          // max_candidates passing: P_p is every usable sample that passes (below).
+          const std::size_t in_ball = ball_grid.ball_tested(pp.data(), anisotropic ? N.col(static_cast<Eigen::Index>(p)).data() : nullptr, limit, hits, ball_block) - 1;  // p itself is in
+          if (in_ball < K || K == n - 1) {
+            if (passing.size() < hits.count) passing.resize(2 * hits.count);
+            std::uint32_t count = 0;
+            for (std::size_t i = 0; i < hits.count; ++i) {
+              const std::uint32_t q = hits.ids[i];
+              passing[count] = q;
+              const bool ok = q != p && !(flags[q] & (kFlagDuplicate | kFlagDegenerate));
+              count += (ok && (!prune || passes(p, q, hits.d_sq[i]))) ? 1 : 0;
+            }
+            if (count <= maxc) {
+              exact_row[p] = 1;
+              cand_count[p] = count;
+              detail::sort_distinct_ids(passing.data(), count, sort_tmp.data());
+              rows_out.append(passing.data(), count);
+              continue;
+            }
+          }
+        }
         const std::uint32_t* hit_id;
         const double* hit_d;
         std::size_t hit_count;
@@ -441,12 +468,23 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
           continue;
         }
         near.clear();
-        // The nearest max_candidates of `near` (in the K-row's order) when it holds more.
-        auto cap_nearest = [&] {
-          if (near.size() <= maxc) return false;
-          std::sort(near.begin(), near.end(), nearer);
-          near.resize(maxc);
+        // Keeps the `keep` nearest of `near` (by `nearer`, a strict total order, so the set
+        // kept is that of a sort followed by a cut; the row is sorted by id below anyway).
+        auto keep_nearest = [&](std::size_t keep) {
+          if (near.size() <= keep) return false;
+          std::nth_element(near.begin(), near.begin() + static_cast<std::ptrdiff_t>(keep), near.end(), nearer);
+          near.resize(keep);
           return true;
+        };
+        // The whole ball, as the radius query sees it (‖q−p‖² < radius², nanoflann's rule),
+        // cut to the nearest max_candidates.
+        auto whole_ball = [&] {
+          near.clear();
+          for (std::size_t i = 0; i < hit_count; ++i) {
+            const std::uint32_t q = hit_id[i];
+            if (hit_d[i] < radius_sq && usable(q) && passes(p, q, hit_d[i])) near.push_back({hit_d[i], key(q), q});
+          }
+          if (keep_nearest(maxc)) truncated[p] = 1;
         };
         if (in_ball < K || K == n - 1) {
           // The whole ball as above, but more pass than max_candidates: the nearest are kept.
@@ -454,15 +492,18 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
             const std::uint32_t q = hit_id[i];
             if (hit_d[i] <= limit && usable(q) && passes(p, q, hit_d[i])) near.push_back({hit_d[i], key(q), q});
           }
-          cap_nearest();
+          keep_nearest(maxc);
           truncated[p] = 1;
+        } else if (options.complete_candidates && count < maxc) {
+          // The K-row ends inside the ball, but fewer than max_candidates of the whole ball
+          // pass, so fewer of its K nearest do: the whole ball completes P_p (as below).
+          whole_ball();
         } else {
           // The K-row ends inside the ball: it is the ball's K nearest.
           for (std::size_t i = 0; i < hit_count; ++i) {
             if (hit_id[i] != p && hit_d[i] <= limit) near.push_back({hit_d[i], key(hit_id[i]), hit_id[i]});
           }
-          std::sort(near.begin(), near.end(), nearer);
-          near.resize(K);
+          keep_nearest(K);
           std::size_t kept = 0;
           for (const Near& c : near) {
             if (usable(c.q) && passes(p, c.q, c.d_sq)) near[kept++] = c;
@@ -470,18 +511,12 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
           near.resize(kept);
           if (kept >= maxc) {
             // Full already: the ball's further samples would only be cut off again.
-            near.resize(maxc);
+            keep_nearest(maxc);
             truncated[p] = 1;
           } else if (!options.complete_candidates) {
             truncated[p] = 1;
           } else {
-            // The whole ball, as the radius query sees it (‖q−p‖² < radius², nanoflann's rule).
-            near.clear();
-            for (std::size_t i = 0; i < hit_count; ++i) {
-              const std::uint32_t q = hit_id[i];
-              if (hit_d[i] < radius_sq && usable(q) && passes(p, q, hit_d[i])) near.push_back({hit_d[i], key(q), q});
-            }
-            if (cap_nearest()) truncated[p] = 1;
+            whole_ball();
           }
         }
         count = static_cast<std::uint32_t>(near.size());

@@ -46,6 +46,8 @@ constexpr double kMaxCellsPerPoint = 8.0;
 // A grid whose points see on average more than this × k others in their own cell is too
 // unbalanced (outliers stretched the box): the kd-tree is used instead.
 constexpr double kMaxMeanOccupancy = 16.0;
+// A ball reaching more grid rows than this is not searched through a Block.
+constexpr std::int64_t kMaxBlockRows = 25;
 // Lanes of the vector loops (4 doubles = one AVX2 register, two SSE2 registers).
 constexpr std::size_t kLanes = 4;
 
@@ -688,11 +690,15 @@ bool BallGrid::build(const Eigen::Matrix3Xd& points, const std::vector<std::uint
 
 bool BallGrid::empty() const noexcept { return impl_ == nullptr; }
 
-TESSERA_KNN_CLONES
-void BallGrid::ball(const double* q, double r_sq, Hits& hits) const {
+namespace {
+
+// The scan behind ball() and ball_tested(): kTested adds the anisotropic test (normal n)
+// per lane and counts the lanes within the plain ball. Inlined into each caller's clone.
+template <bool kTested>
+__attribute__((always_inline)) inline std::size_t scan_ball(const Grid& g, const double* q, const double* n, double r_sq,
+                                                             BallGrid::Hits& hits) {
   hits.count = 0;
-  if (impl_ == nullptr || !(r_sq >= 0.0)) return;
-  const Grid& g = impl_->g;
+  if (!(r_sq >= 0.0)) return 0;
   // Every point within the ball lies in the cells of [q − reach, q + reach] per axis: the
   // cell of a coordinate is monotone in it, and reach exceeds √r_sq by far more than the
   // rounding of the distances and of the cell assignment.
@@ -702,9 +708,15 @@ void BallGrid::ball(const double* q, double r_sq, Hits& hits) const {
     c0[static_cast<std::size_t>(a)] = g.axis_cell(q[a] - reach, a);
     c1[static_cast<std::size_t>(a)] = g.axis_cell(q[a] + reach, a);
   }
-  std::size_t count = 0;
+  std::size_t count = 0, in_ball = 0;
   const V4d qx = {q[0], q[0], q[0], q[0]}, qy = {q[1], q[1], q[1], q[1]}, qz = {q[2], q[2], q[2], q[2]};
   const V4d lim = {r_sq, r_sq, r_sq, r_sq};
+  V4d nx{}, ny{}, nz{};
+  if constexpr (kTested) {
+    nx = V4d{n[0], n[0], n[0], n[0]};
+    ny = V4d{n[1], n[1], n[1], n[1]};
+    nz = V4d{n[2], n[2], n[2], n[2]};
+  }
   // Rows of the cell range that the ball reaches, each narrowed in x to the ball's chord:
   // about the sphere instead of the box. Distances to a row's slab are shrunk by the slack,
   // and an outer cell of the grid (which holds clamped points) is unbounded outwards, so no
@@ -745,10 +757,20 @@ void BallGrid::ball(const double* q, double r_sq, Hits& hits) const {
         // Exactly knn_dist_sq(q, p) per lane: ((0 + dx²) + dy²) + dz², and 0 + dx² = dx².
         const V4d dx = qx - px, dy = qy - py, dz = qz - pz;
         const V4d dt = (dx * dx + dy * dy) + dz * dz;
-        const V4l bits = (dt <= lim) & V4l{1, 2, 4, 8};
         const std::uint32_t left = e - t;
-        const std::size_t mask = static_cast<std::size_t>(bits[0] | bits[1] | bits[2] | bits[3]) &
-                                 (left >= kLanes ? 15u : (1u << left) - 1u);
+        const std::size_t valid = left >= kLanes ? 15u : (1u << left) - 1u;
+        const V4l in_bits = (dt <= lim) & V4l{1, 2, 4, 8};
+        const std::size_t in_mask = static_cast<std::size_t>(in_bits[0] | in_bits[1] | in_bits[2] | in_bits[3]) & valid;
+        std::size_t mask = in_mask;
+        if constexpr (kTested) {
+          // h is −n·(q−p) here (dx = p − q), bit for bit: negation is exact, h² the same. A
+          // sum with h² ≥ 0 is ≥ dt after rounding, so a kept lane is within the ball.
+          const V4d h = (nx * dx + ny * dy) + nz * dz;
+          const V4d v = dt + h * h;
+          const V4l keep_bits = (v <= lim) & V4l{1, 2, 4, 8};
+          mask = static_cast<std::size_t>(keep_bits[0] | keep_bits[1] | keep_bits[2] | keep_bits[3]) & valid;
+          in_ball += kPackCount[in_mask];
+        }
         const std::array<std::uint32_t, 4>& pick = kPack[mask];
         for (std::size_t l = 0; l < kLanes; ++l) {
           ids[count + l] = g.id[t + pick[l]];
@@ -759,6 +781,139 @@ void BallGrid::ball(const double* q, double r_sq, Hits& hits) const {
     }
   }
   hits.count = count;
+  return kTested ? in_ball : count;
+}
+
+// The ball's cell range per axis (see scan_ball).
+inline void ball_cells(const Grid& g, const double* q, double r_sq, std::array<std::int64_t, 3>& c0,
+                       std::array<std::int64_t, 3>& c1) {
+  const double reach = std::sqrt(r_sq) * (1.0 + 1e-9) + 2.0 * g.slack;
+  for (int a = 0; a < 3; ++a) {
+    c0[static_cast<std::size_t>(a)] = g.axis_cell(q[a] - reach, a);
+    c1[static_cast<std::size_t>(a)] = g.axis_cell(q[a] + reach, a);
+  }
+}
+
+// Copies the points of the cells [lo, hi] into the block, padded to whole lane groups.
+inline void fill_block(const Grid& g, BallGrid::Block& bl) {
+  bl.count = 0;
+  std::size_t need = 0;
+  for (std::int64_t z = bl.lo[2]; z <= bl.hi[2]; ++z) {
+    for (std::int64_t y = bl.lo[1]; y <= bl.hi[1]; ++y) {
+      need += g.start[g.cell(bl.hi[0], y, z) + 1] - g.start[g.cell(bl.lo[0], y, z)];
+    }
+  }
+  if (bl.x.size() < need + kLanes) {
+    const std::size_t size = 2 * (need + kLanes);
+    bl.x.resize(size);
+    bl.y.resize(size);
+    bl.z.resize(size);
+    bl.id.resize(size);
+  }
+  std::size_t at = 0;
+  for (std::int64_t z = bl.lo[2]; z <= bl.hi[2]; ++z) {
+    for (std::int64_t y = bl.lo[1]; y <= bl.hi[1]; ++y) {
+      const std::uint32_t b = g.start[g.cell(bl.lo[0], y, z)], e = g.start[g.cell(bl.hi[0], y, z) + 1];
+      std::copy(g.x.data() + b, g.x.data() + e, bl.x.data() + at);
+      std::copy(g.y.data() + b, g.y.data() + e, bl.y.data() + at);
+      std::copy(g.z.data() + b, g.z.data() + e, bl.z.data() + at);
+      std::copy(g.id.data() + b, g.id.data() + e, bl.id.data() + at);
+      at += e - b;
+    }
+  }
+  for (std::size_t i = at; i < at + kLanes; ++i) {
+    bl.x[i] = bl.y[i] = bl.z[i] = std::numeric_limits<double>::infinity();
+    bl.id[i] = 0;
+  }
+  bl.count = at;
+}
+
+// The fused test of scan_ball over a block's whole array (a superset of the ball's cells).
+template <bool kTested>
+__attribute__((always_inline)) inline std::size_t scan_block(const BallGrid::Block& bl, const double* q, const double* n,
+                                                              double r_sq, BallGrid::Hits& hits) {
+  if (hits.ids.size() < bl.count + kLanes) {
+    hits.ids.resize(bl.count + kLanes + 64);
+    hits.d_sq.resize(hits.ids.size());
+  }
+  std::uint32_t* __restrict ids = hits.ids.data();
+  double* __restrict ds = hits.d_sq.data();
+  std::size_t count = 0, in_ball = 0;
+  const V4d qx = {q[0], q[0], q[0], q[0]}, qy = {q[1], q[1], q[1], q[1]}, qz = {q[2], q[2], q[2], q[2]};
+  const V4d lim = {r_sq, r_sq, r_sq, r_sq};
+  V4d nx{}, ny{}, nz{};
+  if constexpr (kTested) {
+    nx = V4d{n[0], n[0], n[0], n[0]};
+    ny = V4d{n[1], n[1], n[1], n[1]};
+    nz = V4d{n[2], n[2], n[2], n[2]};
+  }
+  // Padding lanes are +inf: never within the ball, so no mask for the tail.
+  for (std::size_t t = 0; t < bl.count; t += kLanes) {
+    V4d px, py, pz;
+    __builtin_memcpy(&px, bl.x.data() + t, sizeof px);
+    __builtin_memcpy(&py, bl.y.data() + t, sizeof py);
+    __builtin_memcpy(&pz, bl.z.data() + t, sizeof pz);
+    const V4d dx = qx - px, dy = qy - py, dz = qz - pz;
+    const V4d dt = (dx * dx + dy * dy) + dz * dz;
+    const V4l in_bits = (dt <= lim) & V4l{1, 2, 4, 8};
+    const auto in_mask = static_cast<std::size_t>(in_bits[0] | in_bits[1] | in_bits[2] | in_bits[3]);
+    std::size_t mask = in_mask;
+    if constexpr (kTested) {
+      const V4d h = (nx * dx + ny * dy) + nz * dz;
+      const V4d v = dt + h * h;
+      const V4l keep_bits = (v <= lim) & V4l{1, 2, 4, 8};
+      mask = static_cast<std::size_t>(keep_bits[0] | keep_bits[1] | keep_bits[2] | keep_bits[3]);
+      in_ball += kPackCount[in_mask];
+    }
+    const std::array<std::uint32_t, 4>& pick = kPack[mask];
+    for (std::size_t l = 0; l < kLanes; ++l) {
+      ids[count + l] = bl.id[t + pick[l]];
+      ds[count + l] = dt[pick[l]];
+    }
+    count += kPackCount[mask];
+  }
+  hits.count = count;
+  return kTested ? in_ball : count;
+}
+
+}  // namespace
+
+TESSERA_KNN_CLONES
+std::size_t BallGrid::ball_tested(const double* q, const double* normal, double r_sq, Hits& hits, Block& block) const {
+  hits.count = 0;
+  if (impl_ == nullptr || !(r_sq >= 0.0)) return 0;
+  const Grid& g = impl_->g;
+  std::array<std::int64_t, 3> c0{}, c1{};
+  ball_cells(g, q, r_sq, c0, c1);
+  // A ball over many rows (a sample with a far larger spacing than its neighbours') is
+  // searched row by row: its box would hold far more points than its sphere.
+  if ((c1[1] - c0[1] + 1) * (c1[2] - c0[2] + 1) > kMaxBlockRows) {
+    return normal != nullptr ? scan_ball<true>(g, q, normal, r_sq, hits) : scan_ball<false>(g, q, nullptr, r_sq, hits);
+  }
+  bool held = true;
+  for (std::size_t a = 0; a < 3; ++a) held = held && block.lo[a] <= c0[a] && c1[a] <= block.hi[a];
+  if (!held) {
+    for (std::size_t a = 0; a < 3; ++a) {
+      block.lo[a] = std::max<std::int64_t>(0, c0[a] - block.margin);
+      block.hi[a] = std::min<std::int64_t>(g.dims[a] - 1, c1[a] + block.margin);
+    }
+    fill_block(g, block);
+  }
+  return normal != nullptr ? scan_block<true>(block, q, normal, r_sq, hits) : scan_block<false>(block, q, nullptr, r_sq, hits);
+}
+
+TESSERA_KNN_CLONES
+void BallGrid::ball(const double* q, double r_sq, Hits& hits) const {
+  hits.count = 0;
+  if (impl_ == nullptr) return;
+  scan_ball<false>(impl_->g, q, nullptr, r_sq, hits);
+}
+
+TESSERA_KNN_CLONES
+std::size_t BallGrid::ball_tested(const double* q, const double* normal, double r_sq, Hits& hits) const {
+  hits.count = 0;
+  if (impl_ == nullptr) return 0;
+  return normal != nullptr ? scan_ball<true>(impl_->g, q, normal, r_sq, hits) : scan_ball<false>(impl_->g, q, nullptr, r_sq, hits);
 }
 
 }  // namespace tessera::detail

@@ -7,6 +7,7 @@
 
 #include <Eigen/Core>
 #include <algorithm>
+#include <array>
 #include <cstddef>
 #include <cstdint>
 #include <cstdlib>
@@ -174,6 +175,29 @@ class BallGrid {
   /// is included), in grid order (deterministic, not sorted). Thread-safe (const); `hits`
   /// is per caller.
   void ball(const double* query, double r_sq, Hits& hits) const;
+  /// The ball with the anisotropic test of LDT fused into the scan (dissertation §6.7,
+  /// Q_p(q) = ‖q−p‖² + (n·(q−p))²): hits are the points with knn_dist_sq(query, q) ≤ r_sq
+  /// and d_sq + h² ≤ r_sq, h = (n_x·(q−p)_x + n_y·(q−p)_y) + n_z·(q−p)_z evaluated in that
+  /// order (as Eigen's Vector3d::dot does); `normal` null: no second test. Returns how many
+  /// points have knn_dist_sq ≤ r_sq (tested or not; a point equal to the query counts).
+  /// Same order rule and thread safety as ball().
+  std::size_t ball_tested(const double* query, const double* normal, double r_sq, Hits& hits) const;
+
+  /// A caller's copy of the points of a box of cells (coordinates contiguous, +inf padded),
+  /// kept between queries: consecutive queries of a spatially sorted sweep mostly fall in
+  /// the same box, and scanning one short array beat looking up and scanning a few dozen
+  /// grid rows per query (the row bookkeeping and its branches were most of the search).
+  struct Block {
+    std::array<std::int64_t, 3> lo{0, 0, 0}, hi{-1, -1, -1};  ///< cells held (none at first)
+    std::vector<double> x, y, z;
+    std::vector<std::uint32_t> id;
+    std::size_t count = 0;
+    std::int64_t margin = 0;  ///< cells gathered beyond a query's own range, per side
+  };
+  /// ball_tested() on `block`, which is first refilled (the query's cell range widened by
+  /// block.margin) when it does not hold every cell the query's ball reaches. Same hits as
+  /// ball_tested() as a set; their order follows the block. `block` is per caller.
+  std::size_t ball_tested(const double* query, const double* normal, double r_sq, Hits& hits, Block& block) const;
 
  private:
   struct Impl;
