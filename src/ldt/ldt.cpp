@@ -580,35 +580,25 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
     detail::release_free_memory();  // what the candidate stage freed (repair.hpp)
     block_fans.resize(blocks);
     tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t blk) {
-      struct Valid {
-        double x, y, t_sq, r_sq;
-        std::uint32_t q;
-      };
-      std::vector<Valid> valid;
       detail::LocalFanScratch scratch;
       detail::LocalFan fan;
-      // The projected points, their ids and the two squared lengths of each: sized for the
-      // longest row seen, filled up to `cnt` (written without branches, see below).
+      // The projected points, their ids, their ranks in the candidate order and the two
+      // squared lengths of each: sized for the longest row seen (written without branches,
+      // see below).
       std::vector<Eigen::Vector2d> pts;
-      std::vector<std::uint32_t> ids;
+      std::vector<std::uint32_t> ids, rank;
       std::vector<double> num, den;
-      std::size_t cnt = 0;
       auto& fans_out = block_fans[blk];
       fans_out.reserve((std::min(n, (blk + 1) * kBlock) - blk * kBlock) * 7);  // ~6 per sample
       // Rotation onto the tangent plane: keep the direction, restore the length (§4.3).
-      // put() queues a candidate at slot cnt, finish_projection() scales the queue two at a
-      // time (the divisions and roots were a tenth of the stage; divpd/sqrtpd round exactly
-      // as their scalar forms, so the points are the same).
-      auto put = [&](const Valid& c) {
-        pts[cnt] = Eigen::Vector2d(c.x, c.y);
-        ids[cnt] = c.q;
-        num[cnt] = c.r_sq;
-        den[cnt] = c.t_sq;
-      };
-      auto finish_projection = [&] {
-        std::size_t i = 0;
+      // A candidate is queued at a slot (tangent coordinates and both squared lengths),
+      // project() scales slots [lo, hi) two at a time (the divisions and roots were a tenth
+      // of the stage; divpd/sqrtpd round exactly as their scalar forms, so the points are
+      // the same).
+      auto project = [&](std::size_t lo, std::size_t hi) {
+        std::size_t i = lo;
 #if defined(__SSE2__)
-        for (; i + 2 <= cnt; i += 2) {
+        for (; i + 2 <= hi; i += 2) {
           const __m128d scale = _mm_sqrt_pd(_mm_div_pd(_mm_loadu_pd(num.data() + i), _mm_loadu_pd(den.data() + i)));
           double* a = pts[i].data();
           double* b = pts[i + 1].data();
@@ -616,36 +606,27 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
           _mm_storeu_pd(b, _mm_mul_pd(_mm_loadu_pd(b), _mm_unpackhi_pd(scale, scale)));
         }
 #endif
-        for (; i < cnt; ++i) pts[i] *= std::sqrt(num[i] / den[i]);
+        for (; i < hi; ++i) pts[i] *= std::sqrt(num[i] / den[i]);
       };
-      auto solve = [&](std::uint32_t self) {
-        detail::local_delaunay(std::span<const Eigen::Vector2d>(pts.data(), cnt), scratch, fan,
-                               std::span<const std::uint32_t>(ids.data(), cnt), self);
+      // The fan of slots [0, count); `from` slots were solved by the previous call (their
+      // keys and angular order are reused, local_delaunay.hpp).
+      auto solve = [&](std::size_t count, std::size_t from, std::uint32_t self) {
+        detail::local_delaunay_grow(std::span<const Eigen::Vector2d>(pts.data(), count),
+                                    std::span<const std::uint32_t>(rank.data(), count),
+                                    std::span<const std::uint32_t>(ids.data(), count), self, from, scratch, fan);
       };
       for (std::size_t p = blk * kBlock; p < std::min(n, (blk + 1) * kBlock); ++p) {
         if (flags[p] & (kFlagDuplicate | kFlagDegenerate)) continue;
         const Eigen::Vector3d pp = P.col(static_cast<Eigen::Index>(p));
         Eigen::Vector3d u, v;
         tangent_frame(N.col(static_cast<Eigen::Index>(p)), u, v);
-        valid.clear();
-        for (std::uint64_t s = graph.offsets[p]; s < graph.offsets[p + 1]; ++s) {
-          const std::uint32_t q = graph.indices[s];
-          const Eigen::Vector3d d = P.col(q) - pp;
-          const double x = d.dot(u), y = d.dot(v);
-          const double t_sq = x * x + y * y;
-          const double r_sq = d.squaredNorm();
-          if (!(t_sq > 1e-12 * r_sq) || r_sq == 0.0) continue;  // straight along the normal
-          valid.push_back({x, y, t_sq, r_sq, q});
-        }
-        if (valid.size() < 2) {
-          flags[p] |= kFlagDegenerate;
-          continue;
-        }
-        if (pts.size() < valid.size()) {
-          pts.resize(valid.size());
-          ids.resize(valid.size());
-          num.resize(valid.size());
-          den.resize(valid.size());
+        const std::size_t row_len = graph.offsets[p + 1] - graph.offsets[p];
+        if (pts.size() < row_len) {
+          pts.resize(row_len);
+          ids.resize(row_len);
+          rank.resize(row_len);
+          num.resize(row_len);
+          den.resize(row_len);
         }
         // Nearest candidates first: when their cell is closed and its farthest vertex is
         // nearer than half the distance to every other candidate, no other bisector reaches
@@ -654,25 +635,62 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
         // pass. One difference: the cocircular tie rule (local_delaunay.hpp) now sees the
         // quad's own corners as A and C, not a far candidate the scan would pop later, so a
         // scan grid's quads are decided more consistently (srb_anchor 92 → 85 loops).
-        // Near or far is a coin flip per candidate: every one is written to slot cnt and
-        // only a near one advances it (a branch here mispredicted about once a candidate).
+        // The near candidates go to the front slots and the far ones to the back, so the
+        // full pass extends the near one (its keys, order and projections are reused); the
+        // ranks keep the candidate order as the tie-break, so both passes see what a pass on
+        // the candidates in their order would. Near or far is a coin flip per candidate:
+        // each one is written to both cursors' slots and only one cursor moves (a branch
+        // here mispredicted about once a candidate; the stray write is overwritten later).
+        // A candidate straight along the normal is skipped (a predictable branch).
         const double near_sq = kNearFanSpacings * spacing_sq[p];
         constexpr double kInf = std::numeric_limits<double>::infinity();
         double far_min_sq = kInf;
-        cnt = 0;
-        for (const Valid& c : valid) {
-          const bool near = c.r_sq <= near_sq;
-          put(c);
-          cnt += near ? 1 : 0;
-          far_min_sq = std::min(far_min_sq, near ? kInf : c.r_sq);
+        std::size_t near_end = 0, far_begin = row_len, total = 0;
+        for (std::uint64_t s = graph.offsets[p]; s < graph.offsets[p + 1]; ++s) {
+          const std::uint32_t q = graph.indices[s];
+          const Eigen::Vector3d d = P.col(q) - pp;
+          const double x = d.dot(u), y = d.dot(v);
+          const double t_sq = x * x + y * y;
+          const double r_sq = d.squaredNorm();
+          if (!(t_sq > 1e-12 * r_sq) || r_sq == 0.0) continue;  // straight along the normal
+          const bool near = r_sq <= near_sq;
+          for (const std::size_t slot : {near_end, far_begin - 1}) {
+            pts[slot] = Eigen::Vector2d(x, y);
+            ids[slot] = q;
+            rank[slot] = static_cast<std::uint32_t>(total);
+            num[slot] = r_sq;
+            den[slot] = t_sq;
+          }
+          ++total;
+          near_end += near ? 1 : 0;
+          far_begin -= near ? 0 : 1;
+          far_min_sq = std::min(far_min_sq, near ? kInf : r_sq);
         }
-        finish_projection();
+        if (total < 2) {
+          flags[p] |= kFlagDegenerate;
+          continue;
+        }
+        // Skipped candidates left a gap between the near and the far slots: close it.
+        if (far_begin > near_end) {
+          const std::size_t shift = far_begin - near_end;
+          for (std::size_t i = far_begin; i < row_len; ++i) {
+            pts[i - shift] = pts[i];
+            ids[i - shift] = ids[i];
+            rank[i - shift] = rank[i];
+            num[i - shift] = num[i];
+            den[i - shift] = den[i];
+          }
+        }
+        const std::size_t cnt = near_end;
+        project(0, cnt);
         bool done = false;
-        if (cnt == valid.size()) {
-          solve(static_cast<std::uint32_t>(p));
+        std::size_t from = 0;
+        if (cnt == total) {
+          solve(total, 0, static_cast<std::uint32_t>(p));
           done = true;
         } else if (cnt >= 3) {
-          solve(static_cast<std::uint32_t>(p));
+          solve(cnt, 0, static_cast<std::uint32_t>(p));
+          from = cnt;
           if (!fan.open && fan.neighbors.size() >= 3) {
             double cell_sq = 0.0;  // farthest Voronoi vertex: circumcentre of (0, a, b)
             const std::size_t kk = fan.neighbors.size();
@@ -680,17 +698,24 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
               const Eigen::Vector2d& a = pts[fan.neighbors[i]];
               const Eigen::Vector2d& b = pts[fan.neighbors[i + 1 == kk ? 0 : i + 1]];
               const double det = 2.0 * (a.x() * b.y() - a.y() * b.x());
-              const double cx = (a.squaredNorm() * b.y() - b.squaredNorm() * a.y()) / det;
-              const double cy = (b.squaredNorm() * a.x() - a.squaredNorm() * b.x()) / det;
+              const double nx = a.squaredNorm() * b.y() - b.squaredNorm() * a.y();
+              const double ny = b.squaredNorm() * a.x() - a.squaredNorm() * b.x();
+#if defined(__SSE2__)
+              // Both divisions in one divpd (each lane rounds as divsd).
+              alignas(16) double c[2];
+              _mm_store_pd(c, _mm_div_pd(_mm_set_pd(ny, nx), _mm_set1_pd(det)));
+              const double cx = c[0], cy = c[1];
+#else
+              const double cx = nx / det, cy = ny / det;
+#endif
               cell_sq = std::max(cell_sq, cx * cx + cy * cy);
             }
             done = 4.0 * cell_sq * (1.0 + 1e-6) < far_min_sq;
           }
         }
         if (!done) {
-          for (cnt = 0; cnt < valid.size(); ++cnt) put(valid[cnt]);
-          finish_projection();
-          solve(static_cast<std::uint32_t>(p));
+          project(cnt, total);
+          solve(total, from, static_cast<std::uint32_t>(p));
         }
         if (fan.open) flags[p] |= kFlagOpen;
         fan_ref[p].local = static_cast<std::uint32_t>(fans_out.size());

@@ -15,48 +15,137 @@ namespace tessera::detail {
 
 namespace {
 constexpr double kCocircularTolerance = 1e-4;
+/// Added points up to which they are rank-sorted (quadratic, but without branches).
+constexpr std::size_t kRankSortMaxPoints = 32;
 inline double cross(double ax, double ay, double bx, double by) { return ax * by - ay * bx; }
 }  // namespace
 
-void local_delaunay(std::span<const Eigen::Vector2d> points, LocalFanScratch& scratch, LocalFan& out,
-                    std::span<const std::uint32_t> ids, std::uint32_t self) {
+namespace {
+
+/// The pass on points[0, n), with points[0, from) keyed and sorted by the previous call.
+void solve(std::span<const Eigen::Vector2d> points, std::span<const std::uint32_t> rank,
+           std::span<const std::uint32_t> ids, std::uint32_t self, std::size_t from, LocalFanScratch& scratch,
+           LocalFan& out) {
   out.neighbors.clear();
   out.closes.clear();
   out.open = false;
   const std::size_t n = points.size();
   if (n == 0) return;
 
-  // Step 4: angular order; ties (same direction) keep the nearest, ties of that by index.
+  // Step 4: angular order; ties (same direction) keep the nearest, ties of that by rank.
   auto& key = scratch.key;
   auto& len = scratch.len_sq;
-  auto& order = scratch.order;
-  key.resize(n);
+  key.resize(n + 1);  // one past the last: the rank sort's padding
   len.resize(n);
-  order.resize(n);
-  for (std::size_t i = 0; i < n; ++i) {
+  scratch.dual_x.resize(n);
+  scratch.dual_y.resize(n);
+  std::size_t at = from;
+#if defined(__SSE2__)
+  // Two points at a time (packed divisions; each lane rounds as the scalar loop below).
+  for (; at + 2 <= n; at += 2) {
+    const __m128d a = _mm_loadu_pd(points[at].data()), b = _mm_loadu_pd(points[at + 1].data());
+    const __m128d vx = _mm_unpacklo_pd(a, b), vy = _mm_unpackhi_pd(a, b);
+    const __m128d l = _mm_add_pd(_mm_mul_pd(vx, vx), _mm_mul_pd(vy, vy));
+    _mm_storeu_pd(key.data() + at, pseudo_angle2(vx, vy));
+    _mm_storeu_pd(len.data() + at, l);
+    _mm_storeu_pd(scratch.dual_x.data() + at, _mm_div_pd(vx, l));
+    _mm_storeu_pd(scratch.dual_y.data() + at, _mm_div_pd(vy, l));
+  }
+#endif
+  for (std::size_t i = at; i < n; ++i) {
     const double px = points[i].x(), py = points[i].y();
     key[i] = pseudo_angle(px, py);
     len[i] = px * px + py * py;
+    // Dual point a = q/‖q‖² (used by the scan below); per point, so a second pass reuses it.
+    scratch.dual_x[i] = px / len[i];
+    scratch.dual_y[i] = py / len[i];
   }
-  auto before = [&](std::uint32_t a, std::uint32_t b) {
-    if (key[a] != key[b]) return key[a] < key[b];
+  // Equal keys are rare (one direction): the tie-break is a predictable branch.
+  auto tie_before = [&](std::uint32_t a, std::uint32_t b) {
     if (len[a] != len[b]) return len[a] < len[b];
-    return a < b;
+    return rank.empty() ? a < b : rank[a] < rank[b];
   };
-  if (n <= 48) {
-    // Insertion sort: for the usual ~20 candidates std::sort's set-up costs more than it
-    // saves. The same strict order, so the same result. (A branch-free rank sort measured
-    // no faster here: its n² comparisons cost what the mispredictions did.)
-    for (std::size_t i = 0; i < n; ++i) {
+  auto before = [&](double ka, std::uint32_t a, double kb, std::uint32_t b) {
+    return ka < kb || (ka == kb && tie_before(a, b));
+  };
+  auto& sorted = scratch.sorted;
+  auto& sorted_key = scratch.sorted_key;
+  sorted.resize(n);
+  sorted_key.resize(n);
+  const std::size_t added = n - from;
+  bool ranked = false;
+#if defined(__SSE2__)
+  if (added <= kRankSortMaxPoints) {
+    // Rank sort of the added points: each goes straight to its rank, the number of added
+    // keys below its own, counted two keys a time without a branch (insertion sort
+    // mispredicted its loop exit about once a point). Two equal keys share a rank: that
+    // rare case (one direction) is left to the insertion sort and its exact tie-break.
+    key[n] = std::numeric_limits<double>::infinity();  // pads an odd count: below no key
+    const double* kb = key.data() + from;
+    std::uint64_t taken = 0;
+    bool ties = false;
+    for (std::size_t i = 0; i < added; ++i) {
+      const __m128d ki = _mm_set1_pd(kb[i]);
+      __m128i below = _mm_setzero_si128();
+      for (std::size_t j = 0; j < added; j += 2) {
+        below = _mm_sub_epi64(below, _mm_castpd_si128(_mm_cmplt_pd(_mm_loadu_pd(kb + j), ki)));
+      }
+      alignas(16) std::uint64_t lanes[2];
+      _mm_store_si128(reinterpret_cast<__m128i*>(lanes), below);
+      const std::uint64_t r = lanes[0] + lanes[1];
+      ties |= (taken >> r & 1u) != 0;
+      taken |= std::uint64_t{1} << r;
+      sorted[from + r] = static_cast<std::uint32_t>(from + i);
+      sorted_key[from + r] = kb[i];
+    }
+    ranked = !ties;
+  }
+#endif
+  if (ranked) {
+    // done above
+  } else if (added <= 48) {
+    // Insertion sort of the added points, on their keys held next to their positions (no
+    // indirection per comparison): for the usual ~10–25 points std::sort's set-up costs more
+    // than it saves. The same strict order, so the same result.
+    for (std::size_t i = from; i < n; ++i) {
       const auto e = static_cast<std::uint32_t>(i);
+      const double ke = key[i];
       std::size_t j = i;
-      for (; j > 0 && before(e, order[j - 1]); --j) order[j] = order[j - 1];
-      order[j] = e;
+      for (; j > from && before(ke, e, sorted_key[j - 1], sorted[j - 1]); --j) {
+        sorted[j] = sorted[j - 1];
+        sorted_key[j] = sorted_key[j - 1];
+      }
+      sorted[j] = e;
+      sorted_key[j] = ke;
     }
   } else {
-    for (std::size_t i = 0; i < n; ++i) order[i] = static_cast<std::uint32_t>(i);
-    std::sort(order.begin(), order.end(), before);
+    for (std::size_t i = from; i < n; ++i) sorted[i] = static_cast<std::uint32_t>(i);
+    std::sort(sorted.begin() + static_cast<std::ptrdiff_t>(from), sorted.end(),
+              [&](std::uint32_t a, std::uint32_t b) { return before(key[a], a, key[b], b); });
+    for (std::size_t i = from; i < n; ++i) sorted_key[i] = key[sorted[i]];
   }
+  if (from > 0 && from < n) {
+    // Merge the earlier points' order with the added ones'; which side goes next is a coin
+    // flip, so it is picked by selects, not a branch.
+    auto& merged = scratch.merged;
+    merged.resize(n);
+    std::size_t i = 0, j = from, k = 0;
+    while (i < from && j < n) {
+      const double ki = sorted_key[i], kj = sorted_key[j];
+      bool added_first = kj < ki;
+      if (kj == ki) [[unlikely]] added_first = tie_before(sorted[j], sorted[i]);
+      const std::uint32_t take = added_first ? 1 : 0;
+      merged[k++] = take != 0 ? sorted[j] : sorted[i];
+      j += take;
+      i += 1 - take;
+    }
+    for (; i < from; ++i) merged[k++] = sorted[i];
+    for (; j < n; ++j) merged[k++] = sorted[j];
+    sorted.swap(merged);
+    for (std::size_t t = 0; t < n; ++t) sorted_key[t] = key[sorted[t]];
+  }
+  auto& order = scratch.order;
+  order.resize(n);
   // Keep the first (nearest) of each run of equal directions; copy the kept points out.
   auto& X = scratch.x;
   auto& Y = scratch.y;
@@ -68,16 +157,22 @@ void local_delaunay(std::span<const Eigen::Vector2d> points, LocalFanScratch& sc
   R.resize(n + 1);
   DX.resize(n + 1);
   DY.resize(n + 1);
-  std::size_t m = 0;
-  double last_key = 0.0;
+  // The nearest kept point (the first of equals) is found on the way: the closed cell's scan
+  // starts there.
+  std::size_t m = 0, nearest = 0;
+  double last_key = 0.0, nearest_len = std::numeric_limits<double>::infinity();
   for (std::size_t i = 0; i < n; ++i) {
-    const std::uint32_t o = order[i];
-    if (m > 0 && key[o] == last_key) continue;
-    last_key = key[o];
+    const std::uint32_t o = sorted[i];
+    if (m > 0 && sorted_key[i] == last_key) continue;
+    last_key = sorted_key[i];
     order[m] = o;
     X[m] = points[o].x();
     Y[m] = points[o].y();
     R[m] = len[o];
+    DX[m] = scratch.dual_x[o];
+    DY[m] = scratch.dual_y[o];
+    nearest = R[m] < nearest_len ? m : nearest;
+    nearest_len = std::min(nearest_len, R[m]);
     ++m;
   }
   if (m == 1) {
@@ -102,18 +197,14 @@ void local_delaunay(std::span<const Eigen::Vector2d> points, LocalFanScratch& sc
     }
   }
 
-  // Dual points a = q/‖q‖²: q's bisector is {x : x·a = 1/2}, so q is a Delaunay neighbour
-  // iff a is a strict vertex of conv({a_i} ∪ {0}). Slot m is the origin.
-  for (std::size_t t = 0; t < m; ++t) {
-    DX[t] = X[t] / R[t];
-    DY[t] = Y[t] / R[t];
-  }
+  // Dual points a = q/‖q‖² (copied above): q's bisector is {x : x·a = 1/2}, so q is a
+  // Delaunay neighbour iff a is a strict vertex of conv({a_i} ∪ {0}). Slot m is the origin.
   const auto origin = static_cast<std::uint32_t>(m);
   DX[m] = 0.0;
   DY[m] = 0.0;
   auto& stack = scratch.stack;
   stack.clear();
-  const bool tie_rule = ids.size() == n;
+  const bool tie_rule = !ids.empty();
   auto push = [&](std::uint32_t c) {
     const double cx = DX[c], cy = DY[c];
     // Backtracking: pop B while A→B→C is not a strict left turn (B's bisector misses the cell).
@@ -153,10 +244,7 @@ void local_delaunay(std::span<const Eigen::Vector2d> points, LocalFanScratch& sc
   } else {
     // Closed cell: the nearest candidate has the longest dual vector, so it is a hull
     // vertex; it starts and ends the scan (§4.5).
-    std::size_t start = 0;
-    for (std::size_t k = 1; k < m; ++k) {
-      if (R[k] < R[start]) start = k;
-    }
+    const std::size_t start = nearest;
     stack.push_back(static_cast<std::uint32_t>(start));
     for (std::size_t t = 1, at = start + 1; t <= m; ++t, ++at) push(static_cast<std::uint32_t>(at >= m ? at - m : at));
     for (std::size_t t = 0; t + 1 < stack.size(); ++t) out.neighbors.push_back(stack[t]);
@@ -170,6 +258,19 @@ void local_delaunay(std::span<const Eigen::Vector2d> points, LocalFanScratch& sc
     out.closes[i] = (k >= 2 && cross(X[u], Y[u], X[v], Y[v]) > 0.0 && !(out.open && i + 1 == k)) ? 1 : 0;
   }
   for (auto& v : out.neighbors) v = order[v];
+}
+
+}  // namespace
+
+void local_delaunay(std::span<const Eigen::Vector2d> points, LocalFanScratch& scratch, LocalFan& out,
+                    std::span<const std::uint32_t> ids, std::uint32_t self) {
+  solve(points, {}, ids.size() == points.size() ? ids : std::span<const std::uint32_t>{}, self, 0, scratch, out);
+}
+
+void local_delaunay_grow(std::span<const Eigen::Vector2d> points, std::span<const std::uint32_t> rank,
+                         std::span<const std::uint32_t> ids, std::uint32_t self, std::size_t from,
+                         LocalFanScratch& scratch, LocalFan& out) {
+  solve(points, rank, ids, self, from, scratch, out);
 }
 
 }  // namespace tessera::detail

@@ -26,7 +26,13 @@ struct LocalFan {
 
 /// Scratch buffers reused across calls by one thread.
 struct LocalFanScratch {
-  std::vector<double> key, len_sq;  ///< per input point
+  /// Per input point (by its position in the span): pseudo-angle, ‖·‖², dual point q/‖q‖².
+  std::vector<double> key, len_sq, dual_x, dual_y;
+  /// The points seen so far in angular order (their key and position): local_delaunay_grow
+  /// sorts only the added points and merges them in. `merged` is the merge's target.
+  std::vector<double> sorted_key;
+  std::vector<std::uint32_t> sorted, merged;
+  /// Positions of the kept points (one per direction) in angular order.
   std::vector<std::uint32_t> order;
   /// The kept points in angular order, as flat arrays (x, y, ‖·‖², dual x, dual y), so that
   /// the scan reads them without indirection; one slot past the last is the origin.
@@ -59,6 +65,23 @@ inline double pseudo_angle(double x, double y) {
 #endif
 }
 
+#if defined(__SSE2__)
+/// pseudo_angle of two points at once (lane i: (x[i], y[i])), the same bits per lane: the
+/// same masks and roundings (divpd rounds as divsd).
+inline __m128d pseudo_angle2(__m128d vx, __m128d vy) {
+  const __m128d zero = _mm_setzero_pd();
+  const __m128d up = _mm_cmpge_pd(vy, zero), right = _mm_cmpge_pd(vx, zero);
+  auto pick = [](__m128d mask, __m128d a, __m128d b) { return _mm_or_pd(_mm_and_pd(mask, a), _mm_andnot_pd(mask, b)); };
+  const __m128d nx = _mm_sub_pd(zero, vx), ny = _mm_sub_pd(zero, vy);
+  const __m128d n = pick(up, pick(right, vy, nx), pick(right, vx, ny));
+  const __m128d d = pick(up, pick(right, _mm_add_pd(vx, vy), _mm_sub_pd(vy, vx)),
+                         pick(right, _mm_sub_pd(vx, vy), _mm_sub_pd(nx, vy)));
+  const __m128d base = pick(up, pick(right, zero, _mm_set1_pd(1.0)), pick(right, _mm_set1_pd(3.0), _mm_set1_pd(2.0)));
+  const __m128d q = _mm_div_pd(n, d);
+  return pick(_mm_and_pd(up, right), q, _mm_add_pd(base, q));
+}
+#endif
+
 /// Delaunay neighbours of the origin among `points` (none at the origin). Points in the same
 /// direction keep only the nearest. Among cocircular configurations the pass drops a point
 /// whose bisector only touches the cell in a vertex. The pass is Graham's scan on the dual
@@ -74,5 +97,19 @@ inline double pseudo_angle(double x, double y) {
 /// dual turn below 1e-10 of its edge lengths' product, far under any real sampling noise.
 void local_delaunay(std::span<const Eigen::Vector2d> points, LocalFanScratch& scratch, LocalFan& out,
                     std::span<const std::uint32_t> ids = {}, std::uint32_t self = 0);
+
+/// local_delaunay on a prefix that grows: the Delaunay neighbours of the origin among
+/// points[0, n), n = points.size(), given that the previous call with this scratch was on the
+/// same sample's points[0, from) (from = 0: a new sample). What that call computed per point
+/// (angle key, ‖·‖², dual point) and its angular order are kept, so only points[from, n) are
+/// keyed and sorted, then merged in. `rank` (size n, pairwise distinct) replaces the position
+/// as the last tie-break of the angular order (same direction and length), so that the result
+/// is that of local_delaunay on the points listed in rank order: ldt.cpp passes the nearest
+/// candidates first and ranks them in the sample's candidate order. `ids` (size n) and
+/// `self` are those of local_delaunay (the tie rule is always on). out.neighbors hold
+/// positions in `points`.
+void local_delaunay_grow(std::span<const Eigen::Vector2d> points, std::span<const std::uint32_t> rank,
+                         std::span<const std::uint32_t> ids, std::uint32_t self, std::size_t from,
+                         LocalFanScratch& scratch, LocalFan& out);
 
 }  // namespace tessera::detail

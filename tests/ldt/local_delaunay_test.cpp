@@ -9,6 +9,7 @@
 #include <cmath>
 #include <cstdint>
 #include <cstring>
+#include <numeric>
 #include <random>
 #include <vector>
 
@@ -101,6 +102,17 @@ TEST(LocalDelaunay, PseudoAngleEqualsTheBranchingFormulaBitForBit) {
   for (const auto& [x, y] : points) {
     ASSERT_TRUE(same_bits(pseudo_angle(x, y), reference(x, y))) << "at (" << x << ", " << y << ")";
   }
+#if defined(__SSE2__)
+  // The two-lane form (the pass keys two points at a time), each lane against the reference.
+  for (std::size_t i = 0; i + 1 < points.size(); ++i) {
+    const auto [x0, y0] = points[i];
+    const auto [x1, y1] = points[i + 1];
+    alignas(16) double lanes[2];
+    _mm_store_pd(lanes, tessera::detail::pseudo_angle2(_mm_set_pd(x1, x0), _mm_set_pd(y1, y0)));
+    ASSERT_TRUE(same_bits(lanes[0], reference(x0, y0))) << "at (" << x0 << ", " << y0 << ")";
+    ASSERT_TRUE(same_bits(lanes[1], reference(x1, y1))) << "at (" << x1 << ", " << y1 << ")";
+  }
+#endif
 }
 
 TEST(LocalDelaunay, MatchesBruteForceEmptyCircle) {
@@ -195,6 +207,65 @@ TEST(LocalDelaunay, CocircularQuadsFollowTheLowestId) {
   got = fan.neighbors;
   std::sort(got.begin(), got.end());
   EXPECT_EQ(got, (std::vector<std::uint32_t>{0, 2, 4, 6}));
+}
+
+}  // namespace
+
+namespace {
+
+using tessera::detail::local_delaunay_grow;
+
+// local_delaunay_grow (the two-pass form ldt.cpp uses: a prefix of the points, then all of
+// them, keys and order of the prefix reused) must give exactly local_delaunay's fan on the
+// points listed in rank order — neighbours, their cyclic order, open and closes — including
+// same-direction ties (broken by rank) and cocircular grid quads (decided by ids).
+TEST(LocalDelaunay, GrowingPrefixEqualsOneShotInRankOrder) {
+  const std::uint64_t seed = 20261216;
+  std::printf("seed %llu\n", static_cast<unsigned long long>(seed));
+  std::mt19937_64 rng(seed);
+  LocalFanScratch grow_scratch, ref_scratch;
+  LocalFan grow_fan, ref_fan;
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  int reused = 0;
+  for (int trial = 0; trial < 6000; ++trial) {
+    const int n = 1 + static_cast<int>(rng() % 60);  // past the insertion sort's limit too
+    const int kind = trial % 4;
+    std::vector<Eigen::Vector2d> q;
+    while (static_cast<int>(q.size()) < n) {
+      Eigen::Vector2d p(u(rng), u(rng));
+      if (kind == 1) p = Eigen::Vector2d(std::round(p.x() * 3.0), std::round(p.y() * 3.0));  // grid: ties
+      if (kind == 2 && !q.empty() && rng() % 3 == 0) p = q[rng() % q.size()] * (rng() % 2 ? 1.0 : 2.0);  // same direction
+      if (kind == 3 && p.y() < 0.05) continue;  // half-plane: open cells
+      if (p.squaredNorm() < 1e-6) continue;
+      q.push_back(p);
+    }
+    std::vector<std::uint32_t> ids(q.size()), rank(q.size());
+    for (std::size_t i = 0; i < q.size(); ++i) ids[i] = static_cast<std::uint32_t>(rng() % 1000);
+    std::iota(rank.begin(), rank.end(), 0u);
+    std::shuffle(rank.begin(), rank.end(), rng);
+    // Reference: the points in rank order (position = rank).
+    std::vector<Eigen::Vector2d> by_rank(q.size());
+    std::vector<std::uint32_t> ids_by_rank(q.size());
+    for (std::size_t i = 0; i < q.size(); ++i) {
+      by_rank[rank[i]] = q[i];
+      ids_by_rank[rank[i]] = ids[i];
+    }
+    const std::uint32_t self = static_cast<std::uint32_t>(rng() % 1000);
+    local_delaunay(by_rank, ref_scratch, ref_fan, ids_by_rank, self);
+    const std::size_t from = rng() % (q.size() + 1);
+    if (from > 0) {
+      local_delaunay_grow(std::span<const Eigen::Vector2d>(q.data(), from), std::span<const std::uint32_t>(rank.data(), from),
+                          std::span<const std::uint32_t>(ids.data(), from), self, 0, grow_scratch, grow_fan);
+      ++reused;
+    }
+    local_delaunay_grow(q, rank, ids, self, from, grow_scratch, grow_fan);
+    std::vector<std::uint32_t> got(grow_fan.neighbors.size());
+    for (std::size_t i = 0; i < got.size(); ++i) got[i] = rank[grow_fan.neighbors[i]];
+    ASSERT_EQ(got, ref_fan.neighbors) << "trial " << trial << " n " << n << " from " << from;
+    ASSERT_EQ(grow_fan.closes, ref_fan.closes) << "trial " << trial;
+    ASSERT_EQ(grow_fan.open, ref_fan.open) << "trial " << trial;
+  }
+  EXPECT_GT(reused, 3000);
 }
 
 }  // namespace
