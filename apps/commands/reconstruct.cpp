@@ -6,6 +6,9 @@
 #include <memory>
 #include <string>
 #include <vector>
+#if defined(__GLIBC__)
+#include <malloc.h>
+#endif
 
 #include "cli.hpp"
 #include "commands/reconstruct_kernel.hpp"
@@ -72,6 +75,13 @@ nlohmann::json ldt_summary(const LdtResult& r, const LdtOptions& o) {
 }
 
 int run_reconstruct(const ReconstructOptions& opts, const GlobalOptions& global) {
+#if defined(__GLIBC__)
+  // glibc raises its mmap threshold each time a mapped block is freed (up to 32 MB), after
+  // which the stages' large arrays come from the heap and stay resident once freed (at 1M
+  // points ~25 MB above the live blocks at the LDT stages' peaks). A fixed threshold keeps
+  // every block of 1 MB or more mapped, so freeing it gives its pages back.
+  mallopt(M_MMAP_THRESHOLD, 1 << 20);
+#endif
   const FileFormat out_format = format_from_extension(opts.output);  // fail early on a bad name
   const auto policy = parse_normals_policy(opts.normals);
   if (!policy) throw Error(ErrorCode::kInvalidArgument, "--normals: unknown policy '" + opts.normals + "'");

@@ -18,7 +18,10 @@
 #include <atomic>
 #include <chrono>
 #include <cmath>
+#include <cstdlib>
 #include <limits>
+#include <memory>
+#include <new>
 #include <optional>
 #include <string>
 #include <utility>
@@ -195,9 +198,14 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
   struct FanRef {
     std::uint32_t local = 0, count = 0;
   };
-  std::vector<FanRef> fan_ref(n);
+  // fan_ref and conflict are used from step 3 on: calloc maps large blocks as untouched zero
+  // pages, which become resident only when written (12 bytes per point less under steps 1–2).
+  auto free_block = [](void* block) { std::free(block); };
+  std::unique_ptr<FanRef[], decltype(free_block)> fan_ref(static_cast<FanRef*>(std::calloc(n, sizeof(FanRef))), free_block);
   detail::CandidateTriangles tris;
-  std::vector<std::uint32_t> conflict(n, 0);
+  std::unique_ptr<std::uint32_t[], decltype(free_block)> conflict(static_cast<std::uint32_t*>(std::calloc(n, sizeof(std::uint32_t))),
+                                                                  free_block);
+  if (!fan_ref || !conflict) throw std::bad_alloc();
 
   detail::with_threads(options.threads, [&] {
     // ---- step 1: neighbours, duplicates, spacing L_p --------------------------------------
@@ -777,7 +785,10 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
     // The fans are read for the last time: free them (and hand their pages back, they are
     // per-block lists in the heap) before the joined copy is made.
     std::vector<std::vector<std::uint32_t>>().swap(block_fans);
-    std::vector<FanRef>().swap(fan_ref);
+    fan_ref.reset();
+    // The conflicts are summed now (an integer sum: any order) rather than held to the end.
+    for (std::size_t p = 0; p < n; ++p) result.stats.orientation_conflicts += conflict[p];
+    conflict.reset();
     detail::release_free_memory();
     // Joined in block order, each block copied in parallel to its place.
     std::vector<std::size_t> first(blocks + 1, 0);
@@ -835,7 +846,6 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
     result.status[p] = s;
     if (flags[p] & kFlagOpen) ++st.open_cells;
     if (truncated[p]) ++st.truncated_candidates;
-    st.orientation_conflicts += conflict[p];
     open_edges += rep_out.vertex_open[p];
   }
   st.boundary_edges = open_edges / 2;

@@ -1,8 +1,10 @@
 // Reconciling the local LDT fans into an oriented 2-manifold.
 //
-// Design. Every candidate edge (a, b) of the symmetric candidate graph owns two directed
+// Design. Every candidate edge (a, b) of the symmetric candidate graph has two directed
 // slots, a→b in a's row and b→a in b's row; a slot holds the one face that uses that directed
-// edge, or none. A face set is an oriented 2-manifold (with boundary) exactly when
+// edge, or none. (Stored compactly: only the candidate triangles' own directed edges own
+// storage from the start, about a quarter of the graph's; any other edge gets it when a face
+// first uses it. See build_slots().) A face set is an oriented 2-manifold (with boundary) exactly when
 //   (1) every directed edge is used by at most one face — then an undirected edge has at most
 //       two faces and, if two, they traverse it in opposite directions (consistent
 //       orientation; two overlapping "folded" triangles from a contended quad always repeat a
@@ -109,6 +111,9 @@ namespace {
 
 constexpr std::uint32_t kNone = std::numeric_limits<std::uint32_t>::max();
 constexpr std::uint64_t kNoSlot = std::numeric_limits<std::uint64_t>::max();
+/// slot() of a candidate edge that has no slot of its own (yet): kSpare | its graph position.
+/// It holds no face; try_add gives it a slot when a face first uses it.
+constexpr std::uint64_t kSpare = std::uint64_t{1} << 63;
 /// Step F: a boundary corner is a notch when the ear that would close it is at most this
 /// sharp (a mild bend of a sampled boundary, or a round hole of more than ~4 samples, is
 /// never this sharp, so real boundaries keep their shape).
@@ -125,9 +130,19 @@ constexpr std::uint32_t kDebrisRatio = 64;
 /// angle defect; an ear that overlaps b's faces is off by far more).
 constexpr double kFanTurnToleranceRad = 30.0 * 3.14159265358979323846 / 180.0;
 
+/// build_slots(): a candidate edge whose place in its row is not kept.
+constexpr std::uint64_t kFarEdge = 255;
 /// Step A in parallel: a slot claimed by two or more triangles (never a face id or kNone).
 constexpr std::uint32_t kConflict = kNone - 1;
 constexpr std::size_t kGrain = 4096;
+
+/// Set bits of x (without the popcnt instruction, which the baseline x86-64 target lacks).
+inline std::uint64_t popcount64(std::uint64_t x) {
+  x = x - ((x >> 1) & 0x5555555555555555ull);
+  x = (x & 0x3333333333333333ull) + ((x >> 2) & 0x3333333333333333ull);
+  x = (x + (x >> 4)) & 0x0f0f0f0f0f0f0f0full;
+  return (x * 0x0101010101010101ull) >> 56;
+}
 
 /// Indices i < n with pred(i), ascending; pred is evaluated in parallel.
 template <class Pred>
@@ -224,19 +239,9 @@ LinkShape link_shape(LinkScratch& scr) {
 class Repair {
  public:
   Repair(const CandidateGraph& graph, const Eigen::Matrix3Xd& positions, const Eigen::Matrix3Xd& normals,
-         std::span<const std::uint8_t> open_cell, bool reference_steps = false)
-      : g_(graph), pos_(positions), nrm_(normals), open_cell_(open_cell), reference_(reference_steps) {
+         std::span<const std::uint8_t> open_cell, bool reference_steps = false, bool all_slots = false)
+      : g_(graph), pos_(positions), nrm_(normals), open_cell_(open_cell), reference_(reference_steps), all_slots_(all_slots) {
     const std::size_t n = g_.size();
-    // Hole filling appends slots for extra edges (add_extra_edge). Reserve room for them up
-    // front: untouched capacity costs address space, not memory, whereas a push_back past an
-    // exact-size vector would double it and briefly hold both copies (+185 MB at 1M uniform
-    // samples, which need many extra diagonals; measured with heaptrack).
-    slot_face_.reserve(g_.indices.size() + g_.indices.size() / 8 + 1024);
-    slot_face_.resize(g_.indices.size());
-    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, slot_face_.size(), 1 << 16), [&](const auto& r) {
-      std::fill(slot_face_.begin() + static_cast<std::ptrdiff_t>(r.begin()),
-                slot_face_.begin() + static_cast<std::ptrdiff_t>(r.end()), kNone);
-    });
     vface_.assign(n, 0);
     vopen_.assign(n, 0);
     dirty_flag_.assign(n, 0);
@@ -244,7 +249,8 @@ class Repair {
     for (std::size_t v = 0; v < n; ++v) max_row_ = std::max<std::size_t>(max_row_, g_.offsets[v + 1] - g_.offsets[v]);
   }
 
-  std::uint64_t slot(std::uint32_t a, std::uint32_t b) const {
+  /// Where b is in a's row of the candidate graph, or kNoSlot.
+  std::uint64_t graph_position(std::uint32_t a, std::uint32_t b) const {
     // Branch-free binary search: the rows are short (a few dozen entries) and the searched
     // vertex is unpredictable, so mispredicted branches were most of the cost.
     const std::uint64_t lo = g_.offsets[a];
@@ -258,9 +264,53 @@ class Repair {
       }
       if (*base == b) return static_cast<std::uint64_t>(base - g_.indices.data());
     }
-    if (extra_slot_.empty() || !has_extra_[a]) return kNoSlot;
-    const auto e = extra_slot_.find(key(a, b));
-    return e == extra_slot_.end() ? kNoSlot : e->second;
+    return kNoSlot;
+  }
+
+  /// Compact slot of graph position p (one with its bit set in mask_).
+  std::uint64_t rank_of(std::uint64_t p) const {
+    return rank_[p >> 6] + popcount64(mask_[p >> 6] & ((std::uint64_t{1} << (p & 63)) - 1));
+  }
+
+  /// The slot of directed edge a→b: a compact slot for an edge of a candidate triangle, an
+  /// extra slot for an edge given one later (add_extra_edge, or a face on a spare edge),
+  /// kSpare | position for another candidate edge, kNoSlot for no edge the repair may use.
+  /// `order` (if given) gets the edge's place in the original numbering of the slots: graph
+  /// position, then extra edges that are no candidate edges in creation order. Rows are
+  /// visited, and hole half-edges tried, in that order, so the outcome does not depend on
+  /// which candidate edges own a slot.
+  std::uint64_t slot(std::uint32_t a, std::uint32_t b, std::uint64_t* order = nullptr) const {
+    const std::uint64_t p = graph_position(a, b);
+    if (p != kNoSlot) {
+      if (order != nullptr) *order = p;
+      if (mask_[p >> 6] >> (p & 63) & 1) return rank_of(p);
+    }
+    if (!extra_slot_.empty() && has_extra_[a]) {
+      const auto e = extra_slot_.find(key(a, b));
+      if (e != extra_slot_.end()) {
+        if (order != nullptr) *order = extra_order_[e->second - base_];
+        return e->second;
+      }
+    }
+    return p == kNoSlot ? kNoSlot : kSpare | p;
+  }
+
+  /// The face on slot s (kNone on a spare edge's kSpare | position).
+  std::uint32_t face_at(std::uint64_t s) const { return (s & kSpare) != 0 ? kNone : slot_face_[s]; }
+
+  /// Calls fn(slot, position) for the compact slots of v's row, in row order.
+  template <class F>
+  void for_each_compact(std::uint32_t v, F&& fn) const {
+    const std::uint64_t lo = g_.offsets[v], hi = g_.offsets[v + 1];
+    if (lo == hi) return;
+    std::uint64_t s = rank_of(lo);
+    const std::uint64_t last = (hi - 1) >> 6;
+    for (std::uint64_t w = lo >> 6; w <= last; ++w) {
+      std::uint64_t bits = mask_[w];
+      if (w == lo >> 6) bits &= ~std::uint64_t{0} << (lo & 63);
+      if (w == last) bits &= ~std::uint64_t{0} >> (63 - ((hi - 1) & 63));
+      for (; bits != 0; bits &= bits - 1) fn(s++, (w << 6) + static_cast<std::uint64_t>(__builtin_ctzll(bits)));
+    }
   }
 
   static std::uint64_t key(std::uint32_t a, std::uint32_t b) { return (std::uint64_t{a} << 32) | b; }
@@ -270,30 +320,26 @@ class Repair {
   void add_extra_edge(std::uint32_t a, std::uint32_t b) {
     if (slot(a, b) != kNoSlot) return;
     touch(a), touch(b);  // slot(a, b) changes
-    if (has_extra_.empty()) has_extra_.assign(g_.size(), 0);
-    has_extra_[a] = has_extra_[b] = 1;
-    for (auto [x, y] : {std::pair{a, b}, std::pair{b, a}}) {
-      extra_slot_.emplace(key(x, y), slot_face_.size());
-      slot_face_.push_back(kNone);
-      slot_target_.push_back(y);
-      extra_out_[x].push_back(static_cast<std::uint64_t>(slot_face_.size() - 1));
-    }
+    for (auto [x, y] : {std::pair{a, b}, std::pair{b, a}}) new_slot(x, y, g_.indices.size() + extra_edges_++);
   }
 
-  /// Calls fn(slot, w) for every directed edge v→w that owns a slot.
-  template <class F>
-  void for_each_out(std::uint32_t v, F&& fn) const {
-    for (std::uint64_t s = g_.offsets[v]; s < g_.offsets[v + 1]; ++s) fn(s, g_.indices[s]);
-    if (extra_out_.empty() || !has_extra_[v]) return;
-    const auto it = extra_out_.find(v);
-    if (it == extra_out_.end()) return;
-    for (std::uint64_t s : it->second) fn(s, slot_target_[s - g_.indices.size()]);
+  /// A slot for x→y past the compact ones, `order` its place in the original numbering.
+  std::uint64_t new_slot(std::uint32_t x, std::uint32_t y, std::uint64_t order) {
+    if (has_extra_.empty()) has_extra_.assign(g_.size(), 0);
+    has_extra_[x] = 1;
+    const std::uint64_t s = slot_face_.size();
+    extra_slot_.emplace(key(x, y), s);
+    slot_face_.push_back(kNone);
+    slot_target_.push_back(y);
+    extra_order_.push_back(order);
+    extra_out_[x].push_back(s);
+    return s;
   }
 
   /// A face at v seen from v: it holds the slot v→w and its third vertex is u, so it also
   /// uses the directed edge u→v.
   struct Corner {
-    std::uint64_t slot;
+    std::uint64_t order;    ///< the slot's place in the original numbering (see slot())
     std::uint32_t w, u, f;  ///< f: the face
   };
 
@@ -303,51 +349,47 @@ class Repair {
   void gather_corners(std::uint32_t v, std::vector<Corner>& out) const {
     out.clear();
     const std::uint32_t* face = slot_face_.data();
-    auto take = [&](std::uint64_t s, std::uint32_t w) {
+    auto take = [&](std::uint64_t s, std::uint32_t w, std::uint64_t order) {
       assert(face[s] < faces_.size());
       const Triangle& t = faces_[face[s]];
-      out.push_back({s, w, t[0] == v ? t[2] : (t[1] == v ? t[0] : t[1]), face[s]});
+      out.push_back({order, w, t[0] == v ? t[2] : (t[1] == v ? t[0] : t[1]), face[s]});
     };
-    std::uint64_t s = g_.offsets[v];
-    const std::uint64_t end = g_.offsets[v + 1];
-#if defined(__SSE2__)
-    // Most slots are free: skip them four at a time.
-    const __m128i none = _mm_set1_epi32(-1);
-    for (; s + 4 <= end; s += 4) {
-      const __m128i row = _mm_loadu_si128(reinterpret_cast<const __m128i*>(face + s));
-      unsigned used = ~static_cast<unsigned>(_mm_movemask_ps(_mm_castsi128_ps(_mm_cmpeq_epi32(row, none)))) & 0xFu;
-      for (; used != 0; used &= used - 1) {
-        const std::uint64_t t = s + static_cast<std::uint64_t>(__builtin_ctz(used));
-        take(t, g_.indices[t]);
-      }
-    }
-#endif
-    for (; s < end; ++s) {
-      if (face[s] != kNone) take(s, g_.indices[s]);
-    }
+    for_each_compact(v, [&](std::uint64_t s, std::uint64_t p) {
+      if (face[s] != kNone) take(s, g_.indices[p], p);
+    });
     if (extra_out_.empty() || !has_extra_[v]) return;
     const auto it = extra_out_.find(v);
     if (it == extra_out_.end()) return;
+    bool sorted = true;
     for (std::uint64_t t : it->second) {
-      if (face[t] != kNone) take(t, slot_target_[t - g_.indices.size()]);
+      if (face[t] == kNone) continue;
+      const std::uint64_t order = extra_order_[t - base_];
+      sorted &= out.empty() || out.back().order < order;
+      take(t, slot_target_[t - base_], order);
     }
+    // Spare edges given a slot sit among the row's slots in the original numbering.
+    if (!sorted) std::sort(out.begin(), out.end(), [](const Corner& x, const Corner& y) { return x.order < y.order; });
   }
 
-  /// The hole half-edges leaving v (v→u unused, u→v used) from v's corners, as (slot, u) in
-  /// slot order: the u of a corner that is no corner's w.
+  /// The hole half-edges leaving v (v→u unused, u→v used) from v's corners, as (order, u)
+  /// in slot order (order: see slot()): the u of a corner that is no corner's w.
   void hole_out(std::uint32_t v, const std::vector<Corner>& corners, std::vector<std::pair<std::uint64_t, std::uint32_t>>& out) const {
     out.clear();
     for (const Corner& c : corners) {
       bool inner = false;
       for (const Corner& d : corners) inner |= d.w == c.u;
-      if (!inner) out.emplace_back(slot(v, c.u), c.u);
+      if (!inner) {
+        std::uint64_t order = kNoSlot;
+        slot(v, c.u, &order);
+        out.emplace_back(order, c.u);
+      }
     }
     if (out.size() > 1) std::sort(out.begin(), out.end());
   }
 
   std::uint32_t face_on(std::uint32_t a, std::uint32_t b) const {
     const std::uint64_t s = slot(a, b);
-    return s == kNoSlot ? kNone : slot_face_[s];
+    return s == kNoSlot ? kNone : face_at(s);
   }
 
   bool edge_has_face(std::uint32_t a, std::uint32_t b) const {
@@ -368,7 +410,7 @@ class Repair {
     }
     for (int i = 0; i < 3; ++i) {
       s[i] = slot(v[i], v[(i + 1) % 3]);
-      if (s[i] == kNoSlot || slot_face_[s[i]] != kNone) return false;  // condition (1)
+      if (s[i] == kNoSlot || face_at(s[i]) != kNone) return false;  // condition (1)
     }
     for (int i = 0; i < 3; ++i) {
       r[i] = slot(v[(i + 1) % 3], v[i]);
@@ -376,16 +418,14 @@ class Repair {
     }
     // The same triangle with the other orientation (seen from flipped normals) would pass (1)
     // and form a two-face "pillow": refuse it.
-    if (slot_face_[r[0]] != kNone && slot_face_[r[0]] == slot_face_[r[1]] && slot_face_[r[1]] == slot_face_[r[2]]) {
-      return false;
-    }
+    if (face_at(r[0]) != kNone && face_at(r[0]) == face_at(r[1]) && face_at(r[1]) == face_at(r[2])) return false;
     for (int i = 0; i < 3; ++i) {
       const std::uint32_t x = v[i];
       if (vface_[x] == 0) continue;
       if (strict) {
         // Edges at x: (x, next) is s[i]/r[i]; (prev, x) is s[(i+2)%3]/r[(i+2)%3].
         const int j = (i + 2) % 3;
-        const bool shares = slot_face_[r[i]] != kNone || slot_face_[r[j]] != kNone;
+        const bool shares = face_at(r[i]) != kNone || face_at(r[j]) != kNone;
         if (!shares) return false;  // would start a second fan at x
       }
     }
@@ -394,9 +434,12 @@ class Repair {
     faces_.push_back({a, b, c});
     alive_.push_back(1);
     for (int i = 0; i < 3; ++i) {
-      const bool had = slot_face_[r[i]] != kNone;
-      slot_face_[s[i]] = f;
+      const bool had = face_at(r[i]) != kNone;
       const std::uint32_t x = v[i], y = v[(i + 1) % 3];
+      // A spare candidate edge gets its slot now (no change in the original numbering:
+      // nothing to touch). r[] are other directed edges, so they stay valid.
+      if ((s[i] & kSpare) != 0) s[i] = new_slot(x, y, s[i] & ~kSpare), ++spare_slots_;
+      slot_face_[s[i]] = f;
       if (had) {
         --vopen_[x];
         --vopen_[y];
@@ -419,6 +462,63 @@ class Repair {
     faces_ = std::move(cand.faces);
     seen_ = std::move(cand.seen);
     unique_edges_ = cand.unique_directed_edges;
+    build_slots();
+  }
+
+  /// Compact slots: one per directed edge of a candidate triangle (seen by at least one
+  /// vertex) that is a candidate edge, numbered in graph order (mask_ marks their graph
+  /// positions, rank_ counts the marks before each word). Every face the candidates give
+  /// uses these only; hole filling, bridges and notches may use other candidate edges,
+  /// which get a slot when they do (new_slot). At 1M points the candidates' edges are about
+  /// a quarter of the graph's (6M of 23M directed edges): a slot per graph entry was the
+  /// repair's largest array.
+  void build_slots() {
+    const std::size_t words = (g_.indices.size() + 63) / 64;
+    mask_.assign(words, all_slots_ ? ~std::uint64_t{0} : 0);
+    if (all_slots_ && g_.indices.size() % 64 != 0) mask_.back() = (std::uint64_t{1} << (g_.indices.size() % 64)) - 1;
+    const std::size_t count = faces_.size();
+    // The searches in parallel, each edge's place in its row kept for step A (one byte:
+    // kFarEdge when there is none or it is too far down a long row); the marks serially
+    // (locked writes from two threads cost more than this loop).
+    edge_at_.resize(3 * count);
+    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, count, kGrain), [&](const auto& range) {
+      for (std::size_t i = range.begin(); i != range.end(); ++i) {
+        const Triangle& t = faces_[i];
+        for (std::size_t k = 0; k < 3; ++k) {
+          const std::uint64_t p = seen_[i] == 0 ? kNoSlot : graph_position(t[k], t[(k + 1) % 3]);
+          const std::uint64_t at = p == kNoSlot ? kFarEdge : p - g_.offsets[t[k]];
+          edge_at_[3 * i + k] = static_cast<std::uint8_t>(std::min<std::uint64_t>(at, kFarEdge));
+        }
+      }
+    });
+    for (std::size_t i = 0; i < count; ++i) {
+      for (std::size_t k = 0; k < 3; ++k) {
+        std::uint64_t p = edge_at_[3 * i + k];
+        if (p == kFarEdge) {
+          if (seen_[i] == 0 || (p = graph_position(faces_[i][k], faces_[i][(k + 1) % 3])) == kNoSlot) continue;
+        } else {
+          p += g_.offsets[faces_[i][k]];
+        }
+        mask_[p >> 6] |= std::uint64_t{1} << (p & 63);
+      }
+    }
+    rank_.resize(words + 1);
+    std::uint64_t total = 0;
+    for (std::size_t w = 0; w < words; ++w) {
+      rank_[w] = total;
+      total += popcount64(mask_[w]);
+    }
+    rank_[words] = total;
+    base_ = total;
+    // Extra slots are appended (new_slot): reserve room for them up front. Untouched capacity
+    // costs address space, not memory, whereas a push_back past an exact-size vector would
+    // double it and briefly hold both copies (measured with heaptrack).
+    slot_face_.reserve(total + total / 8 + 1024);
+    slot_face_.resize(total);
+    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, slot_face_.size(), 1 << 16), [&](const auto& r) {
+      std::fill(slot_face_.begin() + static_cast<std::ptrdiff_t>(r.begin()),
+                slot_face_.begin() + static_cast<std::ptrdiff_t>(r.end()), kNone);
+    });
   }
 
   /// The candidate triangle i (step A leaves faces_[i] = candidate i for every i < count).
@@ -428,6 +528,7 @@ class Repair {
   /// vertices, one by one in candidate order. add_consistent() must give the same mesh.
   void add_consistent_serial() {
     // Faces are numbered as they are added here, so the candidates move to a list of their own.
+    decltype(edge_at_)().swap(edge_at_);
     serial_candidates_ = std::move(faces_);
     faces_ = {};
     faces_.reserve(candidate_capacity(serial_candidates_.size()));
@@ -471,8 +572,10 @@ class Repair {
         std::uint64_t s[3];
         bool slots = true;
         for (int k = 0; k < 3 && slots; ++k) {
-          s[k] = slot(v[k], v[(k + 1) % 3]);
+          const std::uint64_t at = edge_at_[3 * i + static_cast<std::size_t>(k)];
+          s[k] = at == kFarEdge ? slot(v[k], v[(k + 1) % 3]) : rank_of(g_.offsets[v[k]] + at);
           slots = s[k] != kNoSlot;
+          assert(!slots || (s[k] & kSpare) == 0);  // a candidate's own edge: a compact slot
           // try_add also needs the reverse slot: the graph is symmetric (CandidateGraph).
           assert(!slots || slot(v[(k + 1) % 3], v[k]) != kNoSlot);
         }
@@ -482,7 +585,7 @@ class Repair {
           // No other candidate seen by three claims these slots: plain stores, the outcome of
           // the claims below (lock cmpxchg was three quarters of this loop's time).
           for (int k = 0; k < 3; ++k) {
-            assert(slot_face_[s[k]] == kNone);
+            assert((s[k] & kSpare) == 0 && slot_face_[s[k]] == kNone);
             std::atomic_ref<std::uint32_t>(slot_face_[s[k]]).store(static_cast<std::uint32_t>(i), std::memory_order_relaxed);
           }
           continue;
@@ -497,6 +600,7 @@ class Repair {
         }
       }
     });
+    decltype(edge_at_)().swap(edge_at_);
     // A2: a vertex is good when its claimed faces' link is paths only, or one cycle (not a
     // pillow): then no proper subset of them closes its fan, so the fan test never refuses.
     // Its counts are final unless one of its triangles is replayed (A5 then redoes them).
@@ -563,36 +667,22 @@ class Repair {
       std::fill(scr.w.begin(), scr.w.begin() + 4, kNone);
       return true;
     }
-    // About a quarter of the slots hold a face, in no predictable pattern: the free ones are
-    // skipped four at a time (both kNone and kConflict are -1/-2 as signed values).
+    // Only the compact slots can hold a face in step A (no extra slot exists yet).
+    assert(extra_slot_.empty());
     const std::uint32_t* face = slot_face_.data();
     std::uint32_t k = 0;
     bool conflict = false;
-    auto take = [&](std::uint64_t s) {
+    for_each_compact(x, [&](std::uint64_t s, std::uint64_t p) {
       const std::uint32_t f = face[s];
       if (f >= kConflict) {
         conflict |= f == kConflict;
         return;
       }
       const Triangle& t = faces_[f];
-      scr.w[k] = g_.indices[s];
+      scr.w[k] = g_.indices[p];
       scr.u[k] = t[0] == x ? t[2] : (t[1] == x ? t[0] : t[1]);
       ++k;
-    };
-    std::uint64_t s = g_.offsets[x];
-    const std::uint64_t end = g_.offsets[x + 1];
-#if defined(__SSE2__)
-    const __m128i low = _mm_set1_epi32(static_cast<int>(kConflict));  // -2: f ≥ kConflict ⇔ signed f > -3 and f < 0
-    for (; s + 4 <= end; s += 4) {
-      const __m128i v = _mm_loadu_si128(reinterpret_cast<const __m128i*>(face + s));
-      // Lanes holding a face id (ids < 2^31: non-negative as signed).
-      int used = _mm_movemask_ps(_mm_castsi128_ps(_mm_cmpgt_epi32(v, _mm_set1_epi32(-1))));
-      const int spare = _mm_movemask_ps(_mm_castsi128_ps(_mm_cmpeq_epi32(v, low)));
-      conflict |= spare != 0;
-      for (; used != 0; used &= used - 1) take(s + static_cast<std::uint64_t>(__builtin_ctz(static_cast<unsigned>(used))));
-    }
-#endif
-    for (; s < end; ++s) take(s);
+    });
     scr.k = k;
     std::fill(scr.w.begin() + k, scr.w.begin() + k + 4, kNone);  // padding for link_shape's scan
     return !conflict;
@@ -617,13 +707,13 @@ class Repair {
       r[i] = slot(t[(i + 1) % 3], t[i]);
       if (r[i] == kNoSlot || slot_face_[s[i]] != kNone) return;  // as try_add; (1)
     }
-    if (slot_face_[r[0]] != kNone && slot_face_[r[0]] == slot_face_[r[1]] && slot_face_[r[1]] == slot_face_[r[2]]) return;
+    if (face_at(r[0]) != kNone && face_at(r[0]) == face_at(r[1]) && face_at(r[1]) == face_at(r[2])) return;
     for (std::uint32_t x : t) {
       if (!good[x] && vface_[x] > 0 && vopen_[x] == 0) return;
     }
     alive_[f] = 1;
     for (int i = 0; i < 3; ++i) {
-      const bool had = slot_face_[r[i]] != kNone;
+      const bool had = face_at(r[i]) != kNone;
       slot_face_[s[i]] = f;
       for (std::uint32_t x : {t[i], t[(i + 1) % 3]}) {
         if (!good[x]) vopen_[x] = had ? vopen_[x] - 1 : vopen_[x] + 1;
@@ -805,9 +895,9 @@ class Repair {
     // are added at loop vertices only, which are on the boundary already).
     const std::vector<std::uint32_t> open = collect_if(g_.size(), [&](std::size_t v) { return vface_[v] > 0 && vopen_[v] > 0; });
     if (open.empty()) return;  // closed (a clean sample): no scratch to set up
-    // Hole half-edges walked, one bit per slot (reset on return); slots created during the
-    // pass (extra edges) count as walked.
-    const std::uint64_t slots_at_start = slot_face_.size();
+    // Hole half-edges walked, one bit per slot in the original numbering (slot(); reset on
+    // return); extra edges created during the pass count as walked.
+    const std::uint64_t slots_at_start = g_.indices.size() + extra_edges_;
     walked_.resize((slots_at_start + 63) / 64, 0);
     struct Reset {
       std::vector<std::uint64_t>& bits;
@@ -865,7 +955,7 @@ class Repair {
       current(a, starts);
       for (auto [s, b] : starts) {
         // Hole half-edge a→b: unused, while b→a has a face.
-        if (visited(s) || slot_face_[s] != kNone) continue;
+        if (visited(s) || face_on(a, b) != kNone) continue;
         if (face_on(b, a) == kNone) continue;
         walk(s);
         loop.assign({a});
@@ -1360,6 +1450,7 @@ class Repair {
     out.triangles = std::move(faces_);
     out.vertex_faces = std::move(vface_);
     out.vertex_open = std::move(vopen_);
+    out.spare_slots = spare_slots_;
     return out;
   }
 
@@ -1389,10 +1480,18 @@ class Repair {
   std::vector<std::uint32_t> stamp_;
   std::uint32_t clock_ = 1;
   bool reference_ = false;  ///< RepairSettings::reference_steps
+  bool all_slots_ = false;  ///< RepairSettings::all_slots
   std::vector<std::uint32_t> tried_[2];
+  std::vector<std::uint64_t> mask_, rank_;  ///< graph positions with a compact slot (build_slots())
+  /// Per candidate edge, until step A: its place in its row (kFarEdge: search it).
+  std::vector<std::uint8_t, UninitializedAllocator<std::uint8_t>> edge_at_;
+  std::uint64_t base_ = 0;                  ///< compact slots; extra slots follow
+  std::uint64_t extra_edges_ = 0;           ///< add_extra_edge's edges (not candidate edges)
+  std::size_t spare_slots_ = 0;             ///< RepairOutcome::spare_slots
   std::unordered_map<std::uint64_t, std::uint64_t> extra_slot_;       ///< key(a, b) → slot
   std::vector<std::uint8_t> has_extra_;  ///< per vertex: has extra slots (sized with the first one)
   std::vector<std::uint32_t> slot_target_;                             ///< target of extra slots
+  std::vector<std::uint64_t> extra_order_;  ///< place of extra slots in the original numbering
   std::unordered_map<std::uint32_t, std::vector<std::uint64_t>> extra_out_;  ///< vertex → extra slots
 };
 
@@ -1414,7 +1513,7 @@ RepairOutcome repair_mesh(const CandidateGraph& graph, std::span<const FanTriang
 RepairOutcome repair_mesh(const CandidateGraph& graph, CandidateTriangles&& candidates,
                           const Eigen::Matrix3Xd& positions, const Eigen::Matrix3Xd& normals,
                           std::span<const std::uint8_t> open_cell, const RepairSettings& settings) {
-  Repair r(graph, positions, normals, open_cell, settings.reference_steps);
+  Repair r(graph, positions, normals, open_cell, settings.reference_steps, settings.all_slots);
   RepairOutcome out;
   const std::size_t count = candidates.faces.size();
   r.adopt(std::move(candidates));

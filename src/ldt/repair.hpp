@@ -60,6 +60,9 @@ struct RepairSettings {
   /// results of the parallel read-only passes are not used, step E visits every vertex that
   /// changed). The default gives the same outcome.
   bool reference_steps = false;
+  /// Test oracle: a slot for every directed candidate edge (the layout before compact slots,
+  /// repair.cpp build_slots()), so no edge waits for one. The default gives the same outcome.
+  bool all_slots = false;
 };
 
 struct RepairOutcome {
@@ -74,6 +77,7 @@ struct RepairOutcome {
   std::size_t removed_debris = 0;    ///< step H: faces of tiny components next to a large one
   std::size_t bridges = 0;           ///< step G: quads added across strip-shaped gaps
   std::size_t removed_nonmanifold = 0;
+  std::size_t spare_slots = 0;  ///< candidate edges given a slot when a face first used them
 };
 
 /// `candidates` in the order they were produced (by lowest seeing vertex, then fan order).

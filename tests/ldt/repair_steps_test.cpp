@@ -234,6 +234,35 @@ TEST(RepairSteps, OverlappingLayersMatchReference) {
   }
 }
 
+// Compact slots (repair.cpp build_slots()): only the candidates' own edges have a slot from
+// the start; other candidate edges get one when hole filling, a bridge or a notch first puts
+// a face on them. The oracle gives every candidate edge a slot up front (the layout before),
+// so any difference in which edge has which slot, in the order rows and hole half-edges are
+// visited, or a face lost on an edge without a slot, would show here.
+TEST(RepairSteps, CompactSlotsMatchOneSlotPerCandidateEdge) {
+  std::size_t spare = 0;
+  for (unsigned seed = 1; seed <= 10; ++seed) {
+    const int layers = 1 + static_cast<int>(seed % 3);
+    const Input in = damaged(torus_layers(24 + static_cast<int>(seed % 4), 16 + static_cast<int>(seed % 3), layers), 200 + seed);
+    for (bool reference : {false, true}) {
+      RepairSettings s{.add_back = true, .max_hole_edges = 40, .remove_debris = layers > 1};
+      s.reference_steps = reference;
+      s.all_slots = true;
+      const RepairOutcome oracle = run(in, s, 1);
+      EXPECT_EQ(oracle.spare_slots, 0u);
+      s.all_slots = false;
+      const std::string label = std::to_string(layers) + " layers, seed " + std::to_string(200 + seed) + (reference ? ", reference" : "");
+      const RepairOutcome one = run(in, s, 1);
+      expect_same(one, oracle, label + ", 1 thread");
+      expect_same(run(in, s, 2), oracle, label + ", 2 threads");
+      expect_oriented_manifold(one, in.graph.size(), label);
+      spare += one.spare_slots;
+    }
+  }
+  // The inputs do exercise edges that get their slot late (hole diagonals, bridges).
+  EXPECT_GT(spare, 0u);
+}
+
 /// A single-layer torus without the triangles at `holes` (each leaves a hexagonal hole, its
 /// six neighbours on the rim), everything else seen by all three vertices.
 Input torus_with_holes(const std::vector<std::uint32_t>& holes) {
