@@ -888,12 +888,19 @@ inline float vote_weight(const Eigen::Matrix3Xd& positions, const Eigen::Matrix3
   return static_cast<float>(nu.dot(nv) * (1.0 - align));
 }
 
+// Whether the signs agree across edge (u, v) (the patch repair's test): sign_u·sign_v·n_u·n_v > 0.
+inline bool agrees_across(const Eigen::Matrix3Xd& normals, const std::vector<std::int8_t>& sign, std::uint32_t u, std::uint32_t v) {
+  return sign[u] * sign[v] * static_cast<float>(normals.col(u).dot(normals.col(v))) > 0.0f;
+}
+
 // Jacobi sweeps (all points read the previous signs): a point flips when its edges'
 // weighted vote disagrees with it. Each point's vote is defined as the sum over its edges in
 // symmetric_edges' order; as only its sign is used, it may be summed in any order when far
 // enough from 0 (see `sure`), and is summed in order otherwise.
-void repair_signs(GraphEdges& g, const Eigen::Matrix3Xd& positions, const Eigen::Matrix3Xd& normals, int threads,
-                  std::vector<std::int8_t>& sign) {
+// Returns, when no sign changed, the number of kept edges that disagree under the signs
+// (repair_patches' first count, taken in the first sweep's pass over the edges).
+std::optional<std::size_t> repair_signs(GraphEdges& g, const Eigen::Matrix3Xd& positions, const Eigen::Matrix3Xd& normals,
+                                        int threads, std::vector<std::int8_t>& sign) {
   const std::size_t n = sign.size();
   bool have_reverse = false;
   auto need_reverse = [&] {
@@ -942,6 +949,8 @@ void repair_signs(GraphEdges& g, const Eigen::Matrix3Xd& positions, const Eigen:
   };
   std::vector<std::int8_t> next(n);
   std::vector<std::uint8_t> dirty;
+  std::size_t disagreeing = 0;
+  bool changed_any = false;
   for (int sweep = 0; sweep < kRepairSweeps; ++sweep) {
     std::size_t changed = 0;
     if (sweep == 0) {
@@ -955,6 +964,7 @@ void repair_signs(GraphEdges& g, const Eigen::Matrix3Xd& positions, const Eigen:
       std::vector<double> vote(n, 0.0), magnitude(n, 0.0);
       std::vector<std::uint32_t> terms(n, 0);
       std::vector<std::vector<Far>> far(g.block_count());
+      std::vector<std::size_t> disagree(g.block_count(), 0);
       g.for_blocks_indexed([&](std::size_t b, std::size_t s0, std::size_t s1) {
         auto add = [&](std::uint32_t p, std::uint32_t q, float w) {
           const std::size_t at = g.position(p);
@@ -966,12 +976,16 @@ void repair_signs(GraphEdges& g, const Eigen::Matrix3Xd& positions, const Eigen:
           magnitude[p] += std::abs(static_cast<double>(w));
           ++terms[p];
         };
-        g.for_edges(s0, s1, false, [&](std::uint64_t, std::uint32_t u, std::uint32_t v, std::size_t) {
+        std::size_t bad = 0;
+        g.for_edges(s0, s1, false, [&](std::uint64_t, std::uint32_t u, std::uint32_t v, std::size_t bit) {
           const float w = vote_weight(positions, normals, u, v);
           add(u, v, w);
           add(v, u, w);
+          if (g.is_kept(bit) && !agrees_across(normals, sign, u, v)) ++bad;
         });
+        disagree[b] = bad;
       });
+      disagreeing = std::accumulate(disagree.begin(), disagree.end(), std::size_t{0});
       for (const auto& list : far) {
         for (const Far& f : list) {
           vote[f.point] += sign[f.other] * static_cast<double>(f.weight);
@@ -1052,8 +1066,11 @@ void repair_signs(GraphEdges& g, const Eigen::Matrix3Xd& positions, const Eigen:
     }
     sign.swap(next);
     if (changed == 0) break;
+    changed_any = true;
   }
   g.drop_reverse();
+  if (changed_any) return std::nullopt;
+  return disagreeing;
 }
 
 // Pieces = components of the agreeing kept edges. Every kept edge between two pieces
@@ -1062,15 +1079,16 @@ void repair_signs(GraphEdges& g, const Eigen::Matrix3Xd& positions, const Eigen:
 // current signs is negative; sequential, so deterministic. A Möbius seam does not separate
 // the strip, so it survives this and is reported in step 7. The pieces are found by the
 // concurrent union–find, whose roots are each piece's lowest point.
+// `known_disagreeing`: the count of disagreeing kept edges under `sign` when the caller has it.
 std::size_t repair_patches(const GraphEdges& g, const Eigen::Matrix3Xd& normals, int threads, std::vector<std::int8_t>& sign,
-                           bool& any_disagreeing) {
+                           std::optional<std::size_t> known_disagreeing, bool& any_disagreeing) {
   const std::size_t n = sign.size();
   std::size_t flipped_patches = 0;
   auto dot_of = [&](std::uint32_t u, std::uint32_t v) { return static_cast<float>(normals.col(u).dot(normals.col(v))); };
-  auto agrees = [&](std::uint32_t u, std::uint32_t v) { return sign[u] * sign[v] * dot_of(u, v) > 0.0f; };
+  auto agrees = [&](std::uint32_t u, std::uint32_t v) { return agrees_across(normals, sign, u, v); };
   // When every kept edge agrees, each lies inside a piece and no piece has a boundary: the
   // passes below would stop at once, so that common case is settled by one count.
-  const std::size_t disagreeing = g.count_blocks([&](std::size_t s0, std::size_t s1) {
+  const std::size_t disagreeing = known_disagreeing ? *known_disagreeing : g.count_blocks([&](std::size_t s0, std::size_t s1) {
     std::size_t c = 0;
     g.for_edges(s0, s1, true, [&](std::uint64_t, std::uint32_t u, std::uint32_t v, std::size_t) { c += agrees(u, v) ? 0 : 1; });
     return c;
@@ -1563,11 +1581,11 @@ OrientResult orient_normals_with_graph(const PointCloud& cloud, const KnnGraph& 
   //     it was reached through one bad tree edge (a noisy normal near 90°); flip it. Jacobi
   //     sweeps (all points read the previous signs) keep this independent of the thread
   //     count; a few sweeps suffice because wrong points are isolated.
-  repair_signs(g, pos, normals, threads, sign);
+  const std::optional<std::size_t> disagreeing = repair_signs(g, pos, normals, threads, sign);
   // 4c. Patch repair: a patch reached through one bad tree edge is cut off from the rest by
   //     disagreeing edges only; flip it when they outweigh the agreeing ones.
   bool any_disagreeing = true;
-  result.repaired_patches = repair_patches(g, normals, threads, sign, any_disagreeing);
+  result.repaired_patches = repair_patches(g, normals, threads, sign, disagreeing, any_disagreeing);
   report(options.progress, "orient", 0.8);
 
   // 5. Outward vote per component. By the divergence theorem the flux ∮ n·(p − c) dA of a
