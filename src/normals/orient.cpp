@@ -1087,21 +1087,28 @@ std::size_t repair_patches(const GraphEdges& g, const Eigen::Matrix3Xd& normals,
   auto dot_of = [&](std::uint32_t u, std::uint32_t v) { return static_cast<float>(normals.col(u).dot(normals.col(v))); };
   auto agrees = [&](std::uint32_t u, std::uint32_t v) { return agrees_across(normals, sign, u, v); };
   // When every kept edge agrees, each lies inside a piece and no piece has a boundary: the
-  // passes below would stop at once, so that common case is settled by one count.
-  const std::size_t disagreeing = known_disagreeing ? *known_disagreeing : g.count_blocks([&](std::size_t s0, std::size_t s1) {
-    std::size_t c = 0;
-    g.for_edges(s0, s1, true, [&](std::uint64_t, std::uint32_t u, std::uint32_t v, std::size_t) { c += agrees(u, v) ? 0 : 1; });
-    return c;
-  });
-  any_disagreeing = disagreeing > 0;
-  if (disagreeing == 0) return 0;
+  // passes below would stop at once, so that common case is settled by the count (the
+  // caller's, else the first pass's).
+  any_disagreeing = !known_disagreeing || *known_disagreeing > 0;
+  if (!any_disagreeing) return 0;
   for (int pass = 0; pass < 2; ++pass) {
     ConcurrentSets pieces(n, threads);
-    g.for_blocks([&](std::size_t s0, std::size_t s1) {
+    std::vector<std::size_t> bad(g.block_count(), 0);
+    g.for_blocks_indexed([&](std::size_t b, std::size_t s0, std::size_t s1) {
+      std::size_t c = 0;
       g.for_edges(s0, s1, true, [&](std::uint64_t, std::uint32_t u, std::uint32_t v, std::size_t) {
-        if (agrees(u, v)) pieces.unite(u, v);
+        if (agrees(u, v)) {
+          pieces.unite(u, v);
+        } else {
+          ++c;
+        }
       });
+      bad[b] = c;
     });
+    if (pass == 0 && !known_disagreeing && std::accumulate(bad.begin(), bad.end(), std::size_t{0}) == 0) {
+      any_disagreeing = false;
+      return 0;
+    }
     const std::vector<std::uint32_t> root = pieces.roots(threads);
     // Boundary edges (kept, between two pieces) by slot, ascending.
     std::vector<std::vector<std::uint64_t>> found(g.block_count());
