@@ -5,8 +5,9 @@
 // Memory: the symmetrised graph is never materialised. Its edges are the kNN rows' entries
 // that symmetric_edge_mask() marks (2 bytes per point at k = 15), named by their slot (row
 // position << rank bits | rank), which orders them exactly as symmetric_edges() lists them;
-// weights are re-evaluated from the points where needed. Only the spanning tree's candidate
-// arcs (8-byte keys, a bounded share per filter round) and per-point arrays are stored.
+// weights are re-evaluated from the points where needed. Only the spanning forest's arcs
+// between blocks of rows and the few left uncertain within them (8-byte keys; a block's own
+// edges are held only while it is scanned) and per-point arrays are stored.
 
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
@@ -175,7 +176,7 @@ class GraphEdges {
       position_ = detail::inverse_permutation(graph.order, threads);
     }
     mask_ = symmetric_edge_mask(graph, {.threads = threads, .k = k_, .positions = &positions, .one_sided = true});
-    kept_.assign(mask_.emit.size(), 0);  // filled by first_scan
+    kept_.assign(mask_.emit.size(), 0);  // filled by kept_scan
   }
 
   bool is_kept(std::size_t bit) const noexcept { return test_bit(kept_, bit); }
@@ -183,9 +184,8 @@ class GraphEdges {
   std::size_t position(std::uint32_t i) const noexcept { return position_.empty() ? i : position_[i]; }
   std::uint32_t neighbour(std::uint32_t i, std::size_t t) const noexcept { return graph_.indices[i * stride_ + t]; }
 
-  // Spanning-forest source interface (see grow_forest): units are row positions.
+  // Spanning-forest source interface (see boruvka): units are row positions.
   std::size_t units() const noexcept { return n_; }
-  static constexpr std::size_t block_units() { return std::size_t{1} << 16; }
   std::size_t bit_count() const noexcept { return n_ * k_; }
   std::size_t bit_of(std::uint64_t slot) const noexcept {
     return static_cast<std::size_t>(slot >> shift_) * k_ + static_cast<std::size_t>(slot & ((std::uint64_t{1} << shift_) - 1));
@@ -204,23 +204,10 @@ class GraphEdges {
     const double w = std::max(0.0, 1.0 - std::abs(nu.dot(nv)) + align);
     return std::bit_cast<std::uint32_t>(static_cast<float>(w));
   }
-  /// The first filter round (every point its own tree): decides which edges are kept and
-  /// calls f(key, u, v) for them, rows [s0, s1) in slot order, evaluating each edge once. With
-  /// `record`, the kept bits are written (s0 a multiple of 64: whole words per call).
-  template <class F>
-  void first_scan(std::size_t s0, std::size_t s1, bool record, F&& f) const {
-    for_edges(s0, s1, false, [&](std::uint64_t slot, std::uint32_t u, std::uint32_t v, std::size_t bit) {
-      const Eigen::Vector3d nu = normals_.col(u), nv = normals_.col(v);
-      const double align = normal_alignment(pos_.col(u), pos_.col(v), nu, nv);
-      if (!(align <= max_alignment_)) return;
-      if (record) set_bit(kept_, bit);
-      const double w = std::max(0.0, 1.0 - std::abs(nu.dot(nv)) + align);
-      f(make_key(std::bit_cast<std::uint32_t>(static_cast<float>(w)), slot), u, v);
-    });
-  }
-  /// first_scan with `record` for the edges whose row-(s) end and neighbour j pass take(j)
-  /// (tested before the edge is evaluated): f(key, u, v), in slot order; writes their kept
-  /// bits (whole words per call: s0 a multiple of 64).
+  /// Decides which edges of row positions [s0, s1) whose neighbour j passes take(j) (tested
+  /// before the edge is evaluated) are kept, writes their kept bits (whole words per call: s0
+  /// a multiple of 64) and calls f(key, u, v) for the kept ones, in slot order, evaluating
+  /// each edge once.
   template <class Take, class F>
   void kept_scan(std::size_t s0, std::size_t s1, Take&& take, F&& f) const {
     for_set_bits(mask_.emit, s0, s1, [&](std::size_t s, std::uint32_t i, std::size_t t, std::size_t bit) {
@@ -235,14 +222,6 @@ class GraphEdges {
       f(make_key(std::bit_cast<std::uint32_t>(static_cast<float>(w)), std::uint64_t{s} << shift_ | t), u, v);
     });
   }
-  /// Calls f(key, u, v) for the kept edges of row positions [s0, s1) with pred(u, v), in slot order.
-  template <class Pred, class F>
-  void scan(std::size_t s0, std::size_t s1, Pred&& pred, F&& f) const {
-    for_edges(s0, s1, true, [&](std::uint64_t slot, std::uint32_t u, std::uint32_t v, std::size_t) {
-      if (pred(u, v)) f(make_key(weight_bits(u, v), slot), u, v);
-    });
-  }
-
   /// Calls f(slot, u, v, bit) for the edges (only the kept ones with `kept_only`) of row
   /// positions [s0, s1), in slot order; u < v.
   template <class F>
@@ -591,6 +570,8 @@ SpanningForest finished(GrowingForest& forest, int threads) {
 // units, so it depends only on the data) and adds their forest by Borůvka's rounds; edges
 // lighter than the bound are then inside a tree, and the next round filters the rest.
 // Any split gives the same (unique) forest; the bound only caps the arcs held at once.
+// For explicit edge lists (spanning_forest_signs); the kNN graph's forest is grown by
+// grow_forest_blocks.
 template <class Source>
 SpanningForest grow_forest(const Source& src, const Eigen::Matrix3Xd& normals, std::size_t n, std::size_t budget,
                            int threads) {
