@@ -5,8 +5,9 @@
 // Memory: the symmetrised graph is never materialised. Its edges are the kNN rows' entries
 // that symmetric_edge_mask() marks (2 bytes per point at k = 15), named by their slot (row
 // position << rank bits | rank), which orders them exactly as symmetric_edges() lists them;
-// weights are re-evaluated from the points where needed. Only the spanning tree's candidate
-// arcs (8-byte keys, a bounded share per filter round) and per-point arrays are stored.
+// weights are re-evaluated from the points where needed. Only the spanning forest's arcs
+// between blocks of rows and the few left uncertain within them (8-byte keys; a block's own
+// edges are held only while it is scanned) and per-point arrays are stored.
 
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
@@ -175,7 +176,7 @@ class GraphEdges {
       position_ = detail::inverse_permutation(graph.order, threads);
     }
     mask_ = symmetric_edge_mask(graph, {.threads = threads, .k = k_, .positions = &positions, .one_sided = true});
-    kept_.assign(mask_.emit.size(), 0);  // filled by first_scan
+    kept_.assign(mask_.emit.size(), 0);  // filled by kept_scan
   }
 
   bool is_kept(std::size_t bit) const noexcept { return test_bit(kept_, bit); }
@@ -183,9 +184,8 @@ class GraphEdges {
   std::size_t position(std::uint32_t i) const noexcept { return position_.empty() ? i : position_[i]; }
   std::uint32_t neighbour(std::uint32_t i, std::size_t t) const noexcept { return graph_.indices[i * stride_ + t]; }
 
-  // Spanning-forest source interface (see grow_forest): units are row positions.
+  // Spanning-forest source interface (see boruvka): units are row positions.
   std::size_t units() const noexcept { return n_; }
-  static constexpr std::size_t block_units() { return std::size_t{1} << 16; }
   std::size_t bit_count() const noexcept { return n_ * k_; }
   std::size_t bit_of(std::uint64_t slot) const noexcept {
     return static_cast<std::size_t>(slot >> shift_) * k_ + static_cast<std::size_t>(slot & ((std::uint64_t{1} << shift_) - 1));
@@ -204,23 +204,10 @@ class GraphEdges {
     const double w = std::max(0.0, 1.0 - std::abs(nu.dot(nv)) + align);
     return std::bit_cast<std::uint32_t>(static_cast<float>(w));
   }
-  /// The first filter round (every point its own tree): decides which edges are kept and
-  /// calls f(key, u, v) for them, rows [s0, s1) in slot order, evaluating each edge once. With
-  /// `record`, the kept bits are written (s0 a multiple of 64: whole words per call).
-  template <class F>
-  void first_scan(std::size_t s0, std::size_t s1, bool record, F&& f) const {
-    for_edges(s0, s1, false, [&](std::uint64_t slot, std::uint32_t u, std::uint32_t v, std::size_t bit) {
-      const Eigen::Vector3d nu = normals_.col(u), nv = normals_.col(v);
-      const double align = normal_alignment(pos_.col(u), pos_.col(v), nu, nv);
-      if (!(align <= max_alignment_)) return;
-      if (record) set_bit(kept_, bit);
-      const double w = std::max(0.0, 1.0 - std::abs(nu.dot(nv)) + align);
-      f(make_key(std::bit_cast<std::uint32_t>(static_cast<float>(w)), slot), u, v);
-    });
-  }
-  /// first_scan with `record` for the edges whose row-(s) end and neighbour j pass take(j)
-  /// (tested before the edge is evaluated): f(key, u, v), in slot order; writes their kept
-  /// bits (whole words per call: s0 a multiple of 64).
+  /// Decides which edges of row positions [s0, s1) whose neighbour j passes take(j) (tested
+  /// before the edge is evaluated) are kept, writes their kept bits (whole words per call: s0
+  /// a multiple of 64) and calls f(key, u, v) for the kept ones, in slot order, evaluating
+  /// each edge once.
   template <class Take, class F>
   void kept_scan(std::size_t s0, std::size_t s1, Take&& take, F&& f) const {
     for_set_bits(mask_.emit, s0, s1, [&](std::size_t s, std::uint32_t i, std::size_t t, std::size_t bit) {
@@ -235,14 +222,6 @@ class GraphEdges {
       f(make_key(std::bit_cast<std::uint32_t>(static_cast<float>(w)), std::uint64_t{s} << shift_ | t), u, v);
     });
   }
-  /// Calls f(key, u, v) for the kept edges of row positions [s0, s1) with pred(u, v), in slot order.
-  template <class Pred, class F>
-  void scan(std::size_t s0, std::size_t s1, Pred&& pred, F&& f) const {
-    for_edges(s0, s1, true, [&](std::uint64_t slot, std::uint32_t u, std::uint32_t v, std::size_t) {
-      if (pred(u, v)) f(make_key(weight_bits(u, v), slot), u, v);
-    });
-  }
-
   /// Calls f(slot, u, v, bit) for the edges (only the kept ones with `kept_only`) of row
   /// positions [s0, s1), in slot order; u < v.
   template <class F>
@@ -591,6 +570,8 @@ SpanningForest finished(GrowingForest& forest, int threads) {
 // units, so it depends only on the data) and adds their forest by Borůvka's rounds; edges
 // lighter than the bound are then inside a tree, and the next round filters the rest.
 // Any split gives the same (unique) forest; the bound only caps the arcs held at once.
+// For explicit edge lists (spanning_forest_signs); the kNN graph's forest is grown by
+// grow_forest_blocks.
 template <class Source>
 SpanningForest grow_forest(const Source& src, const Eigen::Matrix3Xd& normals, std::size_t n, std::size_t budget,
                            int threads) {
@@ -888,12 +869,19 @@ inline float vote_weight(const Eigen::Matrix3Xd& positions, const Eigen::Matrix3
   return static_cast<float>(nu.dot(nv) * (1.0 - align));
 }
 
+// Whether the signs agree across edge (u, v) (the patch repair's test): sign_u·sign_v·n_u·n_v > 0.
+inline bool agrees_across(const Eigen::Matrix3Xd& normals, const std::vector<std::int8_t>& sign, std::uint32_t u, std::uint32_t v) {
+  return sign[u] * sign[v] * static_cast<float>(normals.col(u).dot(normals.col(v))) > 0.0f;
+}
+
 // Jacobi sweeps (all points read the previous signs): a point flips when its edges'
 // weighted vote disagrees with it. Each point's vote is defined as the sum over its edges in
 // symmetric_edges' order; as only its sign is used, it may be summed in any order when far
 // enough from 0 (see `sure`), and is summed in order otherwise.
-void repair_signs(GraphEdges& g, const Eigen::Matrix3Xd& positions, const Eigen::Matrix3Xd& normals, int threads,
-                  std::vector<std::int8_t>& sign) {
+// Returns, when no sign changed, the number of kept edges that disagree under the signs
+// (repair_patches' first count, taken in the first sweep's pass over the edges).
+std::optional<std::size_t> repair_signs(GraphEdges& g, const Eigen::Matrix3Xd& positions, const Eigen::Matrix3Xd& normals,
+                                        int threads, std::vector<std::int8_t>& sign) {
   const std::size_t n = sign.size();
   bool have_reverse = false;
   auto need_reverse = [&] {
@@ -942,6 +930,8 @@ void repair_signs(GraphEdges& g, const Eigen::Matrix3Xd& positions, const Eigen:
   };
   std::vector<std::int8_t> next(n);
   std::vector<std::uint8_t> dirty;
+  std::size_t disagreeing = 0;
+  bool changed_any = false;
   for (int sweep = 0; sweep < kRepairSweeps; ++sweep) {
     std::size_t changed = 0;
     if (sweep == 0) {
@@ -955,6 +945,7 @@ void repair_signs(GraphEdges& g, const Eigen::Matrix3Xd& positions, const Eigen:
       std::vector<double> vote(n, 0.0), magnitude(n, 0.0);
       std::vector<std::uint32_t> terms(n, 0);
       std::vector<std::vector<Far>> far(g.block_count());
+      std::vector<std::size_t> disagree(g.block_count(), 0);
       g.for_blocks_indexed([&](std::size_t b, std::size_t s0, std::size_t s1) {
         auto add = [&](std::uint32_t p, std::uint32_t q, float w) {
           const std::size_t at = g.position(p);
@@ -966,12 +957,16 @@ void repair_signs(GraphEdges& g, const Eigen::Matrix3Xd& positions, const Eigen:
           magnitude[p] += std::abs(static_cast<double>(w));
           ++terms[p];
         };
-        g.for_edges(s0, s1, false, [&](std::uint64_t, std::uint32_t u, std::uint32_t v, std::size_t) {
+        std::size_t bad = 0;
+        g.for_edges(s0, s1, false, [&](std::uint64_t, std::uint32_t u, std::uint32_t v, std::size_t bit) {
           const float w = vote_weight(positions, normals, u, v);
           add(u, v, w);
           add(v, u, w);
+          if (g.is_kept(bit) && !agrees_across(normals, sign, u, v)) ++bad;
         });
+        disagree[b] = bad;
       });
+      disagreeing = std::accumulate(disagree.begin(), disagree.end(), std::size_t{0});
       for (const auto& list : far) {
         for (const Far& f : list) {
           vote[f.point] += sign[f.other] * static_cast<double>(f.weight);
@@ -1052,8 +1047,11 @@ void repair_signs(GraphEdges& g, const Eigen::Matrix3Xd& positions, const Eigen:
     }
     sign.swap(next);
     if (changed == 0) break;
+    changed_any = true;
   }
   g.drop_reverse();
+  if (changed_any) return std::nullopt;
+  return disagreeing;
 }
 
 // Pieces = components of the agreeing kept edges. Every kept edge between two pieces
@@ -1062,28 +1060,36 @@ void repair_signs(GraphEdges& g, const Eigen::Matrix3Xd& positions, const Eigen:
 // current signs is negative; sequential, so deterministic. A Möbius seam does not separate
 // the strip, so it survives this and is reported in step 7. The pieces are found by the
 // concurrent union–find, whose roots are each piece's lowest point.
+// `known_disagreeing`: the count of disagreeing kept edges under `sign` when the caller has it.
 std::size_t repair_patches(const GraphEdges& g, const Eigen::Matrix3Xd& normals, int threads, std::vector<std::int8_t>& sign,
-                           bool& any_disagreeing) {
+                           std::optional<std::size_t> known_disagreeing, bool& any_disagreeing) {
   const std::size_t n = sign.size();
   std::size_t flipped_patches = 0;
   auto dot_of = [&](std::uint32_t u, std::uint32_t v) { return static_cast<float>(normals.col(u).dot(normals.col(v))); };
-  auto agrees = [&](std::uint32_t u, std::uint32_t v) { return sign[u] * sign[v] * dot_of(u, v) > 0.0f; };
+  auto agrees = [&](std::uint32_t u, std::uint32_t v) { return agrees_across(normals, sign, u, v); };
   // When every kept edge agrees, each lies inside a piece and no piece has a boundary: the
-  // passes below would stop at once, so that common case is settled by one count.
-  const std::size_t disagreeing = g.count_blocks([&](std::size_t s0, std::size_t s1) {
-    std::size_t c = 0;
-    g.for_edges(s0, s1, true, [&](std::uint64_t, std::uint32_t u, std::uint32_t v, std::size_t) { c += agrees(u, v) ? 0 : 1; });
-    return c;
-  });
-  any_disagreeing = disagreeing > 0;
-  if (disagreeing == 0) return 0;
+  // passes below would stop at once, so that common case is settled by the count (the
+  // caller's, else the first pass's).
+  any_disagreeing = !known_disagreeing || *known_disagreeing > 0;
+  if (!any_disagreeing) return 0;
   for (int pass = 0; pass < 2; ++pass) {
     ConcurrentSets pieces(n, threads);
-    g.for_blocks([&](std::size_t s0, std::size_t s1) {
+    std::vector<std::size_t> bad(g.block_count(), 0);
+    g.for_blocks_indexed([&](std::size_t b, std::size_t s0, std::size_t s1) {
+      std::size_t c = 0;
       g.for_edges(s0, s1, true, [&](std::uint64_t, std::uint32_t u, std::uint32_t v, std::size_t) {
-        if (agrees(u, v)) pieces.unite(u, v);
+        if (agrees(u, v)) {
+          pieces.unite(u, v);
+        } else {
+          ++c;
+        }
       });
+      bad[b] = c;
     });
+    if (pass == 0 && !known_disagreeing && std::accumulate(bad.begin(), bad.end(), std::size_t{0}) == 0) {
+      any_disagreeing = false;
+      return 0;
+    }
     const std::vector<std::uint32_t> root = pieces.roots(threads);
     // Boundary edges (kept, between two pieces) by slot, ascending.
     std::vector<std::vector<std::uint64_t>> found(g.block_count());
@@ -1563,11 +1569,11 @@ OrientResult orient_normals_with_graph(const PointCloud& cloud, const KnnGraph& 
   //     it was reached through one bad tree edge (a noisy normal near 90°); flip it. Jacobi
   //     sweeps (all points read the previous signs) keep this independent of the thread
   //     count; a few sweeps suffice because wrong points are isolated.
-  repair_signs(g, pos, normals, threads, sign);
+  const std::optional<std::size_t> disagreeing = repair_signs(g, pos, normals, threads, sign);
   // 4c. Patch repair: a patch reached through one bad tree edge is cut off from the rest by
   //     disagreeing edges only; flip it when they outweigh the agreeing ones.
   bool any_disagreeing = true;
-  result.repaired_patches = repair_patches(g, normals, threads, sign, any_disagreeing);
+  result.repaired_patches = repair_patches(g, normals, threads, sign, disagreeing, any_disagreeing);
   report(options.progress, "orient", 0.8);
 
   // 5. Outward vote per component. By the divergence theorem the flux ∮ n·(p − c) dA of a
