@@ -71,15 +71,16 @@ void resize_fresh(std::vector<T, Alloc>& v, std::size_t n, int threads) {
 }
 
 /// n T's (trivially copyable) without a zero fill, for arrays written in full (in parallel)
-/// before they are read: the first touch then faults the pages in on every thread. Large
-/// blocks get the huge-page hint.
+/// before they are read: the first touch then faults the pages in on every thread. No
+/// huge-page hint: on these short-lived blocks it raised the pipeline's peak RSS (1M uniform
+/// torus, --threads 1: 315 -> 319 MiB; measured, the mechanism not analysed).
 template <class T>
 class UninitArray {
   static_assert(std::is_trivially_copyable_v<T>);
 
  public:
   UninitArray() = default;
-  explicit UninitArray(std::size_t n) : data_(new T[n]) { huge_page_hint(data_.get(), n * sizeof(T)); }
+  explicit UninitArray(std::size_t n) : data_(new T[n]) {}
   T& operator[](std::size_t i) noexcept { return data_[i]; }
   const T& operator[](std::size_t i) const noexcept { return data_[i]; }
   T* data() noexcept { return data_.get(); }

@@ -245,7 +245,6 @@ KnnIndex::KnnIndex(const Eigen::Matrix3Xd& points, int threads) : impl_(std::mak
   // The copy without a serial first touch: uninitialised (Eigen does not fill), then written
   // by fixed chunks on `threads`.
   impl_->points.resize(3, points.cols());
-  detail::huge_page_hint(impl_->points.data(), 3 * n * sizeof(double));
   detail::with_threads(threads, [&] {
     tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 16384), [&](const tbb::blocked_range<std::size_t>& r) {
       const auto b = static_cast<Eigen::Index>(r.begin()), e = static_cast<Eigen::Index>(r.end());

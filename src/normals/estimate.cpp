@@ -59,7 +59,6 @@ Eigen::Matrix3Xd permuted_columns(const Eigen::Matrix3Xd& m, const std::vector<s
 
 Eigen::Matrix3Xd copied_columns(const Eigen::Matrix3Xd& m, int threads) {
   Eigen::Matrix3Xd out(3, m.cols());
-  huge_page_hint(out.data(), static_cast<std::size_t>(out.size()) * sizeof(double));
   with_threads(threads, [&] {
     tbb::parallel_for(tbb::blocked_range<Eigen::Index>(0, m.cols(), 16384), [&](const tbb::blocked_range<Eigen::Index>& r) {
       out.middleCols(r.begin(), r.size()) = m.middleCols(r.begin(), r.size());
@@ -648,7 +647,6 @@ NormalResult detail::estimate_on_graph(const PointCloud& cloud, const KnnGraph& 
   // Every entry is written below; zero (kOk, 0.0) pages faulted in on all threads first.
   resize_fresh(result.confidence, n, options.threads);
   resize_fresh(result.status, n, options.threads);
-  huge_page_hint(result.normals.data(), 3 * n * sizeof(double));
   report(options.progress, "pca", 0.0);
   // The first k entries of each row are the k-nearest graph (KnnGraph's prefix property).
   const std::size_t stride = graph.k;
