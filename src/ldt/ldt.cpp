@@ -25,6 +25,7 @@
 #include <vector>
 
 #include "core/parallel.hpp"
+#include "ldt/candidate_sort.hpp"
 #include "ldt/local_delaunay.hpp"
 #include "ldt/order.hpp"
 #include "ldt/repair.hpp"
@@ -424,7 +425,7 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
             if (count <= maxc) {
               exact_row[p] = 1;
               cand_count[p] = count;
-              detail::sort_distinct_ids(passing.data(), count, sort_tmp.data());
+              detail::sort_candidate_row(passing.data(), count, sort_tmp.data());
               rows_out.append(passing.data(), count);
               continue;
             }
@@ -434,7 +435,7 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
         const double* hit_d;
         std::size_t hit_count;
         if (!ball_grid.empty()) {
-          ball_grid.ball(pp.data(), reach_sq, hits);
+          ball_grid.ball_tested(pp.data(), nullptr, reach_sq, hits, ball_block);  // the plain ball, from the box above
           hit_id = hits.ids.data();
           hit_d = hits.d_sq.data();
           hit_count = hits.count;
@@ -463,7 +464,7 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
           // Q_p ≥ ‖q−p‖²: P_p is every sample of the ball that passes.
           exact_row[p] = 1;
           cand_count[p] = count;
-          detail::sort_distinct_ids(passing.data(), count, sort_tmp.data());
+          detail::sort_candidate_row(passing.data(), count, sort_tmp.data());
           rows_out.append(passing.data(), count);
           continue;
         }
@@ -522,7 +523,7 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
         count = static_cast<std::uint32_t>(near.size());
         for (std::uint32_t i = 0; i < count; ++i) out[i] = near[i].q;
         cand_count[p] = count;
-        detail::sort_distinct_ids(out.data(), count, sort_tmp.data());
+        detail::sort_candidate_row(out.data(), count, sort_tmp.data());
         rows_out.append(out.data(), count);
       }
     });
