@@ -196,7 +196,8 @@ class BallGrid {
   };
   /// ball_tested() on `block`, which is first refilled (the query's cell range widened by
   /// block.margin) when it does not hold every cell the query's ball reaches. Same hits as
-  /// ball_tested() as a set; their order follows the block. `block` is per caller.
+  /// ball_tested() as a set; their order follows the block. `block` is per caller and
+  /// belongs to this grid (build() again: start with a fresh Block).
   std::size_t ball_tested(const double* query, const double* normal, double r_sq, Hits& hits, Block& block) const;
 
  private:
