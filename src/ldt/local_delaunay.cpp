@@ -10,6 +10,7 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <type_traits>
 
 namespace tessera::detail {
 
@@ -129,18 +130,22 @@ void solve(std::span<const Eigen::Vector2d> points, std::span<const std::uint32_
     // flip, so it is picked by selects, not a branch.
     auto& merged = scratch.merged;
     merged.resize(n);
+    const double* const sk = sorted_key.data();
+    const std::uint32_t* const sp = sorted.data();
+    std::uint32_t* const out_pos = merged.data();
     std::size_t i = 0, j = from, k = 0;
     while (i < from && j < n) {
-      const double ki = sorted_key[i], kj = sorted_key[j];
-      bool added_first = kj < ki;
-      if (kj == ki) [[unlikely]] added_first = tie_before(sorted[j], sorted[i]);
-      const std::uint32_t take = added_first ? 1 : 0;
-      merged[k++] = take != 0 ? sorted[j] : sorted[i];
+      const double ki = sk[i], kj = sk[j];
+      std::size_t take = kj < ki ? 1 : 0;
+      if (kj == ki) [[unlikely]] take = tie_before(sp[j], sp[i]) ? 1 : 0;
+      // The side is an index computed arithmetically (a select on the values compiled to a
+      // branch that mispredicted half the time).
+      out_pos[k++] = sp[i + take * (j - i)];
       j += take;
       i += 1 - take;
     }
-    for (; i < from; ++i) merged[k++] = sorted[i];
-    for (; j < n; ++j) merged[k++] = sorted[j];
+    for (; i < from; ++i) out_pos[k++] = sp[i];
+    for (; j < n; ++j) out_pos[k++] = sp[j];
     sorted.swap(merged);
     for (std::size_t t = 0; t < n; ++t) sorted_key[t] = key[sorted[t]];
   }
@@ -159,21 +164,30 @@ void solve(std::span<const Eigen::Vector2d> points, std::span<const std::uint32_
   DY.resize(n + 1);
   // The nearest kept point (the first of equals) is found on the way: the closed cell's scan
   // starts there.
+  // (Raw pointers: the vectors' own would be reloaded after every store.)
   std::size_t m = 0, nearest = 0;
   double last_key = 0.0, nearest_len = std::numeric_limits<double>::infinity();
-  for (std::size_t i = 0; i < n; ++i) {
-    const std::uint32_t o = sorted[i];
-    if (m > 0 && sorted_key[i] == last_key) continue;
-    last_key = sorted_key[i];
-    order[m] = o;
-    X[m] = points[o].x();
-    Y[m] = points[o].y();
-    R[m] = len[o];
-    DX[m] = scratch.dual_x[o];
-    DY[m] = scratch.dual_y[o];
-    nearest = R[m] < nearest_len ? m : nearest;
-    nearest_len = std::min(nearest_len, R[m]);
-    ++m;
+  {
+    const double* const sk = sorted_key.data();
+    const std::uint32_t* const sp = sorted.data();
+    const double *const ln = len.data(), *const ax = scratch.dual_x.data(), *const ay = scratch.dual_y.data();
+    std::uint32_t* const ord = order.data();
+    double *const xs = X.data(), *const ys = Y.data(), *const rs = R.data(), *const dxs = DX.data(), *const dys = DY.data();
+    for (std::size_t i = 0; i < n; ++i) {
+      const std::uint32_t o = sp[i];
+      if (m > 0 && sk[i] == last_key) continue;
+      last_key = sk[i];
+      ord[m] = o;
+      xs[m] = points[o].x();
+      ys[m] = points[o].y();
+      const double r = ln[o];
+      rs[m] = r;
+      dxs[m] = ax[o];
+      dys[m] = ay[o];
+      nearest = r < nearest_len ? m : nearest;
+      nearest_len = std::min(nearest_len, r);
+      ++m;
+    }
   }
   if (m == 1) {
     out.open = true;
@@ -202,52 +216,65 @@ void solve(std::span<const Eigen::Vector2d> points, std::span<const std::uint32_
   const auto origin = static_cast<std::uint32_t>(m);
   DX[m] = 0.0;
   DY[m] = 0.0;
+  // The stack is a plain array with its top in a register: at most the origin twice and
+  // every point once.
   auto& stack = scratch.stack;
-  stack.clear();
+  stack.resize(m + 3);
+  std::uint32_t* const st = stack.data();
+  std::size_t top = 0;
   const bool tie_rule = !ids.empty();
-  auto push = [&](std::uint32_t c) {
-    const double cx = DX[c], cy = DY[c];
+  // `origin_in_scan` (a std::bool_constant): whether the origin's slot is pushed, i.e. the
+  // cell is open; a closed cell's scan then skips the origin tests of the tie rule.
+  const double *const dxp = DX.data(), *const dyp = DY.data();
+  auto push = [&](std::uint32_t c, auto origin_in_scan) {
+    constexpr bool kOriginInScan = decltype(origin_in_scan)::value;
+    const double cx = dxp[c], cy = dyp[c];
     // Backtracking: pop B while A→B→C is not a strict left turn (B's bisector misses the cell).
-    while (stack.size() >= 2) {
-      const std::uint32_t a = stack[stack.size() - 2], b = stack.back();
-      const double ux = DX[b] - DX[a], uy = DY[b] - DY[a];
-      const double wx = cx - DX[b], wy = cy - DY[b];
+    while (top >= 2) {
+      const std::uint32_t a = st[top - 2], b = st[top - 1];
+      const double bx = dxp[b], by = dyp[b];
+      const double ux = bx - dxp[a], uy = by - dyp[a];
+      const double wx = cx - bx, wy = cy - by;
       const double turn = cross(ux, uy, wx, wy);
       if (turn > 0.0 && !tie_rule) break;
       // The square root is taken only near a tie: far from it, turn² clears the squared
       // tolerance by a margin no rounding can close.
       const double prod = (ux * ux + uy * uy) * (wx * wx + wy * wy);
-      if (tie_rule && a != origin && c != origin &&
+      if (tie_rule && (!kOriginInScan || (a != origin && c != origin)) &&
           turn * turn <= (1.0 + 1e-6) * (kCocircularTolerance * kCocircularTolerance) * prod) {
         const double tol = kCocircularTolerance * std::sqrt(prod);
         if (std::abs(turn) <= tol) {
           // p, A, B, C cocircular: keep B iff the diagonal p–B holds the quad's lowest id.
           const std::uint32_t lowest = std::min({self, ids[order[a]], ids[order[b]], ids[order[c]]});
           if (lowest == self || lowest == ids[order[b]]) break;
-          stack.pop_back();
+          --top;
           continue;
         }
       }
       if (turn > 0.0) break;
-      stack.pop_back();
+      --top;
     }
-    stack.push_back(c);
+    st[top++] = c;
   };
 
   if (gap < m) {
     out.open = true;
-    stack.push_back(origin);
+    st[top++] = origin;
     // (gap + t) mod m without a division per step.
-    for (std::size_t t = 1, at = gap + 1; t <= m; ++t, ++at) push(static_cast<std::uint32_t>(at >= m ? at - m : at));
-    push(origin);
-    for (std::size_t t = 1; t + 1 < stack.size(); ++t) out.neighbors.push_back(stack[t]);
+    for (std::size_t t = 1, at = gap + 1; t <= m; ++t, ++at) {
+      push(static_cast<std::uint32_t>(at >= m ? at - m : at), std::true_type{});
+    }
+    push(origin, std::true_type{});
+    out.neighbors.assign(st + 1, st + top - 1);
   } else {
     // Closed cell: the nearest candidate has the longest dual vector, so it is a hull
     // vertex; it starts and ends the scan (§4.5).
     const std::size_t start = nearest;
-    stack.push_back(static_cast<std::uint32_t>(start));
-    for (std::size_t t = 1, at = start + 1; t <= m; ++t, ++at) push(static_cast<std::uint32_t>(at >= m ? at - m : at));
-    for (std::size_t t = 0; t + 1 < stack.size(); ++t) out.neighbors.push_back(stack[t]);
+    st[top++] = static_cast<std::uint32_t>(start);
+    for (std::size_t t = 1, at = start + 1; t <= m; ++t, ++at) {
+      push(static_cast<std::uint32_t>(at >= m ? at - m : at), std::false_type{});
+    }
+    out.neighbors.assign(st, st + top - 1);
   }
 
   // neighbors hold sorted positions here; closes from the flat arrays, then map to inputs.
