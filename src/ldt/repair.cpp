@@ -284,6 +284,7 @@ class Repair {
     if (p != kNoSlot) {
       if (order != nullptr) *order = p;
       if (mask_[p >> 6] >> (p & 63) & 1) return rank_of(p);
+      if (given_.empty() || (given_[p >> 6] >> (p & 63) & 1) == 0) return kSpare | p;  // no map lookup
     }
     if (!extra_slot_.empty() && has_extra_[a]) {
       const auto e = extra_slot_.find(key(a, b));
@@ -327,6 +328,10 @@ class Repair {
   std::uint64_t new_slot(std::uint32_t x, std::uint32_t y, std::uint64_t order) {
     if (has_extra_.empty()) has_extra_.assign(g_.size(), 0);
     has_extra_[x] = 1;
+    if (order < g_.indices.size()) {
+      if (given_.empty()) given_.assign(mask_.size(), 0);
+      given_[order >> 6] |= std::uint64_t{1} << (order & 63);
+    }
     const std::uint64_t s = slot_face_.size();
     extra_slot_.emplace(key(x, y), s);
     slot_face_.push_back(kNone);
@@ -1483,6 +1488,7 @@ class Repair {
   bool all_slots_ = false;  ///< RepairSettings::all_slots
   std::vector<std::uint32_t> tried_[2];
   std::vector<std::uint64_t> mask_, rank_;  ///< graph positions with a compact slot (build_slots())
+  std::vector<std::uint64_t> given_;        ///< graph positions given a slot later (new_slot())
   /// Per candidate edge, until step A: its place in its row (kFarEdge: search it).
   std::vector<std::uint8_t, UninitializedAllocator<std::uint8_t>> edge_at_;
   std::uint64_t base_ = 0;                  ///< compact slots; extra slots follow
