@@ -46,6 +46,9 @@
 #endif
 
 #include <sys/resource.h>
+#if defined(__GLIBC__)
+#include <malloc.h>
+#endif
 
 namespace {
 
@@ -67,11 +70,40 @@ std::size_t peak_rss_bytes() {
   return static_cast<std::size_t>(u.ru_maxrss) * 1024;
 }
 
+// The process's peak RSS since the last reset_peak_rss() (Linux: VmHWM, reset by writing 5 to
+// /proc/self/clear_refs), so one reconstruction's peak is not hidden by the synthetic
+// sampler's or an earlier input's. 0 when the kernel offers neither.
+bool reset_peak_rss() {
+#if defined(__GLIBC__)
+  malloc_trim(0);  // the sampler's and earlier runs' freed heap pages would count as resident
+#endif
+  std::FILE* f = std::fopen("/proc/self/clear_refs", "w");
+  if (f == nullptr) return false;
+  const bool ok = std::fputs("5", f) >= 0;
+  return std::fclose(f) == 0 && ok;
+}
+
+// A "Vm...:" line of /proc/self/status in bytes (0 if absent).
+std::size_t proc_status_bytes(const char* field) {
+  std::FILE* f = std::fopen("/proc/self/status", "r");
+  if (f == nullptr) return 0;
+  char line[256];
+  std::size_t kib = 0;
+  const std::size_t len = std::strlen(field);
+  while (std::fgets(line, sizeof line, f) != nullptr) {
+    if (std::strncmp(line, field, len) == 0) kib = std::strtoull(line + len, nullptr, 10);
+  }
+  std::fclose(f);
+  return kib * 1024;
+}
+
 struct Outcome {
   std::string method;
   double seconds = 0.0;
   tessera::MeshStats stats;
   bool ran = false;
+  std::size_t first_run_peak_rss = 0;  ///< tessera: VmHWM over its first run (0 = unknown)
+  std::size_t resident_before = 0;     ///< VmRSS when that run started (libraries, the input)
 };
 
 void print(const Outcome& o, std::size_t n) {
@@ -93,10 +125,14 @@ Outcome run_tessera(const PointCloud& cloud, int runs, int threads) {
   std::vector<double> times;
   TriangleMesh mesh;
   for (int r = 0; r < runs; ++r) {
+    // The first run's peak: later runs also hold the previous run's mesh.
+    const bool measure_peak = r == 0 && reset_peak_rss();
+    if (measure_peak) o.resident_before = proc_status_bytes("VmRSS:");
     const auto t0 = Clock::now();
     tessera::LdtPipelineResult res = tessera::reconstruct_ldt_from_points(
         cloud, {.normals = tessera::NormalsPolicy::kEstimate, .normals_k = 15, .ldt = {.threads = threads, .progress = {}}});
     times.push_back(seconds_since(t0));
+    if (measure_peak) o.first_run_peak_rss = proc_status_bytes("VmHWM:");
     mesh = std::move(res.ldt.mesh);
   }
   o.seconds = median(times);
@@ -206,6 +242,11 @@ std::optional<std::filesystem::path> data_file(const std::string& name) {
 }  // namespace
 
 int main(int argc, char** argv) {
+#if defined(__GLIBC__)
+  // As `tessera reconstruct` does (apps/commands/reconstruct.cpp): large blocks stay mapped, so
+  // a freed stage array gives its pages back and the peak is the CLI's.
+  mallopt(M_MMAP_THRESHOLD, 16 << 20);
+#endif
   int runs = 3, threads = 0;
   bool use_pcl = true, use_cgal = true;
   std::size_t pcl_max = 1000000, cgal_max = 400000;
@@ -255,8 +296,15 @@ int main(int argc, char** argv) {
     const int r = n > 2000000 ? 1 : runs;
     const Outcome tes = run_tessera(cloud, r, t);
     print(tes, n);
-    std::printf("  %-10s peak RSS so far %.1f MiB (%.0f bytes/point)\n", "", peak_rss_bytes() / 1048576.0,
-                static_cast<double>(peak_rss_bytes()) / static_cast<double>(n));
+    if (tes.first_run_peak_rss > 0) {
+      const std::size_t added = tes.first_run_peak_rss - std::min(tes.first_run_peak_rss, tes.resident_before);
+      std::printf("  %-10s peak RSS in its first run %.1f MiB, %.1f MiB above the %.1f MiB resident before it"
+                  " (libraries, the input cloud) = %.0f bytes/point\n", "", tes.first_run_peak_rss / 1048576.0,
+                  added / 1048576.0, tes.resident_before / 1048576.0, static_cast<double>(added) / static_cast<double>(n));
+    } else {
+      std::printf("  %-10s peak RSS so far %.1f MiB (%.0f bytes/point)\n", "", peak_rss_bytes() / 1048576.0,
+                  static_cast<double>(peak_rss_bytes()) / static_cast<double>(n));
+    }
     std::vector<Outcome> peers;
 #ifdef TESSERA_BENCH_PCL
     if (use_pcl && n <= pcl_max) peers.push_back(run_pcl(cloud, r, t, mean_spacing(cloud)));
