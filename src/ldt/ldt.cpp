@@ -547,29 +547,53 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
       const std::size_t blk = q / kBlock;
       return block_rows[blk].data() + (row_start[q] - row_start[blk * kBlock]);
     };
-    // Symmetrise: q ∈ P_p ⇒ p ∈ P_q. Most pairs are mutual already; the few one-sided ones
-    // are collected per block of points and routed, in block order, to the block of the row
+    // Symmetrise: q ∈ P_p ⇒ p ∈ P_q. Most pairs are mutual already (~3/4 at 1M, uniform
+    // torus); the one-sided ones are collected per block of points and routed, in block order, to the block of the row
     // they widen, so each row's additions arrive in ascending order whatever the schedule.
     // "p ∈ P_q?" is decided by q's own test where q's row is exact (arithmetic on data
     // already near in memory), else by a search of q's row.
     std::vector<std::vector<std::pair<std::uint32_t, std::uint32_t>>> one_sided(blocks);  // (q, p): q needs p
+    // The check reads raw arrays and inlines passes() without eq. 6.23 (the same arithmetic,
+    // so the same decisions): through the lambdas' captured references every entry reloaded
+    // a dozen pointers, which was most of the check's time.
     tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t blk) {
       auto& list = one_sided[blk];
-      for (std::size_t p = blk * kBlock; p < std::min(n, (blk + 1) * kBlock); ++p) {
+      const double* pos = P.data();
+      const double* nor = anisotropic ? N.data() : nullptr;
+      const double* lq_sq = spacing_sq.data();
+      const std::uint8_t* exact = exact_row.data();
+      const std::uint32_t* count = cand_count.data();
+      const std::size_t lo = blk * kBlock, hi = std::min(n, (blk + 1) * kBlock);
+      const std::uint32_t* own = row_of(lo);  // a block's rows are contiguous, in order
+      std::vector<std::uint32_t> needs(maxc);
+      for (std::size_t p = lo; p < hi; own += count[p], ++p) {
         const auto pu = static_cast<std::uint32_t>(p);
-        const std::uint32_t* own = row_of(p);
-        for (std::uint32_t j = 0; j < cand_count[p]; ++j) {
+        const double* pp = pos + 3 * p;
+        std::uint32_t k = 0;
+        for (std::uint32_t j = 0; j < count[p]; ++j) {
           const std::uint32_t q = own[j];
           bool mutual;
-          if (exact_row[q]) {
+          if (exact[q] && !prune) {
+            // passes(q, p, row_dist_sq(P, q, p)), term by term.
+            const double* qq = pos + 3 * static_cast<std::size_t>(q);
+            double v = knn_dist_sq(qq, pp);
+            if (nor != nullptr) {
+              const double* nq = nor + 3 * static_cast<std::size_t>(q);
+              const double h = (nq[0] * (pp[0] - qq[0]) + nq[1] * (pp[1] - qq[1])) + nq[2] * (pp[2] - qq[2]);
+              v += h * h;
+            }
+            mutual = !(v > m_sq * lq_sq[q]);
+          } else if (exact[q]) {
             mutual = passes(q, pu, row_dist_sq(P, q, pu));
           } else {
             const std::uint32_t* row = row_of(q);
-            const std::size_t at = detail::count_less(row, cand_count[q], pu);  // lower_bound
-            mutual = at < cand_count[q] && row[at] == pu;
+            const std::size_t at = detail::count_less(row, count[q], pu);  // lower_bound
+            mutual = at < count[q] && row[at] == pu;
           }
-          if (!mutual) list.emplace_back(q, pu);
+          needs[k] = q;  // kept only when one-sided (a quarter at 1M: a branch mispredicted)
+          k += mutual ? 0 : 1;
         }
+        for (std::uint32_t t = 0; t < k; ++t) list.emplace_back(needs[t], pu);
       }
     });
     std::vector<std::uint8_t>().swap(exact_row);
@@ -598,17 +622,20 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
       block_rows[blk].release();  // back to the system now (see block_rows)
       // A widened row is its sorted one-sided part followed by its additions, ascending
       // too: one merge from the back sorts it.
+      std::vector<std::uint32_t> added;
       for (std::size_t p = lo; p < hi; ++p) {
         const std::size_t len = graph.offsets[p + 1] - graph.offsets[p];
         std::uint32_t* row = graph.indices.data() + graph.offsets[p];
         std::size_t i = cand_count[p], j = len - i, at = len;
         if (j == 0) continue;
-        std::uint32_t added[4];
-        if (j > 4 || !std::is_sorted(row + i, row + len)) {
-          std::sort(row, row + len);  // rare: many additions
+        if (!std::is_sorted(row + i, row + len)) {  // not expected: block order sorts them
+          std::sort(row, row + len);
           continue;
         }
-        std::copy(row + i, row + len, added);
+        // A quarter of the entries are additions at 1M (uniform torus), several per row: a
+        // std::sort of such rows was most of this pass.
+        if (added.size() < j) added.resize(2 * j);
+        std::copy(row + i, row + len, added.data());
         while (j > 0) row[--at] = (i > 0 && row[i - 1] > added[j - 1]) ? row[--i] : added[--j];
       }
     });
