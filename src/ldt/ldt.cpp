@@ -541,18 +541,26 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
     // joined (row q is at row_of(q)); the symmetric graph is then written once, each row at
     // its final place. (Joining first and widening the joined array in place took three
     // serial passes over it.)
-    std::vector<std::uint64_t> row_start(n + 1, 0);
-    for (std::size_t p = 0; p < n; ++p) row_start[p + 1] = row_start[p] + cand_count[p];
-    auto row_of = [&](std::size_t q) {
-      const std::size_t blk = q / kBlock;
-      return block_rows[blk].data() + (row_start[q] - row_start[blk * kBlock]);
-    };
+    // row_at[p]: where row p starts in its block's list, summed per block in parallel.
+    std::vector<std::uint32_t> row_at(n);
+    tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t blk) {
+      std::uint32_t at = 0;
+      for (std::size_t p = blk * kBlock; p < std::min(n, (blk + 1) * kBlock); ++p) {
+        row_at[p] = at;
+        at += cand_count[p];
+      }
+    });
+    auto row_of = [&](std::size_t q) { return block_rows[q / kBlock].data() + row_at[q]; };
     // Symmetrise: q ∈ P_p ⇒ p ∈ P_q. Most pairs are mutual already (~3/4 at 1M, uniform
     // torus); the one-sided ones are collected per block of points and routed, in block order, to the block of the row
     // they widen, so each row's additions arrive in ascending order whatever the schedule.
     // "p ∈ P_q?" is decided by q's own test where q's row is exact (arithmetic on data
     // already near in memory), else by a search of q's row.
     std::vector<std::vector<std::pair<std::uint32_t, std::uint32_t>>> one_sided(blocks);  // (q, p): q needs p
+    struct Span {
+      std::uint32_t block, begin, end;  // one_sided[source][begin, end) all widen rows of `block`
+    };
+    std::vector<std::vector<Span>> spans_of(blocks);  // by source block
     // The check reads raw arrays and inlines passes() without eq. 6.23 (the same arithmetic,
     // so the same decisions): through the lambdas' captured references every entry reloaded
     // a dozen pointers, which was most of the check's time.
@@ -595,19 +603,57 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
         }
         for (std::uint32_t t = 0; t < k; ++t) list.emplace_back(needs[t], pu);
       }
+      // Grouped by the block of q, stably (p stays ascending in each group), so that each
+      // target block reads its additions from every source block in turn: the serial
+      // routing pass this replaces was ~0.03 s at 1M.
+      if (list.empty()) return;
+      std::uint32_t first = std::numeric_limits<std::uint32_t>::max(), last = 0;
+      for (const auto& e : list) {
+        first = std::min(first, static_cast<std::uint32_t>(e.first / kBlock));
+        last = std::max(last, static_cast<std::uint32_t>(e.first / kBlock));
+      }
+      std::vector<std::uint32_t> at(last - first + 1, 0);
+      for (const auto& e : list) ++at[e.first / kBlock - first];
+      std::uint32_t sum = 0;
+      for (std::uint32_t t = 0; t < at.size(); ++t) {
+        if (at[t] > 0) spans_of[blk].push_back({first + t, sum, sum + at[t]});
+        sum += std::exchange(at[t], sum);
+      }
+      std::vector<std::pair<std::uint32_t, std::uint32_t>> grouped(list.size());
+      for (const auto& e : list) grouped[at[e.first / kBlock - first]++] = e;
+      list.swap(grouped);
     });
     std::vector<std::uint8_t>().swap(exact_row);
-    std::vector<std::vector<std::pair<std::uint32_t, std::uint32_t>>> incoming(blocks);  // by the block of q
-    for (auto& list : one_sided) {
-      for (const auto& e : list) incoming[e.first / kBlock].push_back(e);
-      std::vector<std::pair<std::uint32_t, std::uint32_t>>().swap(list);
+    // Per target block, its spans in source block order: each row's additions then arrive
+    // ascending, whatever the schedule.
+    std::vector<std::vector<Span>> incoming(blocks);  // Span::block = the source block here
+    std::vector<std::atomic<std::uint32_t>> readers(blocks);  // spans of a source block not yet read
+    for (std::size_t src = 0; src < blocks; ++src) {
+      readers[src].store(static_cast<std::uint32_t>(spans_of[src].size()), std::memory_order_relaxed);
+      for (const Span& sp : spans_of[src]) incoming[sp.block].push_back({static_cast<std::uint32_t>(src), sp.begin, sp.end});
+      std::vector<Span>().swap(spans_of[src]);
     }
     std::vector<std::uint32_t> extra(n, 0);  // additions per row, then the fill cursor
+    std::vector<std::uint64_t> block_len(blocks + 1, 0);
     tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t blk) {
-      for (const auto& [q, p] : incoming[blk]) ++extra[q];
+      for (const Span& sp : incoming[blk]) {
+        const auto& list = one_sided[sp.block];
+        for (std::uint32_t i = sp.begin; i < sp.end; ++i) ++extra[list[i].first];
+      }
+      std::uint64_t len = 0;
+      for (std::size_t p = blk * kBlock; p < std::min(n, (blk + 1) * kBlock); ++p) len += cand_count[p] + extra[p];
+      block_len[blk + 1] = len;
     });
-    graph.offsets.assign(n + 1, 0);
-    for (std::size_t p = 0; p < n; ++p) graph.offsets[p + 1] = graph.offsets[p] + cand_count[p] + extra[p];
+    for (std::size_t blk = 0; blk < blocks; ++blk) block_len[blk + 1] += block_len[blk];
+    graph.offsets.resize(n + 1);
+    graph.offsets[0] = 0;
+    tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t blk) {
+      std::uint64_t at = block_len[blk];
+      for (std::size_t p = blk * kBlock; p < std::min(n, (blk + 1) * kBlock); ++p) {
+        at += cand_count[p] + extra[p];
+        graph.offsets[p + 1] = at;
+      }
+    });
     // Uninitialised (first touched below, in parallel), with the huge-page hint.
     detail::resize_fresh(graph.indices, graph.offsets[n]);
     tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t blk) {
@@ -617,8 +663,18 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
         std::copy(src, src + cand_count[p], graph.indices.data() + graph.offsets[p]);
         extra[p] = cand_count[p];
       }
-      for (const auto& [q, p] : incoming[blk]) graph.indices[graph.offsets[q] + extra[q]++] = p;
-      std::vector<std::pair<std::uint32_t, std::uint32_t>>().swap(incoming[blk]);
+      for (const Span& sp : incoming[blk]) {
+        auto& list = one_sided[sp.block];
+        for (std::uint32_t i = sp.begin; i < sp.end; ++i) {
+          const auto [q, p] = list[i];
+          graph.indices[graph.offsets[q] + extra[q]++] = p;
+        }
+        // The last reader frees the list (memory only: the contents are not changed).
+        if (readers[sp.block].fetch_sub(1, std::memory_order_acq_rel) == 1) {
+          std::vector<std::pair<std::uint32_t, std::uint32_t>>().swap(list);
+        }
+      }
+      std::vector<Span>().swap(incoming[blk]);
       block_rows[blk].release();  // back to the system now (see block_rows)
       // A widened row is its sorted one-sided part followed by its additions, ascending
       // too: one merge from the back sorts it.
