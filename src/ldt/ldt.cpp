@@ -658,16 +658,20 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
     detail::resize_fresh(graph.indices, graph.offsets[n]);
     tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t blk) {
       const std::size_t lo = blk * kBlock, hi = std::min(n, (blk + 1) * kBlock);
-      for (std::size_t p = lo; p < hi; ++p) {
-        const std::uint32_t* src = row_of(p);
-        std::copy(src, src + cand_count[p], graph.indices.data() + graph.offsets[p]);
-        extra[p] = cand_count[p];
-      }
+      // The block's additions grouped by row (a counting sort on extra[]; each row's stay
+      // ascending: spans in source block order, p ascending in each), then each row written
+      // once, the merge of its sorted one-sided part and its additions (copying the rows,
+      // then merging the widened ones in place, wrote them twice).
+      std::vector<std::uint32_t> add_at(hi - lo + 1);
+      add_at[0] = 0;
+      for (std::size_t p = lo; p < hi; ++p) add_at[p - lo + 1] = add_at[p - lo] + extra[p];
+      for (std::size_t p = lo; p < hi; ++p) extra[p] = add_at[p - lo];  // the fill cursor
+      std::vector<std::uint32_t> adds(add_at[hi - lo]);
       for (const Span& sp : incoming[blk]) {
         auto& list = one_sided[sp.block];
         for (std::uint32_t i = sp.begin; i < sp.end; ++i) {
           const auto [q, p] = list[i];
-          graph.indices[graph.offsets[q] + extra[q]++] = p;
+          adds[extra[q]++] = p;
         }
         // The last reader frees the list (memory only: the contents are not changed).
         if (readers[sp.block].fetch_sub(1, std::memory_order_acq_rel) == 1) {
@@ -675,25 +679,21 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
         }
       }
       std::vector<Span>().swap(incoming[blk]);
-      block_rows[blk].release();  // back to the system now (see block_rows)
-      // A widened row is its sorted one-sided part followed by its additions, ascending
-      // too: one merge from the back sorts it.
-      std::vector<std::uint32_t> added;
       for (std::size_t p = lo; p < hi; ++p) {
-        const std::size_t len = graph.offsets[p + 1] - graph.offsets[p];
+        const std::uint32_t* own = row_of(p);
+        const std::uint32_t* add = adds.data() + add_at[p - lo];
+        const std::uint32_t* add_end = adds.data() + add_at[p - lo + 1];
         std::uint32_t* row = graph.indices.data() + graph.offsets[p];
-        std::size_t i = cand_count[p], j = len - i, at = len;
-        if (j == 0) continue;
-        if (!std::is_sorted(row + i, row + len)) {  // not expected: block order sorts them
-          std::sort(row, row + len);
-          continue;
+        if (add == add_end) {
+          std::copy(own, own + cand_count[p], row);
+        } else if (std::is_sorted(add, add_end)) {
+          std::merge(own, own + cand_count[p], add, add_end, row);  // distinct ids: a p ∈ P_q adds nothing
+        } else {  // not expected (see above)
+          std::copy(add, add_end, std::copy(own, own + cand_count[p], row));
+          std::sort(row, row + graph.offsets[p + 1] - graph.offsets[p]);
         }
-        // A quarter of the entries are additions at 1M (uniform torus), several per row: a
-        // std::sort of such rows was most of this pass.
-        if (added.size() < j) added.resize(2 * j);
-        std::copy(row + i, row + len, added.data());
-        while (j > 0) row[--at] = (i > 0 && row[i - 1] > added[j - 1]) ? row[--i] : added[--j];
       }
+      block_rows[blk].release();  // back to the system now (see block_rows)
     });
     clock.end();
 
