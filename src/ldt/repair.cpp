@@ -135,6 +135,8 @@ constexpr std::uint64_t kFarEdge = 255;
 /// Step A in parallel: a slot claimed by two or more triangles (never a face id or kNone).
 constexpr std::uint32_t kConflict = kNone - 1;
 constexpr std::size_t kGrain = 4096;
+/// build_slots(): candidates per block of the parallel marking.
+constexpr std::size_t kMaskBlock = 1 << 13;
 
 /// Set bits of x (without the popcnt instruction, which the baseline x86-64 target lacks).
 inline std::uint64_t popcount64(std::uint64_t x) {
@@ -483,18 +485,34 @@ class Repair {
     if (all_slots_ && g_.indices.size() % 64 != 0) mask_.back() = (std::uint64_t{1} << (g_.indices.size() % 64)) - 1;
     const std::size_t count = faces_.size();
     // The searches in parallel, each edge's place in its row kept for step A (one byte:
-    // kFarEdge when there is none or it is too far down a long row); the marks serially
-    // (locked writes from two threads cost more than this loop).
+    // kFarEdge when there is none or it is too far down a long row), and the marks with them.
+    // Locked writes from two threads cost more than a serial loop, so the candidates are cut
+    // into blocks that each own a range of mask words, with plain writes: block b's first
+    // candidate's lowest vertex (made non-decreasing over the blocks) starts b's range.
+    // Candidates come ordered by their lowest seeing vertex, so most of a block's edges are
+    // in rows it owns; the others are kept and marked serially after. The marks are an OR,
+    // so the mask does not depend on how the work was split.
     edge_at_.resize(3 * count);
+    const std::size_t blocks = (count + kMaskBlock - 1) / kMaskBlock;
+    std::vector<std::uint64_t> first_word(blocks + 1, words);
+    std::uint32_t lowest = 0;
+    for (std::size_t b = 0; b < blocks; ++b) {
+      const Triangle& t = faces_[b * kMaskBlock];
+      lowest = std::max(lowest, std::min({t[0], t[1], t[2]}));
+      first_word[b] = b == 0 ? 0 : (g_.offsets[std::min<std::size_t>(lowest, g_.size())] + 63) / 64;
+    }
+    std::vector<std::vector<std::uint64_t>> others(blocks);
     // The rows of a triangle's vertices are mostly cache misses: they are prefetched a few
     // triangles ahead (their offsets twice as far), which took a third off this loop.
-    constexpr std::size_t kAhead = 12;  // prefetch distance (triangles), as in build_slots()
-    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, count, kGrain), [&](const auto& range) {
-      for (std::size_t i = range.begin(); i != range.end(); ++i) {
-        if (i + 2 * kAhead < range.end()) {
+    constexpr std::size_t kAhead = 12;
+    tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t b) {
+      const std::size_t begin = b * kMaskBlock, end = std::min(count, begin + kMaskBlock);
+      const std::uint64_t own_lo = first_word[b], own_hi = first_word[b + 1];
+      for (std::size_t i = begin; i != end; ++i) {
+        if (i + 2 * kAhead < end) {
           for (std::uint32_t x : faces_[i + 2 * kAhead]) __builtin_prefetch(g_.offsets.data() + x);
         }
-        if (i + kAhead < range.end()) {
+        if (i + kAhead < end) {
           for (std::uint32_t x : faces_[i + kAhead]) {
             const std::uint32_t* row = g_.indices.data() + g_.offsets[x];
             __builtin_prefetch(row);
@@ -506,19 +524,18 @@ class Repair {
           const std::uint64_t p = seen_[i] == 0 ? kNoSlot : graph_position(t[k], t[(k + 1) % 3]);
           const std::uint64_t at = p == kNoSlot ? kFarEdge : p - g_.offsets[t[k]];
           edge_at_[3 * i + k] = static_cast<std::uint8_t>(std::min<std::uint64_t>(at, kFarEdge));
+          if (p == kNoSlot) continue;
+          const std::uint64_t w = p >> 6;
+          if (w >= own_lo && w < own_hi) {
+            mask_[w] |= std::uint64_t{1} << (p & 63);
+          } else {
+            others[b].push_back(p);
+          }
         }
       }
     });
-    for (std::size_t i = 0; i < count; ++i) {
-      for (std::size_t k = 0; k < 3; ++k) {
-        std::uint64_t p = edge_at_[3 * i + k];
-        if (p == kFarEdge) {
-          if (seen_[i] == 0 || (p = graph_position(faces_[i][k], faces_[i][(k + 1) % 3])) == kNoSlot) continue;
-        } else {
-          p += g_.offsets[faces_[i][k]];
-        }
-        mask_[p >> 6] |= std::uint64_t{1} << (p & 63);
-      }
+    for (const auto& list : others) {
+      for (std::uint64_t p : list) mask_[p >> 6] |= std::uint64_t{1} << (p & 63);
     }
     rank_.resize(words + 1);
     std::uint64_t total = 0;
