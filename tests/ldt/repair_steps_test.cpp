@@ -263,6 +263,33 @@ TEST(RepairSteps, CompactSlotsMatchOneSlotPerCandidateEdge) {
   EXPECT_GT(spare, 0u);
 }
 
+TEST(RepairSteps, CompactSlotsMatchWhenMarkedInManyBlocks) {
+  // build_slots() marks the compact slots in blocks of 8192 candidates that each own a range
+  // of graph rows, and marks the edges outside it afterwards. Tens of thousands of candidates
+  // make several blocks; shuffling them (seed printed) puts most edges outside their block.
+  for (unsigned seed : {301u, 302u}) {
+    const int layers = seed == 301 ? 1 : 2;
+    Input in = damaged(layers == 1 ? torus_layers(128, 96, 1) : torus_layers(96, 64, 2), seed);
+    for (bool shuffled : {false, true}) {
+      if (shuffled) {
+        std::mt19937 rng(seed);
+        std::shuffle(in.candidates.begin(), in.candidates.end(), rng);
+      }
+      ASSERT_GT(in.candidates.size(), 2u * 8192u);
+      RepairSettings s{.add_back = true, .max_hole_edges = 40, .remove_debris = layers > 1};
+      s.all_slots = true;
+      const RepairOutcome oracle = run(in, s, 1);
+      EXPECT_EQ(oracle.spare_slots, 0u);
+      s.all_slots = false;
+      const std::string label = std::to_string(layers) + " layers, seed " + std::to_string(seed) + (shuffled ? ", shuffled" : "");
+      const RepairOutcome one = run(in, s, 1);
+      expect_same(one, oracle, label + ", 1 thread");
+      expect_same(run(in, s, 2), oracle, label + ", 2 threads");
+      expect_oriented_manifold(one, in.graph.size(), label);
+    }
+  }
+}
+
 /// A single-layer torus without the triangles at `holes` (each leaves a hexagonal hole, its
 /// six neighbours on the rim), everything else seen by all three vertices.
 Input torus_with_holes(const std::vector<std::uint32_t>& holes) {
