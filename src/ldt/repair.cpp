@@ -501,7 +501,12 @@ class Repair {
       lowest = std::max(lowest, std::min({t[0], t[1], t[2]}));
       first_word[b] = b == 0 ? 0 : (g_.offsets[std::min<std::size_t>(lowest, g_.size())] + 63) / 64;
     }
-    std::vector<std::vector<std::uint64_t>> others(blocks);
+    // Edges outside their block's range, one bit per candidate edge: a block's bits are whole
+    // words of its own (kMaskBlock is a multiple of 64), so no two blocks write one word. (A
+    // list per block instead left small allocations among the freed ones that raised the
+    // peak RSS by 19 MB on one thread.)
+    static_assert(kMaskBlock % 64 == 0);
+    std::vector<std::uint64_t> outside((3 * count + 63) / 64, 0);
     // The rows of a triangle's vertices are mostly cache misses: they are prefetched a few
     // triangles ahead (their offsets twice as far), which took a third off this loop.
     constexpr std::size_t kAhead = 12;
@@ -529,13 +534,18 @@ class Repair {
           if (w >= own_lo && w < own_hi) {
             mask_[w] |= std::uint64_t{1} << (p & 63);
           } else {
-            others[b].push_back(p);
+            outside[(3 * i + k) >> 6] |= std::uint64_t{1} << ((3 * i + k) & 63);
           }
         }
       }
     });
-    for (const auto& list : others) {
-      for (std::uint64_t p : list) mask_[p >> 6] |= std::uint64_t{1} << (p & 63);
+    for (std::size_t w = 0; w < outside.size(); ++w) {
+      for (std::uint64_t bits = outside[w]; bits != 0; bits &= bits - 1) {
+        const std::size_t e = (w << 6) + static_cast<std::size_t>(__builtin_ctzll(bits)), i = e / 3, k = e % 3;
+        const std::uint32_t a = faces_[i][k], b = faces_[i][(k + 1) % 3];
+        const std::uint64_t p = edge_at_[e] == kFarEdge ? graph_position(a, b) : g_.offsets[a] + edge_at_[e];
+        mask_[p >> 6] |= std::uint64_t{1} << (p & 63);
+      }
     }
     rank_.resize(words + 1);
     std::uint64_t total = 0;
