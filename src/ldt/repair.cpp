@@ -490,7 +490,7 @@ class Repair {
     // into blocks that each own a range of mask words, with plain writes: block b's first
     // candidate's lowest vertex (made non-decreasing over the blocks) starts b's range.
     // Candidates come ordered by their lowest seeing vertex, so most of a block's edges are
-    // in rows it owns; the others are kept and marked serially after. The marks are an OR,
+    // in rows it owns; the others are flagged and marked serially after. The marks are an OR,
     // so the mask does not depend on how the work was split.
     edge_at_.resize(3 * count);
     const std::size_t blocks = (count + kMaskBlock - 1) / kMaskBlock;
