@@ -14,6 +14,7 @@
 
 #include "core/parallel.hpp"
 #include "neighbors/grid_knn_detail.hpp"
+#include "neighbors/radix_sort_detail.hpp"
 
 // The query kernel is compiled twice, for AVX2 and for baseline x86-64, and the loader picks
 // one (GCC function multiversioning): the binary still runs on any x86-64. No FMA target on
@@ -634,14 +635,12 @@ bool build_cells(const Eigen::Matrix3Xd& points, const std::vector<std::uint32_t
     });
   });
   // The points by cell, ties by Morton rank: a stable LSD radix sort of (cell, rank) by
-  // 12-bit digits of the cell (two passes up to 16M cells), each pass by fixed chunks that
-  // count their digits, lay their buckets out chunk after chunk and scatter in order, so
+  // 12-bit digits of the cell (two passes up to 16M cells; detail::stable_radix_pass), so
   // the result is the unique stable order for any thread count. It replaced a serial
   // counting sort (a count and a fill pass over the points, ~18 ms of one core at 1M) and
   // the prefix sums over the whole cell array.
   constexpr int kDigitBits = 12;
-  constexpr std::size_t kBuckets = std::size_t{1} << kDigitBits;
-  constexpr std::size_t kChunk = 32768;
+  constexpr std::size_t kChunk = 32768;  // the run-boundary pass below
   const std::size_t chunks = (n + kChunk - 1) / kChunk;
   int passes = 0;
   while (passes * kDigitBits < 32 && (cells - 1) >> (passes * kDigitBits) != 0) ++passes;
@@ -656,38 +655,11 @@ bool build_cells(const Eigen::Matrix3Xd& points, const std::vector<std::uint32_t
   const std::uint32_t* key_in = cell_of.data();
   const std::uint32_t* rank_in = nullptr;  // null: the identity (before the first pass)
   {
-    std::vector<std::uint32_t> offset(chunks * kBuckets);
     detail::with_threads(threads, [&] {
       for (int pass = 0; pass < passes; ++pass) {
         std::uint32_t* key_out = pass % 2 == 0 ? a_key.data() : cell_of.data();
         std::uint32_t* rank_out = pass % 2 == 0 ? a_rank.data() : g.id.data();
-        const int shift = pass * kDigitBits;
-        auto digit = [shift](std::uint32_t c) { return static_cast<std::size_t>(c >> shift) & (kBuckets - 1); };
-        tbb::parallel_for(tbb::blocked_range<std::size_t>(0, chunks, 1), [&](const tbb::blocked_range<std::size_t>& r) {
-          for (std::size_t c = r.begin(); c != r.end(); ++c) {
-            std::uint32_t* count = offset.data() + c * kBuckets;
-            std::fill(count, count + kBuckets, 0u);
-            for (std::size_t i = c * kChunk, end = std::min(n, i + kChunk); i < end; ++i) ++count[digit(key_in[i])];
-          }
-        });
-        std::uint32_t total = 0;
-        for (std::size_t b = 0; b < kBuckets; ++b) {
-          for (std::size_t c = 0; c < chunks; ++c) {
-            const std::uint32_t count = offset[c * kBuckets + b];
-            offset[c * kBuckets + b] = total;
-            total += count;
-          }
-        }
-        tbb::parallel_for(tbb::blocked_range<std::size_t>(0, chunks, 1), [&](const tbb::blocked_range<std::size_t>& r) {
-          for (std::size_t c = r.begin(); c != r.end(); ++c) {
-            std::uint32_t* at = offset.data() + c * kBuckets;
-            for (std::size_t i = c * kChunk, end = std::min(n, i + kChunk); i < end; ++i) {
-              const std::uint32_t to = at[digit(key_in[i])]++;
-              key_out[to] = key_in[i];
-              rank_out[to] = rank_in != nullptr ? rank_in[i] : static_cast<std::uint32_t>(i);
-            }
-          }
-        });
+        detail::stable_radix_pass<kDigitBits>(key_in, rank_in, key_out, rank_out, n, pass * kDigitBits);
         key_in = key_out;
         rank_in = rank_out;
       }

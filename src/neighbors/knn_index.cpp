@@ -10,6 +10,7 @@
 
 #include "core/parallel.hpp"
 #include "neighbors/grid_knn_detail.hpp"
+#include "neighbors/radix_sort_detail.hpp"
 #include "tessera/core/error.hpp"
 
 namespace tessera {
@@ -124,9 +125,8 @@ std::vector<std::uint32_t> spatial_order(const Eigen::Matrix3Xd& points, int thr
   const double scale = static_cast<double>((1u << 21) - 1) / extent;
   // Stable LSD radix sort of the codes, the points entering in index order: the result is
   // the order by (code, index), whatever the chunking or the thread count (a stable sort's
-  // output is unique). Fixed chunks each count their digits, the chunks' buckets are laid
-  // out chunk after chunk within a bucket, and each chunk scatters in order; digits that
-  // no two codes differ in are skipped. Several times less work than a comparison sort of
+  // output is unique; detail::stable_radix_pass); digits that no two codes differ in are
+  // skipped. Several times less work than a comparison sort of
   // (code, index) pairs (23 ms of one core for bunny_scans_aligned's 362k points).
   static constexpr int kDigitBits = 11;
   static constexpr std::size_t kBuckets = std::size_t{1} << kDigitBits;
@@ -139,7 +139,6 @@ std::vector<std::uint32_t> spatial_order(const Eigen::Matrix3Xd& points, int thr
   std::vector<std::uint32_t> order_next;
   std::vector<std::uint64_t> chunk_or(chunks, 0), chunk_and(chunks, ~std::uint64_t{0});
   std::vector<std::uint8_t> chunk_sorted(chunks, 1);  // codes non-decreasing within the chunk
-  std::vector<std::uint32_t> offset(chunks * kBuckets);
   detail::with_threads(threads, [&] {
     tbb::parallel_for(tbb::blocked_range<std::size_t>(0, chunks, 1), [&](const tbb::blocked_range<std::size_t>& r) {
       for (std::size_t c = r.begin(); c != r.end(); ++c) {
@@ -180,32 +179,8 @@ std::vector<std::uint32_t> spatial_order(const Eigen::Matrix3Xd& points, int thr
     bool first = true;  // order is still the identity (not yet written)
     for (int shift = 0; shift < 64; shift += kDigitBits) {
       if (((varying >> shift) & (kBuckets - 1)) == 0) continue;
-      auto digit = [shift](std::uint64_t code) { return static_cast<std::size_t>(code >> shift) & (kBuckets - 1); };
-      tbb::parallel_for(tbb::blocked_range<std::size_t>(0, chunks, 1), [&](const tbb::blocked_range<std::size_t>& r) {
-        for (std::size_t c = r.begin(); c != r.end(); ++c) {
-          std::uint32_t* count = offset.data() + c * kBuckets;
-          std::fill(count, count + kBuckets, 0u);
-          for (std::size_t i = c * kChunk, end = std::min(n, i + kChunk); i < end; ++i) ++count[digit(key[i])];
-        }
-      });
-      std::uint32_t total = 0;
-      for (std::size_t b = 0; b < kBuckets; ++b) {
-        for (std::size_t c = 0; c < chunks; ++c) {
-          const std::uint32_t count = offset[c * kBuckets + b];
-          offset[c * kBuckets + b] = total;
-          total += count;
-        }
-      }
-      tbb::parallel_for(tbb::blocked_range<std::size_t>(0, chunks, 1), [&](const tbb::blocked_range<std::size_t>& r) {
-        for (std::size_t c = r.begin(); c != r.end(); ++c) {
-          std::uint32_t* at = offset.data() + c * kBuckets;
-          for (std::size_t i = c * kChunk, end = std::min(n, i + kChunk); i < end; ++i) {
-            const std::uint32_t to = at[digit(key[i])]++;
-            key_next[to] = key[i];
-            order_next[to] = first ? static_cast<std::uint32_t>(i) : order[i];
-          }
-        }
-      });
+      detail::stable_radix_pass<kDigitBits>(key.data(), first ? nullptr : order.data(), key_next.data(), order_next.data(),
+                                            n, shift);
       key.swap(key_next);
       order.swap(order_next);
       first = false;
