@@ -400,6 +400,11 @@ struct GrowingForest {
   Bits in_tree;
   std::size_t tree_edges = 0;
   bool zero_dot = false;
+  /// n points, each its own tree (parity 0), over a source of `edge_bits` kept-edge bits.
+  GrowingForest(std::size_t n, std::size_t edge_bits) : word(n), best(n, kNoKey), in_tree((edge_bits + 63) / 64, 0) {
+    std::iota(word.begin(), word.end(), 0u);
+    up = word;
+  }
   // The lightest arc of every tree: an atomic minimum, so independent of the order.
   void offer(std::uint32_t c, std::uint64_t key) {
     std::atomic_ref<std::uint64_t> slot(best[c]);
@@ -575,12 +580,7 @@ SpanningForest finished(GrowingForest& forest, int threads) {
 template <class Source>
 SpanningForest grow_forest(const Source& src, const Eigen::Matrix3Xd& normals, std::size_t n, std::size_t budget,
                            int threads) {
-  GrowingForest forest;
-  forest.word.resize(n);
-  std::iota(forest.word.begin(), forest.word.end(), 0u);
-  forest.up = forest.word;
-  forest.best.assign(n, kNoKey);
-  forest.in_tree.assign((src.bit_count() + 63) / 64, 0);
+  GrowingForest forest(n, src.bit_count());
   auto crossing = [&](std::uint32_t u, std::uint32_t v) { return ((forest.word[u] ^ forest.word[v]) & kIndexMask) != 0; };
   const std::size_t units = src.units(), per = Source::block_units();
   const std::size_t blocks = (units + per - 1) / per;
@@ -685,12 +685,7 @@ void sort_by_weight(std::vector<LocalArc>& arcs, std::vector<LocalArc>& tmp) {
 // thread count; the signs are carried along as parities as in GrowingForest.
 SpanningForest grow_forest_blocks(const GraphEdges& g, const Eigen::Matrix3Xd& normals, std::size_t block_rows, int threads) {
   const std::size_t n = g.units();
-  GrowingForest forest;
-  forest.word.resize(n);
-  std::iota(forest.word.begin(), forest.word.end(), 0u);
-  forest.up = forest.word;
-  forest.best.assign(n, kNoKey);
-  forest.in_tree.assign((g.bit_count() + 63) / 64, 0);
+  GrowingForest forest(n, g.bit_count());
   const std::size_t blocks = (n + block_rows - 1) / block_rows;
   auto block_of = [&](std::uint32_t i) { return g.position(i) / block_rows; };
   // 1. The edges between blocks: kept bits, keys (the Borůvka arcs of step 3) and, per
