@@ -778,6 +778,45 @@ bool BallGrid::empty() const noexcept { return impl_ == nullptr; }
 
 namespace {
 
+// One four-lane step of the ball scans at sorted slot t of (x, y, z, id): the lanes within the
+// ball (within `valid`) and, with kTested, passing the anisotropic test against the normal
+// (nx, ny, nz) are appended to ids/ds through a precomputed packing of their positions, branch
+// free; in_ball counts the lanes within the plain ball. Lanes past the valid ones are read
+// (neighbours in memory or +inf padding) and masked off.
+template <bool kTested>
+__attribute__((always_inline)) inline void scan_lanes(const double* x, const double* y, const double* z,
+                                                      const std::uint32_t* id, std::size_t t, std::size_t valid,
+                                                      const V4d& qx, const V4d& qy, const V4d& qz, const V4d& nx,
+                                                      const V4d& ny, const V4d& nz, const V4d& lim,
+                                                      std::uint32_t* __restrict ids, double* __restrict ds,
+                                                      std::size_t& count, std::size_t& in_ball) {
+  V4d px, py, pz;
+  __builtin_memcpy(&px, x + t, sizeof px);
+  __builtin_memcpy(&py, y + t, sizeof py);
+  __builtin_memcpy(&pz, z + t, sizeof pz);
+  // Exactly knn_dist_sq(q, p) per lane: ((0 + dx²) + dy²) + dz², and 0 + dx² = dx².
+  const V4d dx = qx - px, dy = qy - py, dz = qz - pz;
+  const V4d dt = (dx * dx + dy * dy) + dz * dz;
+  const V4l in_bits = (dt <= lim) & V4l{1, 2, 4, 8};
+  const std::size_t in_mask = static_cast<std::size_t>(in_bits[0] | in_bits[1] | in_bits[2] | in_bits[3]) & valid;
+  std::size_t mask = in_mask;
+  if constexpr (kTested) {
+    // h is −n·(q−p) here (dx = p − q), bit for bit: negation is exact, h² the same. A
+    // sum with h² ≥ 0 is ≥ dt after rounding, so a kept lane is within the ball.
+    const V4d h = (nx * dx + ny * dy) + nz * dz;
+    const V4d v = dt + h * h;
+    const V4l keep_bits = (v <= lim) & V4l{1, 2, 4, 8};
+    mask = static_cast<std::size_t>(keep_bits[0] | keep_bits[1] | keep_bits[2] | keep_bits[3]) & valid;
+    in_ball += kPackCount[in_mask];
+  }
+  const std::array<std::uint32_t, 4>& pick = kPack[mask];
+  for (std::size_t l = 0; l < kLanes; ++l) {
+    ids[count + l] = id[t + pick[l]];
+    ds[count + l] = dt[pick[l]];
+  }
+  count += kPackCount[mask];
+}
+
 // The scan behind ball() and ball_tested(): kTested adds the anisotropic test (normal n)
 // per lane and counts the lanes within the plain ball. Inlined into each caller's clone.
 template <bool kTested>
@@ -832,37 +871,12 @@ __attribute__((always_inline)) inline std::size_t scan_ball(const Grid& g, const
       }
       std::uint32_t* __restrict ids = hits.ids.data();
       double* __restrict ds = hits.d_sq.data();
-      // Four lanes at a time, branch-free: the lanes within the ball (and within the run) pick
-      // a precomputed packing of their positions. Lanes past the run read its neighbours
-      // in memory (or the +inf padding) and are masked off.
+      // Four lanes at a time (scan_lanes); lanes past the run are masked off.
       for (std::uint32_t t = b; t < e; t += kLanes) {
-        V4d px, py, pz;
-        __builtin_memcpy(&px, g.x.data() + t, sizeof px);
-        __builtin_memcpy(&py, g.y.data() + t, sizeof py);
-        __builtin_memcpy(&pz, g.z.data() + t, sizeof pz);
-        // Exactly knn_dist_sq(q, p) per lane: ((0 + dx²) + dy²) + dz², and 0 + dx² = dx².
-        const V4d dx = qx - px, dy = qy - py, dz = qz - pz;
-        const V4d dt = (dx * dx + dy * dy) + dz * dz;
         const std::uint32_t left = e - t;
         const std::size_t valid = left >= kLanes ? 15u : (1u << left) - 1u;
-        const V4l in_bits = (dt <= lim) & V4l{1, 2, 4, 8};
-        const std::size_t in_mask = static_cast<std::size_t>(in_bits[0] | in_bits[1] | in_bits[2] | in_bits[3]) & valid;
-        std::size_t mask = in_mask;
-        if constexpr (kTested) {
-          // h is −n·(q−p) here (dx = p − q), bit for bit: negation is exact, h² the same. A
-          // sum with h² ≥ 0 is ≥ dt after rounding, so a kept lane is within the ball.
-          const V4d h = (nx * dx + ny * dy) + nz * dz;
-          const V4d v = dt + h * h;
-          const V4l keep_bits = (v <= lim) & V4l{1, 2, 4, 8};
-          mask = static_cast<std::size_t>(keep_bits[0] | keep_bits[1] | keep_bits[2] | keep_bits[3]) & valid;
-          in_ball += kPackCount[in_mask];
-        }
-        const std::array<std::uint32_t, 4>& pick = kPack[mask];
-        for (std::size_t l = 0; l < kLanes; ++l) {
-          ids[count + l] = g.id[t + pick[l]];
-          ds[count + l] = dt[pick[l]];
-        }
-        count += kPackCount[mask];
+        scan_lanes<kTested>(g.x.data(), g.y.data(), g.z.data(), g.id.data(), t, valid, qx, qy, qz, nx, ny, nz, lim, ids, ds,
+                            count, in_ball);
       }
     }
   }
@@ -935,28 +949,8 @@ __attribute__((always_inline)) inline std::size_t scan_block(const BallGrid::Blo
   }
   // Padding lanes are +inf: never within the ball, so no mask for the tail.
   for (std::size_t t = 0; t < bl.count; t += kLanes) {
-    V4d px, py, pz;
-    __builtin_memcpy(&px, bl.x.data() + t, sizeof px);
-    __builtin_memcpy(&py, bl.y.data() + t, sizeof py);
-    __builtin_memcpy(&pz, bl.z.data() + t, sizeof pz);
-    const V4d dx = qx - px, dy = qy - py, dz = qz - pz;
-    const V4d dt = (dx * dx + dy * dy) + dz * dz;
-    const V4l in_bits = (dt <= lim) & V4l{1, 2, 4, 8};
-    const auto in_mask = static_cast<std::size_t>(in_bits[0] | in_bits[1] | in_bits[2] | in_bits[3]);
-    std::size_t mask = in_mask;
-    if constexpr (kTested) {
-      const V4d h = (nx * dx + ny * dy) + nz * dz;
-      const V4d v = dt + h * h;
-      const V4l keep_bits = (v <= lim) & V4l{1, 2, 4, 8};
-      mask = static_cast<std::size_t>(keep_bits[0] | keep_bits[1] | keep_bits[2] | keep_bits[3]);
-      in_ball += kPackCount[in_mask];
-    }
-    const std::array<std::uint32_t, 4>& pick = kPack[mask];
-    for (std::size_t l = 0; l < kLanes; ++l) {
-      ids[count + l] = bl.id[t + pick[l]];
-      ds[count + l] = dt[pick[l]];
-    }
-    count += kPackCount[mask];
+    scan_lanes<kTested>(bl.x.data(), bl.y.data(), bl.z.data(), bl.id.data(), t, 15u, qx, qy, qz, nx, ny, nz, lim, ids, ds,
+                        count, in_ball);
   }
   hits.count = count;
   return kTested ? in_ball : count;
