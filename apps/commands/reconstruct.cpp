@@ -6,13 +6,11 @@
 #include <memory>
 #include <string>
 #include <vector>
-#if defined(__GLIBC__)
-#include <malloc.h>
-#endif
 
 #include "cli.hpp"
 #include "commands/reconstruct_kernel.hpp"
 #include "tessera/core/error.hpp"
+#include "tessera/core/heap.hpp"
 #include "tessera/eval/mesh_stats.hpp"
 #include "tessera/filter/outliers.hpp"
 #include "tessera/io/io.hpp"
@@ -75,14 +73,7 @@ nlohmann::json ldt_summary(const LdtResult& r, const LdtOptions& o) {
 }
 
 int run_reconstruct(const ReconstructOptions& opts, const GlobalOptions& global) {
-#if defined(__GLIBC__)
-  // glibc raises its mmap threshold each time a mapped block is freed (up to 32 MB), after
-  // which the stages' large arrays come from the heap and stay resident once freed: at 1M
-  // points the peak RSS was 293 MiB instead of 251. A fixed threshold keeps every block of
-  // 16 MB or more mapped, so freeing it gives its pages back (1, 4 and 16 MB measured the
-  // same peak; the larger the threshold, the fewer maps and page faults).
-  mallopt(M_MMAP_THRESHOLD, 16 << 20);
-#endif
+  tune_heap_for_large_clouds();  // freed stage arrays leave RSS; small ones are reused (heap.hpp)
   const FileFormat out_format = format_from_extension(opts.output);  // fail early on a bad name
   const auto policy = parse_normals_policy(opts.normals);
   if (!policy) throw Error(ErrorCode::kInvalidArgument, "--normals: unknown policy '" + opts.normals + "'");

@@ -26,6 +26,7 @@
 #include <vector>
 
 #include "tessera/core/error.hpp"
+#include "tessera/core/heap.hpp"
 #include "tessera/eval/mesh_stats.hpp"
 #include "tessera/io/io.hpp"
 #include "tessera/ldt/ldt.hpp"
@@ -242,11 +243,7 @@ std::optional<std::filesystem::path> data_file(const std::string& name) {
 }  // namespace
 
 int main(int argc, char** argv) {
-#if defined(__GLIBC__)
-  // As `tessera reconstruct` does (apps/commands/reconstruct.cpp): large blocks stay mapped, so
-  // a freed stage array gives its pages back and the peak is the CLI's.
-  mallopt(M_MMAP_THRESHOLD, 16 << 20);
-#endif
+  tessera::tune_heap_for_large_clouds();  // as `tessera reconstruct` does, so the peak is the CLI's
   int runs = 3, threads = 0;
   bool use_pcl = true, use_cgal = true;
   std::size_t pcl_max = 1000000, cgal_max = 400000;

@@ -1601,7 +1601,13 @@ RepairOutcome repair_mesh(const CandidateGraph& graph, CandidateTriangles&& cand
 }
 
 void release_free_memory() {
-#if defined(__GLIBC__)
+#if defined(__GLIBC__) && __GLIBC_PREREQ(2, 33)
+  // A trim hands back every free page, and the next stage faults them in again; on virtual
+  // machines a page fault costs microseconds (the 36k-point bunny spent a third of its run
+  // re-faulting what three trims gave back). Only worth it when much is free: ~40-64 MB at
+  // 1M points, a few MB on the bunny.
+  if (mallinfo2().fordblks >= kReleaseMinBytes) malloc_trim(0);
+#elif defined(__GLIBC__)
   malloc_trim(0);
 #endif
 }

@@ -91,9 +91,12 @@ RepairOutcome repair_mesh(const CandidateGraph& graph, CandidateTriangles&& cand
                           const Eigen::Matrix3Xd& positions, const Eigen::Matrix3Xd& normals,
                           std::span<const std::uint8_t> open_cell, const RepairSettings& settings);
 
-/// Hands the heap's free pages back to the system (glibc: malloc_trim; elsewhere nothing).
-/// The per-block lists of the candidate stage are freed in the middle of the heap, where
-/// free() keeps their pages: at 1M points ~150 MB stayed resident under the stages after it.
+/// Hands the heap's free pages back to the system (glibc: malloc_trim; elsewhere nothing)
+/// when at least kReleaseMinBytes are free. The per-block lists of the candidate stage are
+/// freed in the middle of the heap, where free() keeps their pages: at 1M points ~40-60 MB
+/// stayed resident under the stages after it. Below the bound the pages are kept for the
+/// next stage, which would otherwise fault them in again.
+inline constexpr std::size_t kReleaseMinBytes = std::size_t{32} << 20;
 void release_free_memory();
 
 }  // namespace tessera::detail
