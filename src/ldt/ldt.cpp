@@ -384,8 +384,12 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
     // exact_row[p]: P_p is every sample that passes p's test (no cap hit, no radius query,
     // whose ball boundary rounds its own way), so "p ∈ P_q?" is passes(q, p) without a search.
     std::vector<std::uint8_t> exact_row(n, 0);
-    constexpr std::size_t kBlock = 4096;
-    const std::size_t blocks = (n + kBlock - 1) / kBlock;
+    // Blocks of 4,096 points; of 1,024 below 256k points, so that small clouds still make
+    // enough blocks to keep every thread busy (the bunny made nine). The output does not
+    // depend on the block size: rows, fans and triangles are per point, joined in point order.
+    const unsigned block_shift = n < (std::size_t{1} << 18) ? 10 : 12;
+    const std::size_t block_size = std::size_t{1} << block_shift;
+    const std::size_t blocks = (n + block_size - 1) >> block_shift;
     // Each block's rows in a mapping of its own, unmapped as soon as the symmetric graph holds
     // them: freed heap blocks of this size stayed resident, so the rows (~85 MB at 1M) and the
     // graph (~100 MB) were alive in full together, the stage's peak.
@@ -407,8 +411,8 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
       auto& rows_out = block_rows[blk];
       // About what it will hold (~20 candidates per sample on clean samples), so that it
       // rarely moves: growing by copies from a small start was a tenth of the stage.
-      rows_out.reserve((std::min(n, (blk + 1) * kBlock) - blk * kBlock) * std::min<std::size_t>(maxc, 24));
-      for (std::size_t p = blk * kBlock; p < std::min(n, (blk + 1) * kBlock); ++p) {
+      rows_out.reserve((std::min(n, (blk + 1) * block_size) - blk * block_size) * std::min<std::size_t>(maxc, 24));
+      for (std::size_t p = blk * block_size; p < std::min(n, (blk + 1) * block_size); ++p) {
         if (flags[p] & (kFlagDuplicate | kFlagDegenerate)) continue;
         const Eigen::Vector3d pp = P.col(static_cast<Eigen::Index>(p));
         const double limit = m_sq * spacing_sq[p];
@@ -545,12 +549,12 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
     std::vector<std::uint32_t> row_at(n);
     tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t blk) {
       std::uint32_t at = 0;
-      for (std::size_t p = blk * kBlock; p < std::min(n, (blk + 1) * kBlock); ++p) {
+      for (std::size_t p = blk * block_size; p < std::min(n, (blk + 1) * block_size); ++p) {
         row_at[p] = at;
         at += cand_count[p];
       }
     });
-    auto row_of = [&](std::size_t q) { return block_rows[q / kBlock].data() + row_at[q]; };
+    auto row_of = [&](std::size_t q) { return block_rows[q >> block_shift].data() + row_at[q]; };
     // Symmetrise: q ∈ P_p ⇒ p ∈ P_q. Most pairs are mutual already (~3/4 at 1M, uniform
     // torus); the one-sided ones are collected per block of points and routed, in block order, to the block of the row
     // they widen, so each row's additions arrive in ascending order whatever the schedule.
@@ -571,7 +575,7 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
       const double* lq_sq = spacing_sq.data();
       const std::uint8_t* exact = exact_row.data();
       const std::uint32_t* count = cand_count.data();
-      const std::size_t lo = blk * kBlock, hi = std::min(n, (blk + 1) * kBlock);
+      const std::size_t lo = blk * block_size, hi = std::min(n, (blk + 1) * block_size);
       const std::uint32_t* own = row_of(lo);  // a block's rows are contiguous, in order
       std::vector<std::uint32_t> needs(maxc);
       for (std::size_t p = lo; p < hi; own += count[p], ++p) {
@@ -609,18 +613,18 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
       if (list.empty()) return;
       std::uint32_t first = std::numeric_limits<std::uint32_t>::max(), last = 0;
       for (const auto& e : list) {
-        first = std::min(first, static_cast<std::uint32_t>(e.first / kBlock));
-        last = std::max(last, static_cast<std::uint32_t>(e.first / kBlock));
+        first = std::min(first, static_cast<std::uint32_t>((e.first >> block_shift)));
+        last = std::max(last, static_cast<std::uint32_t>((e.first >> block_shift)));
       }
       std::vector<std::uint32_t> at(last - first + 1, 0);
-      for (const auto& e : list) ++at[e.first / kBlock - first];
+      for (const auto& e : list) ++at[(e.first >> block_shift) - first];
       std::uint32_t sum = 0;
       for (std::uint32_t t = 0; t < at.size(); ++t) {
         if (at[t] > 0) spans_of[blk].push_back({first + t, sum, sum + at[t]});
         sum += std::exchange(at[t], sum);
       }
       std::vector<std::pair<std::uint32_t, std::uint32_t>> grouped(list.size());
-      for (const auto& e : list) grouped[at[e.first / kBlock - first]++] = e;
+      for (const auto& e : list) grouped[at[(e.first >> block_shift) - first]++] = e;
       list.swap(grouped);
     });
     std::vector<std::uint8_t>().swap(exact_row);
@@ -641,7 +645,7 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
         for (std::uint32_t i = sp.begin; i < sp.end; ++i) ++extra[list[i].first];
       }
       std::uint64_t len = 0;
-      for (std::size_t p = blk * kBlock; p < std::min(n, (blk + 1) * kBlock); ++p) len += cand_count[p] + extra[p];
+      for (std::size_t p = blk * block_size; p < std::min(n, (blk + 1) * block_size); ++p) len += cand_count[p] + extra[p];
       block_len[blk + 1] = len;
     });
     for (std::size_t blk = 0; blk < blocks; ++blk) block_len[blk + 1] += block_len[blk];
@@ -649,7 +653,7 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
     graph.offsets[0] = 0;
     tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t blk) {
       std::uint64_t at = block_len[blk];
-      for (std::size_t p = blk * kBlock; p < std::min(n, (blk + 1) * kBlock); ++p) {
+      for (std::size_t p = blk * block_size; p < std::min(n, (blk + 1) * block_size); ++p) {
         at += cand_count[p] + extra[p];
         graph.offsets[p + 1] = at;
       }
@@ -657,7 +661,7 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
     // Uninitialised (first touched below, in parallel), with the huge-page hint.
     detail::resize_fresh(graph.indices, graph.offsets[n]);
     tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t blk) {
-      const std::size_t lo = blk * kBlock, hi = std::min(n, (blk + 1) * kBlock);
+      const std::size_t lo = blk * block_size, hi = std::min(n, (blk + 1) * block_size);
       // The block's additions grouped by row (a counting sort on extra[]; each row's stay
       // ascending: spans in source block order, p ascending in each), then each row written
       // once, the merge of its sorted one-sided part and its additions (copying the rows,
@@ -716,7 +720,7 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
       std::vector<std::uint32_t> ids, rank;
       std::vector<double> num, den;
       auto& fans_out = block_fans[blk];
-      fans_out.reserve((std::min(n, (blk + 1) * kBlock) - blk * kBlock) * 7);  // ~6 per sample
+      fans_out.reserve((std::min(n, (blk + 1) * block_size) - blk * block_size) * 7);  // ~6 per sample
       // Rotation onto the tangent plane: keep the direction, restore the length (§4.3).
       // A candidate is queued at a slot (tangent coordinates and both squared lengths),
       // project() scales slots [lo, hi) two at a time (the divisions and roots were a tenth
@@ -742,7 +746,7 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
                                     std::span<const std::uint32_t>(rank.data(), count),
                                     std::span<const std::uint32_t>(ids.data(), count), self, from, scratch, fan);
       };
-      for (std::size_t p = blk * kBlock; p < std::min(n, (blk + 1) * kBlock); ++p) {
+      for (std::size_t p = blk * block_size; p < std::min(n, (blk + 1) * block_size); ++p) {
         if (flags[p] & (kFlagDuplicate | kFlagDegenerate)) continue;
         const Eigen::Vector3d pp = P.col(static_cast<Eigen::Index>(p));
         Eigen::Vector3d u, v;
@@ -867,7 +871,7 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
     // past the fan (the next fan's ids, or the padding) are masked off.
     auto fan_has = [&](std::uint32_t x, std::uint32_t b, std::uint32_t c) {
       const FanRef ref = fan_ref[x];
-      const std::uint32_t* f = block_fans[x / kBlock].data() + ref.local;
+      const std::uint32_t* f = block_fans[x >> block_shift].data() + ref.local;
 #if defined(__SSE2__)
       const __m128i key = _mm_set1_epi32(static_cast<int>(b));
       for (std::uint32_t j = 0; j < ref.count; j += 4) {
@@ -894,7 +898,7 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
     std::vector<detail::CandidateTriangles> block_tris(blocks);
     tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t blk) {
       auto& tris_out = block_tris[blk];
-      for (std::size_t p = blk * kBlock; p < std::min(n, (blk + 1) * kBlock); ++p) {
+      for (std::size_t p = blk * block_size; p < std::min(n, (blk + 1) * block_size); ++p) {
         const auto pu = static_cast<std::uint32_t>(p);
         const FanRef ref = fan_ref[p];
         const std::uint32_t* f = block_fans[blk].data() + ref.local;
