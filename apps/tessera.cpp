@@ -13,9 +13,11 @@
 
 #include "cli.hpp"
 #include "tessera/core/error.hpp"
+#include "tessera/core/heap.hpp"
 #include "tessera/core/version.hpp"
 
 int main(int argc, char** argv) {
+  tessera::restart_with_huge_page_heap(argv);  // returns where it does not apply (heap.hpp)
   using namespace tessera::cli;
   CLI::App app{"tessera — surface reconstruction from point clouds (LDT and kernel miniball)", "tessera"};
   app.set_version_flag("--version", std::string(tessera::version()));

@@ -243,6 +243,7 @@ std::optional<std::filesystem::path> data_file(const std::string& name) {
 }  // namespace
 
 int main(int argc, char** argv) {
+  tessera::restart_with_huge_page_heap(argv);  // as `tessera` does: tessera and the peers alike
   tessera::tune_heap_for_large_clouds();  // as `tessera reconstruct` does, so the peak is the CLI's
   int runs = 3, threads = 0;
   bool use_pcl = true, use_cgal = true;

@@ -18,4 +18,16 @@ namespace tessera {
 /// call it before the first large allocation.
 bool tune_heap_for_large_clouds() noexcept;
 
+/// Restarts the running program (Linux, glibc ≥ 2.35) with glibc's malloc tunable
+/// glibc.malloc.hugetlb=1, which backs the heap and large blocks with transparent huge
+/// pages, and returns only when it did not: GLIBC_TUNABLES already set (by the user, or by
+/// the restart itself), transparent huge pages not in "madvise" mode (with "always" the
+/// kernel uses them anyway, with "never" not at all), running under valgrind, or exec
+/// failed. Tunables are read only at program start, hence the restart. Why: page faults
+/// cost microseconds on virtual machines, and huge pages need one per 2 MB instead of one
+/// per 4 KB; on the 1M-point torus the CLI made 115k faults instead of 35-49k, 6.9 s of CPU
+/// instead of 5.8 (peak RSS +1-2 MB). For programs only (`tessera`, bench_ldt); argv as main
+/// got it. Set GLIBC_TUNABLES (e.g. to an empty string) to opt out.
+void restart_with_huge_page_heap(char** argv) noexcept;
+
 }  // namespace tessera
