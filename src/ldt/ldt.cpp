@@ -387,13 +387,18 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
     // Blocks of 4,096 points; of 1,024 below 256k points, so that small clouds still make
     // enough blocks to keep every thread busy (the bunny made nine). The output does not
     // depend on the block size: rows, fans and triangles are per point, joined in point order.
-    const unsigned block_shift = n < (std::size_t{1} << 18) ? 10 : 12;
+    const bool large = n >= (std::size_t{1} << 18);
+    const unsigned block_shift = large ? 12 : 10;
     const std::size_t block_size = std::size_t{1} << block_shift;
     const std::size_t blocks = (n + block_size - 1) >> block_shift;
     // Each block's rows in a mapping of its own, unmapped as soon as the symmetric graph holds
     // them: freed heap blocks of this size stayed resident, so the rows (~85 MB at 1M) and the
     // graph (~100 MB) were alive in full together, the stage's peak.
-    std::vector<detail::MappedArray<std::uint32_t>> block_rows(blocks);
+    // (In the heap below 256k points, as the block size: there the mappings cost more than
+    // they save.)
+    std::vector<detail::MappedArray<std::uint32_t>> block_rows;
+    block_rows.reserve(blocks);
+    for (std::size_t blk = 0; blk < blocks; ++blk) block_rows.emplace_back(large);
     tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t blk) {
       std::vector<std::uint32_t> ridx;
       std::vector<double> rd;

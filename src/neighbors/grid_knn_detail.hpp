@@ -101,22 +101,28 @@ bool bounding_box(const Eigen::Matrix3Xd& points, int threads, Eigen::Vector3d& 
 /// keeps a freed block of a few hundred KB resident until a trim. For per-block lists that
 /// are freed one by one while their joined copy is written (the LDT candidate rows: both
 /// alive in full were the candidate stage's peak). Contents beyond size() are unspecified.
+/// MappedArray(false) keeps it in the heap instead, for lists too small to matter: a mapping
+/// each cost more there (mmap, mremap's page-table moves, munmap's TLB shootdown on the
+/// other cores) than their pages were worth — a tenth of the bunny's run.
 template <class T>
 class MappedArray {
   static_assert(std::is_trivially_copyable_v<T>);
 
  public:
   MappedArray() = default;
+  explicit MappedArray(bool mapped) : mapped_(mapped) {}
   MappedArray(const MappedArray&) = delete;
   MappedArray& operator=(const MappedArray&) = delete;
   MappedArray(MappedArray&& o) noexcept
-      : data_(std::exchange(o.data_, nullptr)), size_(std::exchange(o.size_, 0)), bytes_(std::exchange(o.bytes_, 0)) {}
+      : data_(std::exchange(o.data_, nullptr)), size_(std::exchange(o.size_, 0)), bytes_(std::exchange(o.bytes_, 0)),
+        mapped_(o.mapped_) {}
   MappedArray& operator=(MappedArray&& o) noexcept {
     if (this != &o) {
       release();
       data_ = std::exchange(o.data_, nullptr);
       size_ = std::exchange(o.size_, 0);
       bytes_ = std::exchange(o.bytes_, 0);
+      mapped_ = o.mapped_;
     }
     return *this;
   }
@@ -129,13 +135,16 @@ class MappedArray {
     const std::size_t bytes = (n * sizeof(T) + kPage - 1) / kPage * kPage;
     void* at;
 #if defined(__linux__)
-    at = data_ == nullptr ? mmap(nullptr, bytes, PROT_READ | PROT_WRITE, MAP_PRIVATE | MAP_ANONYMOUS, -1, 0)
-                          : mremap(data_, bytes_, bytes, MREMAP_MAYMOVE);
-    if (at == MAP_FAILED) throw std::bad_alloc();
-#else
-    at = std::realloc(data_, bytes);
-    if (at == nullptr) throw std::bad_alloc();
+    if (mapped_) {
+      at = data_ == nullptr ? mmap(nullptr, bytes, PROT_READ | PROT_WRITE, MAP_PRIVATE | MAP_ANONYMOUS, -1, 0)
+                            : mremap(data_, bytes_, bytes, MREMAP_MAYMOVE);
+      if (at == MAP_FAILED) throw std::bad_alloc();
+    } else
 #endif
+    {
+      at = std::realloc(data_, bytes);
+      if (at == nullptr) throw std::bad_alloc();
+    }
     data_ = static_cast<T*>(at);
     bytes_ = bytes;
   }
@@ -151,10 +160,10 @@ class MappedArray {
   void release() noexcept {
     if (data_ != nullptr) {
 #if defined(__linux__)
-      munmap(data_, bytes_);
-#else
-      std::free(data_);
+      if (mapped_) munmap(data_, bytes_);
+      else
 #endif
+        std::free(data_);
     }
     data_ = nullptr;
     size_ = bytes_ = 0;
@@ -163,6 +172,7 @@ class MappedArray {
  private:
   T* data_ = nullptr;
   std::size_t size_ = 0, bytes_ = 0;
+  bool mapped_ = true;
 };
 
 /// Fills graph.indices / graph.dist_sq (n × k, k ≤ n − 1 already clamped by the caller;
