@@ -35,8 +35,10 @@ struct CandidateTriangles {
 };
 
 /// Capacity to give CandidateTriangles::faces of `count` candidates: room for the faces the
-/// repair adds after them, so that it never moves the array (the tail stays untouched).
-inline std::size_t candidate_capacity(std::size_t count) { return count + count / 16 + 4096; }
+/// repair adds after them, so that it never moves the array (the tail stays untouched, so it
+/// costs address space only). Noisy overlapping scans add the most: bunny_scans_aligned adds
+/// 15% (145k faces on 992k candidates), which overran a 1/16 tail and copied the array.
+inline std::size_t candidate_capacity(std::size_t count) { return count + count / 4 + 4096; }
 
 /// Symmetric candidate graph in CSR form; every row sorted by index. All mesh edges the
 /// repair may create are edges of this graph.
