@@ -864,12 +864,33 @@ class Repair {
   /// was last tried gets the same answer (try_add reads only their state; a triangle added
   /// then would repeat its own edges): it is skipped.
   std::size_t add_back_round() {
+    constexpr std::size_t kAhead = 8;
     std::size_t added = 0;
     for (int want : {2, 1}) {
       const std::vector<std::uint32_t>& list = add_back_[want - 1];
       std::vector<std::uint32_t>& tried = tried_[want - 1];
       tried.resize(list.size(), 0);  // 0: never tried
       for (std::size_t k = 0; k < list.size(); ++k) {
+        // What try_add reads (the vertices' counts, rows and slot masks) is mostly cache
+        // misses, each waited for in turn: it is prefetched a few candidates ahead (the
+        // offsets and counts twice as far, the rows then found from them).
+        if (k + 2 * kAhead < list.size()) {
+          for (std::uint32_t x : candidate(list[k + 2 * kAhead])) {
+            __builtin_prefetch(g_.offsets.data() + x);
+            __builtin_prefetch(vface_.data() + x);
+            __builtin_prefetch(vopen_.data() + x);
+            __builtin_prefetch(stamp_.data() + x);
+          }
+        }
+        if (k + kAhead < list.size()) {
+          for (std::uint32_t x : candidate(list[k + kAhead])) {
+            const std::uint64_t lo = g_.offsets[x];
+            __builtin_prefetch(g_.indices.data() + lo);
+            __builtin_prefetch(g_.indices.data() + lo + 16);
+            __builtin_prefetch(mask_.data() + (lo >> 6));
+            __builtin_prefetch(rank_.data() + (lo >> 6));
+          }
+        }
         const Triangle t = candidate(list[k]);  // by value: try_add may move the face list
         const std::uint32_t at = tried[k];
         if (at != 0 && unchanged_since(t[0], at) && unchanged_since(t[1], at) && unchanged_since(t[2], at)) continue;
