@@ -1256,9 +1256,11 @@ class Repair {
       for (std::uint32_t& c : loop_component) c = comp[c];
     };
     std::size_t added = 0;
-    // Only labelled vertices pass the first test below: visit them in index order.
-    std::vector<std::uint32_t> order = walked_all;
-    std::sort(order.begin(), order.end());
+    // Only labelled vertices pass the first test below: visit them in index order. Every
+    // start is labelled, and only starts are (see above): they are `starts` (sorting the
+    // walked vertices instead took 5 ms on bunny_scans_aligned).
+    assert(walked_all.size() == starts.size());
+    const std::vector<std::uint32_t>& order = starts;
     // The loop tests of the candidates x (of b = succ[a]) read labels fixed for this pass,
     // and loops only go stale: they run first, read-only and in parallel; the pairs (x, y)
     // that pass are kept per a, in row order, for the serial pass.
