@@ -1197,22 +1197,21 @@ class Repair {
     // pieces a crack cut apart). Labels go stale after a bridge: the loops it touched are
     // skipped for the rest of this pass (the next round relabels).
     // loop_id_ and succ_ (hole_next, valid while the loop is not stale) are kNone except at
-    // the vertices in `walked_all` (= starts), and are reset on return.
+    // the starts (every walk below visits starts only), and are reset there on return.
     // Walks start at boundary vertices with one hole (the mesh does not change here).
     const std::vector<std::uint32_t> starts = collect_if(n, [&](std::size_t v) { return vface_[v] > 0 && vopen_[v] == 2; });
     if (starts.empty()) return 0;
     if (loop_id_.size() != n) loop_id_.assign(n, kNone), succ_.assign(n, kNone);
     std::vector<std::uint32_t>& loop_id = loop_id_;
     std::vector<std::uint32_t>& succ = succ_;
-    std::vector<std::uint32_t> walked_all;
     struct Reset {
       std::vector<std::uint32_t>& id;
       std::vector<std::uint32_t>& next;
-      std::vector<std::uint32_t>& at;
+      const std::vector<std::uint32_t>& at;
       ~Reset() {
         for (std::uint32_t v : at) id[v] = kNone, next[v] = kNone;
       }
-    } reset{loop_id, succ, walked_all};
+    } reset{loop_id, succ, starts};
     std::vector<std::uint32_t> loop_component;
     std::vector<std::uint8_t> loop_stale;
     std::vector<std::uint32_t> walk;
@@ -1242,7 +1241,6 @@ class Repair {
       loop_stale.push_back(closed ? 0 : 1);
       loop_component.push_back(v);
       for (std::uint32_t w : walk) loop_id[w] = id;
-      walked_all.insert(walked_all.end(), walk.begin(), walk.end());
     }
     // Components only matter with two loops or more (the common clean case has none), and
     // are computed on the first pair of loops that could be bridged (a union-find over all
@@ -1257,9 +1255,8 @@ class Repair {
     };
     std::size_t added = 0;
     // Only labelled vertices pass the first test below: visit them in index order. Every
-    // start is labelled, and only starts are (see above): they are `starts` (sorting the
-    // walked vertices instead took 5 ms on bunny_scans_aligned).
-    assert(walked_all.size() == starts.size());
+    // start is labelled, and only starts are (see above), so that is `starts` (a sorted copy
+    // of the walked vertices took 5 ms on bunny_scans_aligned).
     const std::vector<std::uint32_t>& order = starts;
     // The loop tests of the candidates x (of b = succ[a]) read labels fixed for this pass,
     // and loops only go stale: they run first, read-only and in parallel; the pairs (x, y)
