@@ -124,6 +124,24 @@ typedef float V8f __attribute__((vector_size(32)));
 typedef float V4f __attribute__((vector_size(16)));
 typedef std::int32_t V8i __attribute__((vector_size(32)));
 
+// Four sorted slots p = (x, y, z)[t, t + 4) against the query q (each coordinate in all
+// lanes): the differences dx = qx − px, … and exactly knn_dist_sq(q, p) per lane,
+// ((0 + dx²) + dy²) + dz² with 0 + dx² = dx². One kernel for the kNN and the ball scans, so
+// their distances agree bit for bit.
+struct LaneDistances {
+  V4d dx, dy, dz, d_sq;
+};
+__attribute__((always_inline)) inline LaneDistances lane_distances(const double* x, const double* y, const double* z,
+                                                                   std::size_t t, const V4d& qx, const V4d& qy,
+                                                                   const V4d& qz) {
+  V4d px, py, pz;
+  __builtin_memcpy(&px, x + t, sizeof px);
+  __builtin_memcpy(&py, y + t, sizeof py);
+  __builtin_memcpy(&pz, z + t, sizeof pz);
+  const V4d dx = qx - px, dy = qy - py, dz = qz - pz;
+  return {dx, dy, dz, (dx * dx + dy * dy) + dz * dz};
+}
+
 // Compaction tables: for each 4-bit lane mask, the passing lanes' positions packed to the
 // front, and how many there are.
 constexpr std::array<std::array<std::uint32_t, 4>, 16> kPack = [] {
@@ -485,13 +503,7 @@ void query_range(const Grid& g, std::size_t begin, std::size_t end, std::size_t 
       {
         const V4d lim = {limit, limit, limit, limit};
         for (std::size_t t = 0; t < m_pad; t += kLanes) {
-          V4d x, y, z;
-          __builtin_memcpy(&x, px + t, sizeof x);
-          __builtin_memcpy(&y, py + t, sizeof y);
-          __builtin_memcpy(&z, pz + t, sizeof z);
-          // Exactly knn_dist_sq(q, p) per lane: ((0 + dx²) + dy²) + dz², and 0 + dx² = dx².
-          const V4d dx = qx - x, dy = qy - y, dz = qz - z;
-          const V4d dt = (dx * dx + dy * dy) + dz * dz;
+          const V4d dt = lane_distances(px, py, pz, t, qx, qy, qz).d_sq;
           __builtin_memcpy(d + t, &dt, sizeof dt);
           compact(dt, lim, t);
         }
@@ -790,13 +802,7 @@ __attribute__((always_inline)) inline void scan_lanes(const double* x, const dou
                                                       const V4d& ny, const V4d& nz, const V4d& lim,
                                                       std::uint32_t* __restrict ids, double* __restrict ds,
                                                       std::size_t& count, std::size_t& in_ball) {
-  V4d px, py, pz;
-  __builtin_memcpy(&px, x + t, sizeof px);
-  __builtin_memcpy(&py, y + t, sizeof py);
-  __builtin_memcpy(&pz, z + t, sizeof pz);
-  // Exactly knn_dist_sq(q, p) per lane: ((0 + dx²) + dy²) + dz², and 0 + dx² = dx².
-  const V4d dx = qx - px, dy = qy - py, dz = qz - pz;
-  const V4d dt = (dx * dx + dy * dy) + dz * dz;
+  const auto [dx, dy, dz, dt] = lane_distances(x, y, z, t, qx, qy, qz);
   const V4l in_bits = (dt <= lim) & V4l{1, 2, 4, 8};
   const std::size_t in_mask = static_cast<std::size_t>(in_bits[0] | in_bits[1] | in_bits[2] | in_bits[3]) & valid;
   std::size_t mask = in_mask;
