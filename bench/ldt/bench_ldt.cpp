@@ -6,7 +6,9 @@
 //   bench_ldt [--runs R] [--threads T] [--inputs a,b,...] [--no-pcl] [--no-cgal]
 //             [--peer-max-points N]
 // Inputs: bunny, bunny_scans_aligned (from the shared data folder, skipped when absent),
-// torus1m, torus5m (synthetic uniform torus). Peers are skipped above --peer-max-points
+// torus1m, torus5m (synthetic torus, uniform random samples), torus1m_blue (the same torus
+// with blue-noise samples, the sampling the dissertation's density conditions describe;
+// opt-in: sampling it takes ~10 s). Peers are skipped above --peer-max-points
 // (default 1,000,000 for PCL and 400,000 for CGAL: AFSR takes minutes beyond that).
 // Prints per method: median seconds, faces, components, boundary loops, non-manifold
 // edges/vertices, orientation; and the ratios peer / tessera.
@@ -259,7 +261,7 @@ int main(int argc, char** argv) {
     else if (a == "--no-cgal") use_cgal = false;
     else if (a == "--peer-max-points") pcl_max = cgal_max = std::stoul(next());
     else {
-      std::fprintf(stderr, "usage: bench_ldt [--runs R] [--threads T] [--inputs bunny,bunny_scans_aligned,torus1m,torus5m] "
+      std::fprintf(stderr, "usage: bench_ldt [--runs R] [--threads T] [--inputs bunny,bunny_scans_aligned,torus1m,torus1m_blue,torus5m] "
                            "[--no-pcl] [--no-cgal] [--peer-max-points N]\n");
       return 2;
     }
@@ -271,10 +273,10 @@ int main(int argc, char** argv) {
   while (std::getline(ss, name, ',')) {
     PointCloud cloud;
     try {
-      if (name == "torus1m" || name == "torus5m") {
-        const std::size_t n = name == "torus1m" ? 1000000 : 5000000;
-        cloud = tessera::sample_shape(tessera::Shape::kTorus, {.n = n, .seed = 1, .noise = 0.0,
-                                                                .distribution = tessera::Distribution::kUniform});
+      if (name == "torus1m" || name == "torus5m" || name == "torus1m_blue") {
+        const std::size_t n = name == "torus5m" ? 5000000 : 1000000;
+        const auto distribution = name == "torus1m_blue" ? tessera::Distribution::kBlueNoise : tessera::Distribution::kUniform;
+        cloud = tessera::sample_shape(tessera::Shape::kTorus, {.n = n, .seed = 1, .noise = 0.0, .distribution = distribution});
       } else {
         const auto path = data_file(name + ".points.ply");
         if (!path) {
