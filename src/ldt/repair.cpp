@@ -25,6 +25,11 @@
 //      max_hole_edges edges whose samples mostly had closed local cells (so it is a hole left
 //      by inconsistent neighbourhoods, not a sampled boundary) is ear-clipped in the plane of
 //      its mean normal, using only diagonals that are candidate edges (mutual candidates);
+//      in the last D (after F) a loop that ear clipping cannot triangulate (it does not
+//      project to a simple polygon: holes around tips, across folds) is triangulated in 3D
+//      instead, with the shortest diagonals in total (fill_shortest), when it faces the way
+//      of the faces around it (an island's own outline faces the other way; filling it would
+//      make a two-sided bubble);
 //   G. (in each round, before D) bridge strip-shaped gaps between two components: for a hole
 //      half-edge a→b and a hole half-edge x→y of another component's loop facing it (x a
 //      candidate of b, y of a), add the quad (a, b, x), (a, x, y). One triangle alone would
@@ -38,7 +43,7 @@
 //      where neighbouring fans picked different diagonals of cocircular quads (exact grids)
 //      close this way, from their ends inwards (each ear makes its neighbours the next
 //      candidates). It runs after D, which fills small holes better as one polygon, and is
-//      followed by one more D and E;
+//      followed by one more D (with the 3D fallback) and E;
 //   H. (scale-space mode only) drop debris: components of ≤ 16 faces next to one at least 64×
 //      larger — flaps and tiny closed bubbles between the layers of overlapping scans.
 // Every step after A is serial and visits vertices in index order, so the result does not
@@ -962,8 +967,10 @@ class Repair {
     return removed;
   }
 
-  /// Step D over all boundary loops.
-  void fill_holes(std::size_t max_edges, RepairOutcome& out) {
+  /// Step D over all boundary loops; `in_3d`: loops that ear clipping cannot triangulate get
+  /// fill_shortest() (only in the last D: in the rounds, measured, the filled loops changed
+  /// the later steps and raised the component count on noisy clouds).
+  void fill_holes(std::size_t max_edges, RepairOutcome& out, bool in_3d = false) {
     // Only boundary vertices start a loop, and no vertex becomes one during this pass (faces
     // are added at loop vertices only, which are on the boundary already).
     const std::vector<std::uint32_t> open = collect_if(g_.size(), [&](std::size_t v) { return vface_[v] > 0 && vopen_[v] > 0; });
@@ -1061,7 +1068,11 @@ class Repair {
         std::size_t open = 0;
         for (std::uint32_t v : loop) open += open_cell_[v] ? 1 : 0;
         if (2 * open >= loop.size()) continue;  // a sampled boundary: keep it open
-        const std::size_t added = clip_ears(loop);
+        std::size_t added = clip_ears(loop);
+        if (added == 0 && in_3d) {
+          added = fill_shortest(loop);
+          out.holes_filled_3d += added > 0 ? 1 : 0;
+        }
         if (added > 0) {
           ++out.holes_filled;
           out.hole_triangles += added;
@@ -1496,6 +1507,84 @@ class Repair {
     return planned.size();
   }
 
+  /// Step D's fallback when ear clipping finds no triangulation (the loop does not project to
+  /// a simple polygon): the triangulation of the loop in 3D whose diagonals are shortest in
+  /// total, by dynamic programming over its sub-chains (O(k³), k ≤ max_hole_edges). Diagonals
+  /// as in clip_ears(). Only a loop that faces the way of the faces along it: the loop of an
+  /// island runs the other way round (its faces are inside it), and filling it would add the
+  /// island's faces reversed. All-or-nothing; returns the triangles added.
+  std::size_t fill_shortest(const std::vector<std::uint32_t>& loop) {
+    const std::size_t k = loop.size();
+    auto normal_of = [&](std::uint32_t a, std::uint32_t b, std::uint32_t c) {
+      return Eigen::Vector3d((pos_.col(b) - pos_.col(a)).cross(pos_.col(c) - pos_.col(a)).normalized());
+    };
+    // The loop's vector area (the way a patch spanning it faces) against the unit normals of
+    // the faces across its edges.
+    Eigen::Vector3d area = Eigen::Vector3d::Zero(), around = Eigen::Vector3d::Zero();
+    double max_diagonal_sq = 0.0;
+    for (std::size_t i = 0; i < k; ++i) {
+      const std::uint32_t a = loop[i], b = loop[(i + 1) % k];
+      area += pos_.col(a).cross(pos_.col(b));
+      const std::uint32_t f = face_on(b, a);
+      if (f != kNone) around += normal_of(faces_[f][0], faces_[f][1], faces_[f][2]);
+      max_diagonal_sq = std::max(max_diagonal_sq, (pos_.col(a) - pos_.col(b)).squaredNorm());
+    }
+    if (!(around.dot(area) > 0.0)) return 0;
+    max_diagonal_sq *= 4.0;  // as in clip_ears()
+    constexpr double kInf = std::numeric_limits<double>::infinity();
+    // length[i·k + j] (i < j): the length of diagonal v_i–v_j, kInf where it may not be one.
+    std::vector<double> length(k * k, kInf);
+    for (std::size_t i = 0; i < k; ++i) {
+      for (std::size_t j = i + 2; j < k; ++j) {
+        if (i == 0 && j == k - 1) continue;  // the loop edge v_{k-1}→v_0
+        const std::uint32_t a = loop[i], c = loop[j];
+        const double d_sq = (pos_.col(a) - pos_.col(c)).squaredNorm();
+        if (edge_has_face(a, c) || (slot(c, a) == kNoSlot && d_sq > max_diagonal_sq)) continue;
+        length[i * k + j] = std::sqrt(d_sq);
+      }
+    }
+    // cost[i·k + j]: the shortest total of diagonals triangulating the chain v_i..v_j closed
+    // by v_j–v_i; apex[i·k + j]: the third vertex of its triangle on v_j–v_i.
+    std::vector<double> cost(k * k, kInf);
+    std::vector<std::uint32_t> apex(k * k, 0);
+    for (std::size_t i = 0; i + 1 < k; ++i) cost[i * k + i + 1] = 0.0;
+    for (std::size_t span = 2; span < k; ++span) {
+      for (std::size_t i = 0; i + span < k; ++i) {
+        const std::size_t j = i + span;
+        const double own = span == k - 1 ? 0.0 : length[i * k + j];
+        if (own == kInf) continue;
+        double best = kInf;
+        for (std::size_t m = i + 1; m < j; ++m) {
+          const double c = cost[i * k + m] + cost[m * k + j];
+          // Strictly less: ties keep the lowest m (deterministic).
+          if (c < best && !zero_area(loop[i], loop[m], loop[j])) best = c, apex[i * k + j] = static_cast<std::uint32_t>(m);
+        }
+        if (best < kInf) cost[i * k + j] = best + own;
+      }
+    }
+    if (cost[k - 1] == kInf) return 0;
+    std::vector<std::array<std::uint32_t, 3>> planned;
+    std::vector<std::pair<std::size_t, std::size_t>> chains{{0, k - 1}};
+    while (!chains.empty()) {
+      const auto [i, j] = chains.back();
+      chains.pop_back();
+      if (j - i < 2) continue;
+      const std::size_t m = apex[i * k + j];
+      planned.push_back({loop[i], loop[m], loop[j]});  // in loop order: uses v_i→v_m, v_m→v_j
+      chains.emplace_back(i, m);
+      chains.emplace_back(m, j);
+    }
+    const std::size_t first = faces_.size();
+    for (const auto& t : planned) add_extra_edge(t[2], t[0]);
+    for (const auto& t : planned) {
+      if (!try_add(t[0], t[1], t[2], false)) {
+        for (std::size_t f = first; f < faces_.size(); ++f) remove(static_cast<std::uint32_t>(f));
+        return 0;
+      }
+    }
+    return planned.size();
+  }
+
   RepairOutcome finish(RepairOutcome out) {
     // Live faces in id order, compacted in place (a separate output list was a second copy of
     // the mesh at the repair's peak): each block packs its own live faces at its start in
@@ -1611,10 +1700,9 @@ RepairOutcome repair_mesh(const CandidateGraph& graph, CandidateTriangles&& cand
     const std::size_t notches = r.fill_notches();
     out.notch_triangles += notches;
     out.hole_triangles += notches;
-    if (notches > 0) {
-      r.fill_holes(std::max<std::size_t>(settings.max_hole_edges, 3), out);
-      out.removed_nonmanifold += r.fix_dirty_vertices();
-    }
+    // The last D also runs without notches, for its 3D fallback.
+    r.fill_holes(std::max<std::size_t>(settings.max_hole_edges, 3), out, true);
+    out.removed_nonmanifold += r.fix_dirty_vertices();
   }
   if (settings.add_back && settings.remove_debris) out.removed_debris = r.remove_debris();
   return r.finish(std::move(out));

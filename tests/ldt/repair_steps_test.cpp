@@ -147,7 +147,8 @@ RepairOutcome run(const Input& in, RepairSettings settings, int threads) {
 
 std::string describe(const RepairOutcome& r) {
   return "faces " + std::to_string(r.triangles.size()) + " added_back " + std::to_string(r.added_back) + " three " +
-         std::to_string(r.three_edge_holes) + " holes " + std::to_string(r.holes_filled) + " hole_tris " +
+         std::to_string(r.three_edge_holes) + " holes " + std::to_string(r.holes_filled) + " in 3d " +
+         std::to_string(r.holes_filled_3d) + " hole_tris " +
          std::to_string(r.hole_triangles) + " notches " + std::to_string(r.notch_triangles) + " debris " +
          std::to_string(r.removed_debris) + " bridges " + std::to_string(r.bridges) + " removed " +
          std::to_string(r.removed_nonmanifold);
@@ -345,6 +346,63 @@ TEST(RepairSteps, LongLoopsAndSampledBoundariesAreLeftToNotches) {
   r = run(in, s, 2);
   EXPECT_EQ(r.hole_triangles, 0u);
   EXPECT_EQ(open_vertices(r), 6u);
+}
+
+TEST(RepairSteps, HoleThatDoesNotProjectIsFilledIn3d) {
+  // The rim's normals cancel (three point one way along the surface, three the other), so
+  // ear clipping has no plane to work in (and step F's ears face none of them): only the 3D
+  // fallback of the last step D fills the hexagon, with four triangles.
+  const std::uint32_t centre = 8 * 20 + 8;
+  Input in = torus_with_holes({centre});
+  const Eigen::Vector3d along = (in.positions.col(centre + 20) - in.positions.col(centre)).normalized();
+  int k = 0;
+  for (int di = -1; di <= 1; ++di) {
+    for (int dj = -1; dj <= 1; ++dj) {
+      const std::uint32_t v = static_cast<std::uint32_t>(centre + 20 * di + dj);
+      if (v != centre) in.normals.col(v) = (k++ % 2 == 0 ? 1.0 : -1.0) * along;
+    }
+  }
+  const RepairOutcome r = run(in, {}, 2);
+  EXPECT_EQ(r.holes_filled, 1u) << describe(r);
+  EXPECT_EQ(r.holes_filled_3d, 1u) << describe(r);
+  EXPECT_EQ(r.hole_triangles, 4u) << describe(r);
+  EXPECT_EQ(open_vertices(r), 0u);
+  EXPECT_EQ(r.triangles.size(), 2u * 30 * 20 - 6 + 4);
+  expect_oriented_manifold(r, in.graph.size(), "hole in 3d");
+  expect_matches_reference(in, "hole in 3d");
+}
+
+TEST(RepairSteps, IslandOutlineIsNotFilled) {
+  // A two-triangle island away from the torus: its outline runs the other way round (its
+  // faces are inside it), and no fallback closes it into a two-sided bubble.
+  Input in = torus_layers(30, 20, 1);
+  const std::uint32_t n = static_cast<std::uint32_t>(in.graph.size());
+  in.positions.conservativeResize(3, n + 4);
+  in.normals.conservativeResize(3, n + 4);
+  const Eigen::Vector3d corner[4] = {{5, 0, 0}, {5.3, 0, 0}, {5.3, 0.3, 0}, {5, 0.3, 0}};
+  for (std::uint32_t i = 0; i < 4; ++i) {
+    in.positions.col(n + i) = corner[i];
+    in.normals.col(n + i) = Eigen::Vector3d(0, 0, 1);
+  }
+  std::vector<std::set<std::uint32_t>> rows(n + 4);
+  for (std::uint32_t v = 0; v < n; ++v) {
+    for (std::uint64_t e = in.graph.offsets[v]; e < in.graph.offsets[v + 1]; ++e) rows[v].insert(in.graph.indices[e]);
+  }
+  for (std::uint32_t i = 0; i < 4; ++i) {
+    for (std::uint32_t j = 0; j < 4; ++j) {
+      if (i != j) rows[n + i].insert(n + j);
+    }
+  }
+  set_graph(in, rows);
+  in.candidates.push_back({n, n + 1, n + 2, 3});
+  in.candidates.push_back({n, n + 2, n + 3, 3});
+  in.open_cell.resize(n + 4, 0);
+  const RepairOutcome r = run(in, {}, 2);
+  EXPECT_EQ(r.holes_filled_3d, 0u) << describe(r);
+  EXPECT_EQ(r.triangles.size(), 2u * 30 * 20 + 2) << describe(r);
+  EXPECT_EQ(open_vertices(r), 4u);
+  expect_oriented_manifold(r, in.graph.size(), "island");
+  expect_matches_reference(in, "island");
 }
 
 TEST(RepairSteps, ThreeEdgeHoleGetsItsTriangle) {
