@@ -43,9 +43,16 @@
 //      where neighbouring fans picked different diagonals of cocircular quads (exact grids)
 //      close this way, from their ends inwards (each ear makes its neighbours the next
 //      candidates). It runs after D, which fills small holes better as one polygon, and is
-//      followed by one more D (with the 3D fallback) and E;
+//      followed by step I and one more D (with the 3D fallback) and E;
+//   I. join islands: components of ≤ 16 faces next to one at least 64× larger (as step H
+//      finds them; on clean scans a few faces left in a hole of the surface, or over it where
+//      neighbourhoods disagreed) lose their faces, and steps B/C run once more on the
+//      triangles at their samples (no slivers), which may now attach them to the surface
+//      around them. An island whose samples do not all get faces loses what was added at
+//      them and gets its own faces back, so its samples stay used;
 //   H. (scale-space mode only) drop debris: components of ≤ 16 faces next to one at least 64×
-//      larger — flaps and tiny closed bubbles between the layers of overlapping scans.
+//      larger — flaps and tiny closed bubbles between the layers of overlapping scans (what
+//      step I could not join).
 // Every step after A is serial and visits vertices in index order, so the result does not
 // depend on the thread count. Anything still open is reported as boundary.
 //
@@ -131,6 +138,13 @@ constexpr double kBridgeMinShape = 0.2;  ///< step G: 2·area / longest edge² (
 /// sampled densely enough to be reconstructed has far more than 16 triangles.
 constexpr std::uint32_t kDebrisFaces = 16;
 constexpr std::uint32_t kDebrisRatio = 64;
+/// Step I: no sliver joins an island to the surface (2·area / longest edge², smallest angle
+/// under ~6°; measured: a 1:6 sliver across a thin part of dragon_vrip_res3 raised its
+/// Hausdorff distance by 40%).
+constexpr double kJoinMinShape = 0.1;
+/// Step I runs when at most this share of the samples are on a boundary (clean scans of
+/// closed objects: under 1%; fandisk 10%; bunny_scans_aligned 33%, mobius with noise 52%).
+constexpr double kJoinMaxOpen = 0.125;
 /// Step F: b's faces plus the ear must turn 2π about b within this (curved surfaces have an
 /// angle defect; an ear that overlaps b's faces is off by far more).
 constexpr double kFanTurnToleranceRad = 30.0 * 3.14159265358979323846 / 180.0;
@@ -1185,6 +1199,13 @@ class Repair {
     return !(ab.cross(ac).norm() > 1e-12 * longest_sq);
   }
 
+  /// true when 2·area / longest edge² of (a, b, c) is at most `min_shape`.
+  bool sliver(std::uint32_t a, std::uint32_t b, std::uint32_t c, double min_shape) const {
+    const Eigen::Vector3d ab = pos_.col(b) - pos_.col(a), ac = pos_.col(c) - pos_.col(a);
+    const double longest_sq = std::max({ab.squaredNorm(), ac.squaredNorm(), (ac - ab).squaredNorm()});
+    return !(ab.cross(ac).norm() > min_shape * longest_sq);
+  }
+
   bool agrees_with_normals(std::uint32_t a, std::uint32_t b, std::uint32_t c) const {
     const Eigen::Vector3d t = (pos_.col(b) - pos_.col(a)).cross(pos_.col(c) - pos_.col(a));
     const double len = t.norm();
@@ -1359,6 +1380,95 @@ class Repair {
     }
     for (std::uint32_t v = 0; v < n; ++v) parent[v] = find(v);
     return parent;
+  }
+
+  /// Step I (see the header comment), first half: remove the faces of the islands (as step H
+  /// finds debris) and run steps B/C once more, so that their samples may join the surface
+  /// around them. Returns the faces removed; settle_islands() decides which islands return.
+  std::size_t release_islands() {
+    const std::size_t n = g_.size();
+    // An island has a boundary: a closed mesh (a clean closed sample) has none to join. On
+    // noisy or overlapping scans a third of the samples are on a boundary, and this step
+    // (a pass over all faces for the components, one over the add-back lists) was 8% of the
+    // repair on bunny_scans_aligned: it runs where at most kJoinMaxOpen of them are.
+    const std::size_t open = static_cast<std::size_t>(std::count_if(vopen_.begin(), vopen_.end(), [](std::uint32_t o) { return o > 0; }));
+    if (open == 0 || open > kJoinMaxOpen * static_cast<double>(n)) return 0;
+    const std::vector<std::uint32_t> comp = vertex_components();
+    std::vector<std::uint32_t> size(n, 0);
+    std::uint32_t largest = 0;
+    for (std::size_t f = 0; f < faces_.size(); ++f) {
+      if (alive_[f]) largest = std::max(largest, ++size[comp[faces_[f][0]]]);
+    }
+    if (largest < kDebrisRatio * kDebrisFaces) return 0;
+    // Islands numbered by their lowest face id, each with its faces in id order.
+    std::unordered_map<std::uint32_t, std::uint32_t> island_of;
+    std::vector<std::vector<Triangle>> islands;
+    for (std::size_t f = 0; f < faces_.size(); ++f) {
+      if (!alive_[f] || size[comp[faces_[f][0]]] > kDebrisFaces) continue;
+      const auto [it, fresh] = island_of.emplace(comp[faces_[f][0]], static_cast<std::uint32_t>(islands.size()));
+      if (fresh) islands.emplace_back();
+      islands[it->second].push_back(faces_[f]);
+      remove(static_cast<std::uint32_t>(f));
+    }
+    std::size_t released = 0;
+    std::vector<std::uint8_t> freed(n, 0);
+    for (const auto& faces : islands) {
+      released += faces.size();
+      for (const Triangle& t : faces) freed[t[0]] = freed[t[1]] = freed[t[2]] = 1;
+    }
+    islands_ = std::move(islands);
+    island_start_ = faces_.size();
+    fix_dirty_vertices();  // no faces are left at the islands' vertices: nothing to drop
+    // Steps B/C on the triangles at the islands' samples only, so that settle_islands() can
+    // take back exactly what they added.
+    for (int want : {2, 1}) {
+      for (std::uint32_t c : add_back_[want - 1]) {
+        const Triangle t = candidate(c);  // by value: try_add may move the face list
+        if ((freed[t[0]] || freed[t[1]] || freed[t[2]]) && !sliver(t[0], t[1], t[2], kJoinMinShape)) try_add(t[0], t[1], t[2], true);
+      }
+    }
+    return released;
+  }
+
+  /// Step I, second half: an island whose samples did not all get faces loses the faces added
+  /// at them since release_islands() and gets its own faces back (its samples stay used).
+  /// Faces added between two islands join both: taking them back may undo another island's
+  /// join, so this repeats until every island has joined or is back. Returns the islands
+  /// that joined the surface.
+  std::size_t settle_islands() {
+    const std::size_t count = islands_.size();
+    std::vector<std::vector<std::uint32_t>> verts(count);
+    for (std::size_t i = 0; i < count; ++i) {
+      for (const Triangle& t : islands_[i]) verts[i].insert(verts[i].end(), t.begin(), t.end());
+      std::sort(verts[i].begin(), verts[i].end());
+      verts[i].erase(std::unique(verts[i].begin(), verts[i].end()), verts[i].end());
+    }
+    std::vector<std::uint8_t> back(count, 0), at_failing(g_.size(), 0);
+    std::vector<std::uint32_t> failing;
+    for (;;) {
+      failing.clear();
+      for (std::uint32_t i = 0; i < count; ++i) {
+        if (!back[i] && std::any_of(verts[i].begin(), verts[i].end(), [&](std::uint32_t v) { return vface_[v] == 0; })) failing.push_back(i);
+      }
+      if (failing.empty()) break;
+      for (std::uint32_t i : failing) {
+        for (std::uint32_t v : verts[i]) at_failing[v] = 1;
+      }
+      for (std::size_t f = island_start_; f < faces_.size(); ++f) {
+        const Triangle& t = faces_[f];
+        if (alive_[f] && (at_failing[t[0]] || at_failing[t[1]] || at_failing[t[2]])) remove(static_cast<std::uint32_t>(f));
+      }
+      fix_dirty_vertices();
+      // Its vertices have no faces now, and its edges join only them: every face goes back.
+      for (std::uint32_t i : failing) {
+        for (const Triangle& t : islands_[i]) try_add(t[0], t[1], t[2], false);
+        for (std::uint32_t v : verts[i]) at_failing[v] = 0;
+        back[i] = 1;
+      }
+      fix_dirty_vertices();
+    }
+    islands_.clear();
+    return static_cast<std::size_t>(std::count(back.begin(), back.end(), std::uint8_t{0}));
   }
 
   /// Step H (see the header comment): remove components of at most kDebrisFaces faces when
@@ -1630,6 +1740,8 @@ class Repair {
   std::vector<std::uint32_t> fan_order_, fan_id_, fan_size_;  ///< fix_vertex scratch
   std::vector<std::uint8_t> dirty_flag_;
   std::vector<std::uint32_t> loop_id_, succ_;  ///< step G scratch, kNone between calls
+  std::vector<std::vector<Triangle>> islands_;  ///< step I: the released islands' faces
+  std::size_t island_start_ = 0;                ///< step I: first face added after the release
   std::vector<Corner> fan_corners_;                 ///< fix_vertex scratch
   std::vector<std::uint64_t> walked_, walked_set_;  ///< step D scratch: walked slots (bits), zero between calls
   std::vector<std::uint32_t> open_at_;              ///< step D scratch, kNone between calls
@@ -1700,6 +1812,7 @@ RepairOutcome repair_mesh(const CandidateGraph& graph, CandidateTriangles&& cand
     const std::size_t notches = r.fill_notches();
     out.notch_triangles += notches;
     out.hole_triangles += notches;
+    if (r.release_islands() > 0) out.islands_joined = r.settle_islands();
     // The last D also runs without notches, for its 3D fallback.
     r.fill_holes(std::max<std::size_t>(settings.max_hole_edges, 3), out, true);
     out.removed_nonmanifold += r.fix_dirty_vertices();

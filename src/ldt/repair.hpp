@@ -78,6 +78,7 @@ struct RepairOutcome {
   std::size_t hole_triangles = 0;    ///< includes notch_triangles
   std::size_t notch_triangles = 0;   ///< step F: sharp concave boundary corners closed
   std::size_t removed_debris = 0;    ///< step H: faces of tiny components next to a large one
+  std::size_t islands_joined = 0;    ///< step I: tiny components whose samples joined the surface
   std::size_t bridges = 0;           ///< step G: quads added across strip-shaped gaps
   std::size_t removed_nonmanifold = 0;
   std::size_t spare_slots = 0;  ///< candidate edges given a slot when a face first used them

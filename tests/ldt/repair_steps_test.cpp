@@ -150,7 +150,7 @@ std::string describe(const RepairOutcome& r) {
          std::to_string(r.three_edge_holes) + " holes " + std::to_string(r.holes_filled) + " in 3d " +
          std::to_string(r.holes_filled_3d) + " hole_tris " +
          std::to_string(r.hole_triangles) + " notches " + std::to_string(r.notch_triangles) + " debris " +
-         std::to_string(r.removed_debris) + " bridges " + std::to_string(r.bridges) + " removed " +
+         std::to_string(r.removed_debris) + " joined " + std::to_string(r.islands_joined) + " bridges " + std::to_string(r.bridges) + " removed " +
          std::to_string(r.removed_nonmanifold);
 }
 
@@ -403,6 +403,34 @@ TEST(RepairSteps, IslandOutlineIsNotFilled) {
   EXPECT_EQ(open_vertices(r), 4u);
   expect_oriented_manifold(r, in.graph.size(), "island");
   expect_matches_reference(in, "island");
+}
+
+TEST(RepairSteps, IslandInAHoleJoinsTheSurface) {
+  // One grid triangle left alone in a hole: the triangles joining it to the rim are seen by
+  // one vertex only, and steps B/C cannot attach them while it has its face (each would
+  // start a second fan at a rim vertex). Step I removes the island's face, attaches its
+  // samples to the rim, and the last step D closes what is left.
+  Input in = torus_layers(30, 20, 1);
+  const std::uint32_t a = 8 * 20 + 8, b = 9 * 20 + 8, c = 9 * 20 + 9;
+  for (FanTriangle& t : in.candidates) {
+    const bool island = (t.a == a && t.b == b && t.c == c);
+    const bool at = t.a == a || t.b == a || t.c == a || t.a == b || t.b == b || t.c == b || t.a == c || t.b == c || t.c == c;
+    if (at && !island) t.seen = 1;
+  }
+  // The normals around the island lie in the surface: no bridge (step G) or notch (step F)
+  // triangle there faces them, so only step I can close the hole.
+  const Eigen::Vector3d along = (in.positions.col(b) - in.positions.col(a)).normalized();
+  for (int i = 7; i <= 10; ++i) {
+    for (int j = 7; j <= 10; ++j) in.normals.col(i * 20 + j) = along;
+  }
+  RepairSettings s;
+  s.max_hole_edges = 5;  // the rim's loop stays open until the island has joined
+  const RepairOutcome r = run(in, s, 2);
+  EXPECT_EQ(r.islands_joined, 1u) << describe(r);
+  EXPECT_EQ(open_vertices(r), 0u) << describe(r);
+  EXPECT_EQ(std::count(r.vertex_faces.begin(), r.vertex_faces.end(), 0u), 0) << describe(r);
+  expect_oriented_manifold(r, in.graph.size(), "island in a hole");
+  expect_matches_reference(in, "island in a hole");
 }
 
 TEST(RepairSteps, ThreeEdgeHoleGetsItsTriangle) {
