@@ -95,6 +95,8 @@
 
 #include "ldt/repair.hpp"
 
+#include "core/concurrent_sets.hpp"
+
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
 
@@ -1361,25 +1363,20 @@ class Repair {
   }
 
   /// Component label per vertex over the live faces: the smallest vertex id of its component
-  /// (union–find with the smaller root kept, so labels do not depend on the union order).
+  /// (a union–find that keeps the smaller root, so labels do not depend on the union order:
+  /// the faces are united in parallel; serially this was ~17 ms per call on
+  /// bunny_scans_aligned and ~35 ms at 1M points).
   std::vector<std::uint32_t> vertex_components() const {
-    const std::size_t n = g_.size();
-    std::vector<std::uint32_t> parent(n);
-    for (std::uint32_t v = 0; v < n; ++v) parent[v] = v;
-    auto find = [&](std::uint32_t v) {
-      while (parent[v] != v) v = parent[v] = parent[parent[v]];
-      return v;
-    };
-    for (std::size_t f = 0; f < faces_.size(); ++f) {
-      if (!alive_[f]) continue;
-      const Triangle& t = faces_[f];
-      for (int i = 1; i < 3; ++i) {
-        const std::uint32_t r0 = find(t[0]), r1 = find(t[static_cast<std::size_t>(i)]);
-        if (r0 != r1) parent[std::max(r0, r1)] = std::min(r0, r1);
+    ConcurrentSets sets(g_.size(), -1);  // -1: in the repair's task arena
+    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, faces_.size(), 1 << 14), [&](const tbb::blocked_range<std::size_t>& r) {
+      for (std::size_t f = r.begin(); f != r.end(); ++f) {
+        if (!alive_[f]) continue;
+        const Triangle& t = faces_[f];
+        sets.unite(t[0], t[1]);
+        sets.unite(t[0], t[2]);
       }
-    }
-    for (std::uint32_t v = 0; v < n; ++v) parent[v] = find(v);
-    return parent;
+    });
+    return sets.roots(-1);
   }
 
   /// Step I (see the header comment), first half: remove the faces of the islands (as step H

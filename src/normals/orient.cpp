@@ -25,6 +25,7 @@
 #include <optional>
 #include <string>
 
+#include "core/concurrent_sets.hpp"
 #include "core/parallel.hpp"
 #include "neighbors/grid_knn_detail.hpp"
 #include "normals/normals_detail.hpp"
@@ -34,6 +35,8 @@
 namespace tessera {
 
 namespace {
+
+using detail::ConcurrentSets;
 
 constexpr std::uint64_t kNoKey = std::numeric_limits<std::uint64_t>::max();
 constexpr std::uint32_t kNone = std::numeric_limits<std::uint32_t>::max();
@@ -86,55 +89,6 @@ class DisjointSets {
  private:
   std::vector<std::uint32_t> parent_;
   std::vector<std::uint32_t> size_;
-};
-
-// Union–find shared by threads. A root is only ever hooked (by compare-and-swap) under a
-// smaller index, so every set's root is its lowest member whatever order the unions run
-// in: partition and roots do not depend on the thread count.
-class ConcurrentSets {
- public:
-  ConcurrentSets(std::size_t n, int threads) : parent_(n) {
-    detail::with_threads(threads, [&] {
-      tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 1 << 14), [&](const tbb::blocked_range<std::size_t>& r) {
-        for (std::size_t i = r.begin(); i != r.end(); ++i) parent_[i] = static_cast<std::uint32_t>(i);
-      });
-    });
-  }
-  std::uint32_t find(std::uint32_t x) {
-    for (;;) {
-      const std::uint32_t p = at(x).load(std::memory_order_relaxed);
-      if (p == x) return x;
-      const std::uint32_t g = at(p).load(std::memory_order_relaxed);
-      if (g == p) return p;
-      // Path halving: g stays an ancestor of x for good (roots get hooked, never unhooked).
-      at(x).store(g, std::memory_order_relaxed);
-      x = g;
-    }
-  }
-  void unite(std::uint32_t a, std::uint32_t b) {
-    for (;;) {
-      a = find(a);
-      b = find(b);
-      if (a == b) return;
-      if (a < b) std::swap(a, b);
-      std::uint32_t expected = a;
-      if (at(a).compare_exchange_weak(expected, b, std::memory_order_relaxed)) return;
-    }
-  }
-  /// Each point's root (its set's lowest member); call after all unions.
-  std::vector<std::uint32_t> roots(int threads) {
-    std::vector<std::uint32_t> root(parent_.size());
-    detail::with_threads(threads, [&] {
-      tbb::parallel_for(tbb::blocked_range<std::size_t>(0, root.size(), 1 << 14), [&](const tbb::blocked_range<std::size_t>& r) {
-        for (std::size_t i = r.begin(); i != r.end(); ++i) root[i] = find(static_cast<std::uint32_t>(i));
-      });
-    });
-    return root;
-  }
-
- private:
-  std::atomic_ref<std::uint32_t> at(std::uint32_t i) { return std::atomic_ref<std::uint32_t>(parent_[i]); }
-  std::vector<std::uint32_t> parent_;
 };
 
 // |n_i·ê|·|n_j·ê|: near 1 when the edge runs along both normals (two facing sheets),
