@@ -143,12 +143,12 @@ TEST(LdtSynthetic, UniformSamplingBounded) {
 }
 
 TEST(LdtSynthetic, NoisySamplingBounded) {
-  // Measured: every shape exact except the disc (a small flap at the noisy rim: one more
-  // component with its own loop, and one sample left unused).
+  // Measured: every shape exact; the disc leaves one sample at its noisy rim unused (the
+  // small flap there, a component with its own loop before repair step I, now joins).
   expect_bounded(Distribution::kBlueNoise, 0.002,
                  {{Shape::kSphere, 0, 0, 0},        {Shape::kEllipsoid, 0, 0, 0},    {Shape::kTorus, 0, 0, 0},
                   {Shape::kDoubleTorus, 0, 0, 0},   {Shape::kThreeRings, 0, 0, 0},   {Shape::kKnottedTorus, 0, 0, 0},
-                  {Shape::kHemisphere, 0, 0, 0},    {Shape::kOpenCylinder, 0, 0, 0}, {Shape::kDisc, 1, 1, 1},
+                  {Shape::kHemisphere, 0, 0, 0},    {Shape::kOpenCylinder, 0, 0, 0}, {Shape::kDisc, 0, 0, 1},
                   {Shape::kPlaneWithHoles, 0, 0, 0}});
 }
 
