@@ -543,6 +543,7 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
         detail::sort_candidate_row(out.data(), count, sort_tmp.data());
         rows_out.append(out.data(), count);
       }
+      rows_out.release_unused();  // the reservation's pages that the rows did not fill
     });
     ball_grid = detail::BallGrid{};  // ~60 bytes per point, not read after this
     if (reuse.release_index != nullptr) reuse.release_index->reset();

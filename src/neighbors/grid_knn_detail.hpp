@@ -139,6 +139,14 @@ class MappedArray {
       at = data_ == nullptr ? mmap(nullptr, bytes, PROT_READ | PROT_WRITE, MAP_PRIVATE | MAP_ANONYMOUS, -1, 0)
                             : mremap(data_, bytes_, bytes, MREMAP_MAYMOVE);
       if (at == MAP_FAILED) throw std::bad_alloc();
+#if defined(MADV_POPULATE_WRITE)
+      // A first mapping (sized by the caller's estimate) faulted in by one call instead of one
+      // trap per page on first touch (on virtual machines a fault costs microseconds: the LDT
+      // candidate rows were ~24k faults at 1M points). Not a grown one: its doubled tail is
+      // mostly never used. Only a hint; ignored where unsupported.
+      // release_unused() hands back what the estimate had too many.
+      if (bytes_ == 0) madvise(at, bytes, MADV_POPULATE_WRITE);
+#endif
     } else
 #endif
     {
@@ -156,6 +164,17 @@ class MappedArray {
   }
   const T* data() const noexcept { return data_; }
   std::size_t size() const noexcept { return size_; }
+  /// Hands the whole pages past size() back to the system (mapped arrays on Linux; elsewhere
+  /// nothing): what the first reservation faulted in and the list did not fill. The capacity
+  /// stays; those pages read as zeros if touched again.
+  void release_unused() noexcept {
+#if defined(__linux__)
+    if (!mapped_ || data_ == nullptr) return;
+    constexpr std::size_t kPage = 4096;
+    const std::size_t used = (size_ * sizeof(T) + kPage - 1) / kPage * kPage;
+    if (used < bytes_) madvise(reinterpret_cast<char*>(data_) + used, bytes_ - used, MADV_DONTNEED);
+#endif
+  }
   /// Frees the storage (the pages go back to the system); the array is then empty.
   void release() noexcept {
     if (data_ != nullptr) {

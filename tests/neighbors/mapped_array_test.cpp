@@ -50,6 +50,30 @@ TEST(MappedArray, AppendsSurviveGrowthAndEqualAVector) {
   }
 }
 
+TEST(MappedArray, ReleaseUnusedKeepsTheEntriesAndTheCapacity) {
+  // A large first reservation (faulted in whole), filled to a third across page boundaries:
+  // handing back the pages past size() keeps every entry, and appends after it (into pages
+  // handed back, then past the reservation) still equal a vector's.
+  detail::MappedArray<std::uint32_t> a;
+  a.reserve(30000);
+  std::vector<std::uint32_t> oracle;
+  for (std::uint32_t v = 0; v < 10001; ++v) oracle.push_back(v * 2654435761u);
+  a.append(oracle.data(), oracle.size());
+  a.release_unused();
+  ASSERT_EQ(a.size(), oracle.size());
+  EXPECT_EQ(std::vector<std::uint32_t>(a.data(), a.data() + a.size()), oracle);
+  std::vector<std::uint32_t> more(25000);
+  for (std::size_t i = 0; i < more.size(); ++i) more[i] = static_cast<std::uint32_t>(i) ^ 0x9e3779b9u;
+  a.append(more.data(), more.size());
+  oracle.insert(oracle.end(), more.begin(), more.end());
+  EXPECT_EQ(std::vector<std::uint32_t>(a.data(), a.data() + a.size()), oracle);
+  detail::MappedArray<std::uint32_t> heap(false);  // not mapped: nothing to hand back
+  heap.append(more.data(), 5);
+  heap.release_unused();
+  EXPECT_EQ(std::vector<std::uint32_t>(heap.data(), heap.data() + heap.size()),
+            std::vector<std::uint32_t>(more.begin(), more.begin() + 5));
+}
+
 TEST(MappedArray, EmptyAppendsAllocateNothing) {
   detail::MappedArray<double> a;
   a.append(nullptr, 0);
