@@ -904,6 +904,12 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
     std::vector<detail::CandidateTriangles> block_tris(blocks);
     tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t blk) {
       auto& tris_out = block_tris[blk];
+      // About what the block emits (two triangles per sample on a closed surface, plus those
+      // seen by one or two corners), so that the lists rarely move: growing them by doubling
+      // copied and faulted in twice their size.
+      const std::size_t emitted = (std::min(n, (blk + 1) * block_size) - blk * block_size) * 9 / 4 + 16;
+      tris_out.faces.reserve(emitted);
+      tris_out.seen.reserve(emitted);
       for (std::size_t p = blk * block_size; p < std::min(n, (blk + 1) * block_size); ++p) {
         const auto pu = static_cast<std::uint32_t>(p);
         const FanRef ref = fan_ref[p];
