@@ -431,19 +431,20 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
           // max_candidates passing: P_p is every usable sample that passes (below).
           const std::size_t in_ball = ball_grid.ball_tested(pp.data(), anisotropic ? N.col(static_cast<Eigen::Index>(p)).data() : nullptr, limit, hits, ball_block) - 1;  // p itself is in
           if (in_ball < K || K == n - 1) {
-            if (passing.size() < hits.count) passing.resize(2 * hits.count);
+            // Written straight at the block list's end (no copy when it is the row).
+            std::uint32_t* const row = rows_out.tail(hits.count);
             std::uint32_t count = 0;
             for (std::size_t i = 0; i < hits.count; ++i) {
               const std::uint32_t q = hits.ids[i];
-              passing[count] = q;
+              row[count] = q;
               const bool ok = q != p && !(flags[q] & (kFlagDuplicate | kFlagDegenerate));
               count += (ok && (!prune || passes(p, q, hits.d_sq[i]))) ? 1 : 0;
             }
             if (count <= maxc) {
               exact_row[p] = 1;
               cand_count[p] = count;
-              detail::sort_candidate_row(passing.data(), count, sort_tmp.data());
-              rows_out.append(passing.data(), count);
+              detail::sort_candidate_row(row, count, sort_tmp.data());
+              rows_out.commit(count);
               continue;
             }
           }

@@ -162,6 +162,14 @@ class MappedArray {
     if (count > 0) std::memcpy(data_ + size_, src, count * sizeof(T));
     size_ += count;
   }
+  /// Room for `room` entries past size(), returned for writing in place; commit(count) then
+  /// appends the first `count` of them (the rest stay unspecified). Throws std::bad_alloc.
+  T* tail(std::size_t room) {
+    if ((size_ + room) * sizeof(T) > bytes_) reserve(std::max(size_ + room, 2 * (bytes_ / sizeof(T))));
+    return data_ + size_;
+  }
+  /// Appends the first `count` entries written at tail() (count ≤ its room).
+  void commit(std::size_t count) noexcept { size_ += count; }
   const T* data() const noexcept { return data_; }
   std::size_t size() const noexcept { return size_; }
   /// Hands the whole pages past size() back to the system (mapped arrays on Linux; elsewhere

@@ -67,6 +67,12 @@ TEST(MappedArray, ReleaseUnusedKeepsTheEntriesAndTheCapacity) {
   a.append(more.data(), more.size());
   oracle.insert(oracle.end(), more.begin(), more.end());
   EXPECT_EQ(std::vector<std::uint32_t>(a.data(), a.data() + a.size()), oracle);
+  // Written in place at tail(), a part committed: the same as appending that part.
+  std::uint32_t* at = a.tail(5000);
+  for (std::uint32_t i = 0; i < 5000; ++i) at[i] = i * 7u;
+  a.commit(3000);
+  for (std::uint32_t i = 0; i < 3000; ++i) oracle.push_back(i * 7u);
+  EXPECT_EQ(std::vector<std::uint32_t>(a.data(), a.data() + a.size()), oracle);
   detail::MappedArray<std::uint32_t> heap(false);  // not mapped: nothing to hand back
   heap.append(more.data(), 5);
   heap.release_unused();
