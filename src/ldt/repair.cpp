@@ -1602,11 +1602,17 @@ class Repair {
       }
     }
     planned.push_back({loop[0], loop[1], loop[2]});
+    return add_planned(planned);
+  }
+
+  /// Adds a hole's planned triangles (each closing v_a→v_b→v_c with the diagonal v_c–v_a),
+  /// all or nothing: when one conflicts after all, the ones added are rolled back. Returns
+  /// the triangles added.
+  std::size_t add_planned(const std::vector<std::array<std::uint32_t, 3>>& planned) {
     const std::size_t first = faces_.size();
     for (const auto& t : planned) add_extra_edge(t[2], t[0]);
     for (const auto& t : planned) {
       if (!try_add(t[0], t[1], t[2], false)) {
-        // Roll back: a planned triangle conflicted after all.
         for (std::size_t f = first; f < faces_.size(); ++f) remove(static_cast<std::uint32_t>(f));
         return 0;
       }
@@ -1681,15 +1687,7 @@ class Repair {
       chains.emplace_back(i, m);
       chains.emplace_back(m, j);
     }
-    const std::size_t first = faces_.size();
-    for (const auto& t : planned) add_extra_edge(t[2], t[0]);
-    for (const auto& t : planned) {
-      if (!try_add(t[0], t[1], t[2], false)) {
-        for (std::size_t f = first; f < faces_.size(); ++f) remove(static_cast<std::uint32_t>(f));
-        return 0;
-      }
-    }
-    return planned.size();
+    return add_planned(planned);
   }
 
   RepairOutcome finish(RepairOutcome out) {
