@@ -102,6 +102,7 @@ int run_reconstruct(const ReconstructOptions& opts, const GlobalOptions& global)
   }
   const std::size_t input_points = input.size();  // after outlier removal: the cloud meshed
   TriangleMesh mesh;
+  std::size_t merged_duplicates = 0;  // LDT: samples that are a vertex's duplicates, not vertices
   if (opts.method == "kernel") {
     if (!opts.kernel) throw Error(ErrorCode::kUnsupported, "--method kernel: the kernel method is not part of this build");
     MethodOutput out = run_kernel_method(*opts.kernel, input, global, progress);
@@ -145,6 +146,7 @@ int run_reconstruct(const ReconstructOptions& opts, const GlobalOptions& global)
                       " in no triangle): are they coincident, on a line, or too few?");
     }
     summary["ldt"] = ldt_summary(r, o);
+    merged_duplicates = r.stats.duplicates;
     mesh = std::move(r.mesh);
   }
   progress.stage("stats", 0.0);
@@ -185,7 +187,11 @@ int run_reconstruct(const ReconstructOptions& opts, const GlobalOptions& global)
   summary["stage_times"] = progress.stage_times();
   summary["peak_memory_bytes"] = peak_memory_bytes();
   if (!global.quiet && !global.json) {
-    const std::string used = interpolating ? std::to_string(ms.vertices - ms.isolated_vertices) + " of the points used"
+    // Duplicates are merged into one vertex: said, so that a low share of used points on a
+    // cloud full of them (depth scans: half of pcl_room_scan2) does not read as lost samples.
+    const std::string merged = merged_duplicates == 0 ? std::string()
+                                                      : " (" + std::to_string(merged_duplicates) + " duplicates merged)";
+    const std::string used = interpolating ? std::to_string(ms.vertices - ms.isolated_vertices) + " of the points used" + merged
                                            : std::to_string(ms.vertices) + " vertices";
     std::printf("%s -> %s (%s): %zu points, %zu faces, %s, %zu component%s, genus %ld, "
                 "%zu boundary loop%s, %s, %s\n",

@@ -41,6 +41,27 @@ TEST(CliDegenerateCloud, CoincidentPointsAreRefused) {
   expect_refused("coincident", xyz);
 }
 
+TEST(CliDegenerateCloud, DuplicatesAreMergedAndSaidSo) {
+  // A 20 × 20 grid on a gently curved sheet with every point written twice: 400 vertices, and
+  // the summary says that the other 400 samples were merged, not lost.
+  ScratchDir dir("tessera-duplicates");
+  std::string xyz;
+  for (int copy = 0; copy < 2; ++copy) {
+    for (int i = 0; i < 20; ++i) {
+      for (int j = 0; j < 20; ++j) {
+        const double x = 0.05 * i + 0.013 * j, y = 0.05 * j, z = 0.1 * x * x;
+        xyz += std::to_string(x) + " " + std::to_string(y) + " " + std::to_string(z) + "\n";
+      }
+    }
+  }
+  write_file(dir / "twice.xyz", xyz);
+  const auto out = dir / "out.ply";
+  const CommandResult r = run_cli("reconstruct '" + (dir / "twice.xyz").string() + "' -o '" + out.string() + "'");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_NE(r.out.find("800 points"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("400 of the points used (400 duplicates merged)"), std::string::npos) << r.out;
+}
+
 TEST(CliDegenerateCloud, TooFewPointsNameTheFile) {
   expect_refused("two.xyz", "0 0 0\n1 1 1\n", "at least 3 points");
 }
