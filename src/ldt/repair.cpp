@@ -1390,22 +1390,17 @@ class Repair {
     // repair on bunny_scans_aligned: it runs where at most kJoinMaxOpen of them are.
     const std::size_t open = static_cast<std::size_t>(std::count_if(vopen_.begin(), vopen_.end(), [](std::uint32_t o) { return o > 0; }));
     if (open == 0 || open > kJoinMaxOpen * static_cast<double>(n)) return 0;
-    const std::vector<std::uint32_t> comp = vertex_components();
-    std::vector<std::uint32_t> size(n, 0);
-    std::uint32_t largest = 0;
-    for (std::size_t f = 0; f < faces_.size(); ++f) {
-      if (alive_[f]) largest = std::max(largest, ++size[comp[faces_[f][0]]]);
-    }
-    if (largest < kDebrisRatio * kDebrisFaces) return 0;
+    const Debris debris = find_debris();
+    if (debris.faces.empty()) return 0;
     // Islands numbered by their lowest face id, each with its faces in id order.
     std::unordered_map<std::uint32_t, std::uint32_t> island_of;
     std::vector<std::vector<Triangle>> islands;
-    for (std::size_t f = 0; f < faces_.size(); ++f) {
-      if (!alive_[f] || size[comp[faces_[f][0]]] > kDebrisFaces) continue;
-      const auto [it, fresh] = island_of.emplace(comp[faces_[f][0]], static_cast<std::uint32_t>(islands.size()));
+    for (std::size_t i = 0; i < debris.faces.size(); ++i) {
+      const std::uint32_t f = debris.faces[i];
+      const auto [it, fresh] = island_of.emplace(debris.component[i], static_cast<std::uint32_t>(islands.size()));
       if (fresh) islands.emplace_back();
       islands[it->second].push_back(faces_[f]);
-      remove(static_cast<std::uint32_t>(f));
+      remove(f);
     }
     std::size_t released = 0;
     std::vector<std::uint8_t> freed(n, 0);
@@ -1471,23 +1466,34 @@ class Repair {
   /// Step H (see the header comment): remove components of at most kDebrisFaces faces when
   /// another component is at least kDebrisRatio times larger. Returns the faces removed.
   std::size_t remove_debris() {
-    const std::size_t n = g_.size();
+    const Debris debris = find_debris();
+    for (const std::uint32_t f : debris.faces) remove(f);
+    return debris.faces.size();
+  }
+
+  /// The live faces of components of at most kDebrisFaces faces, when another component has
+  /// at least kDebrisRatio × kDebrisFaces (none otherwise), in id order, with each face's
+  /// component label (vertex_components()). Steps H and I read debris alike.
+  struct Debris {
+    std::vector<std::uint32_t> faces, component;
+  };
+  Debris find_debris() const {
     const std::vector<std::uint32_t> comp = vertex_components();
-    auto find = [&](std::uint32_t v) { return comp[v]; };
-    std::vector<std::uint32_t> size(n, 0);
+    std::vector<std::uint32_t> size(g_.size(), 0);
     std::uint32_t largest = 0;
     for (std::size_t f = 0; f < faces_.size(); ++f) {
-      if (alive_[f]) largest = std::max(largest, ++size[find(faces_[f][0])]);
+      if (alive_[f]) largest = std::max(largest, ++size[comp[faces_[f][0]]]);
     }
-    if (largest < kDebrisRatio * kDebrisFaces) return 0;
-    std::size_t removed = 0;
+    Debris out;
+    if (largest < kDebrisRatio * kDebrisFaces) return out;
     for (std::size_t f = 0; f < faces_.size(); ++f) {
-      if (alive_[f] && size[find(faces_[f][0])] <= kDebrisFaces) {
-        remove(static_cast<std::uint32_t>(f));
-        ++removed;
+      const std::uint32_t c = comp[faces_[f][0]];
+      if (alive_[f] && size[c] <= kDebrisFaces) {
+        out.faces.push_back(static_cast<std::uint32_t>(f));
+        out.component.push_back(c);
       }
     }
-    return removed;
+    return out;
   }
 
   /// Ear clipping of a loop whose half-edges v_i→v_{i+1} are unused (the hole runs
