@@ -23,6 +23,7 @@
 #include <memory>
 #include <new>
 #include <optional>
+#include <stdexcept>
 #include <string>
 #include <utility>
 #include <vector>
@@ -665,8 +666,12 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
         graph.offsets[p + 1] = at;
       }
     });
-    // Uninitialised (first touched below, in parallel), with the huge-page hint.
-    detail::resize_fresh(graph.indices, graph.offsets[n]);
+    // Uninitialised (first touched below, in parallel), with the huge-page hint. Rows in
+    // 16 bits (candidate_graph.hpp); each block's far ids in a list of its own, joined after.
+    detail::resize_fresh(graph.deltas, graph.offsets[n]);
+    graph.far_begin.resize(n + 1);
+    graph.far_begin[0] = 0;
+    std::vector<std::vector<std::uint32_t>> block_far(blocks);
     tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t blk) {
       const std::size_t lo = blk * block_size, hi = std::min(n, (blk + 1) * block_size);
       // The block's additions grouped by row (a counting sort on extra[]; each row's stay
@@ -690,22 +695,43 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
         }
       }
       std::vector<Span>().swap(incoming[blk]);
+      std::vector<std::uint32_t> merged;
+      auto& far = block_far[blk];
       for (std::size_t p = lo; p < hi; ++p) {
         const std::uint32_t* own = row_of(p);
         const std::uint32_t* add = adds.data() + add_at[p - lo];
         const std::uint32_t* add_end = adds.data() + add_at[p - lo + 1];
-        std::uint32_t* row = graph.indices.data() + graph.offsets[p];
-        if (add == add_end) {
-          std::copy(own, own + cand_count[p], row);
-        } else if (std::is_sorted(add, add_end)) {
-          std::merge(own, own + cand_count[p], add, add_end, row);  // distinct ids: a p ∈ P_q adds nothing
-        } else {  // not expected (see above)
-          std::copy(add, add_end, std::copy(own, own + cand_count[p], row));
-          std::sort(row, row + graph.offsets[p + 1] - graph.offsets[p]);
+        const std::size_t len = graph.offsets[p + 1] - graph.offsets[p];
+        const std::uint32_t* row = own;
+        if (add != add_end) {
+          merged.resize(len);
+          if (std::is_sorted(add, add_end)) {
+            std::merge(own, own + cand_count[p], add, add_end, merged.begin());  // distinct ids: a p ∈ P_q adds nothing
+          } else {  // not expected (see above)
+            std::copy(add, add_end, std::copy(own, own + cand_count[p], merged.begin()));
+            std::sort(merged.begin(), merged.end());
+          }
+          row = merged.data();
         }
+        std::int16_t* out = graph.deltas.data() + graph.offsets[p];
+        const auto pu = static_cast<std::uint32_t>(p);
+        for (std::size_t j = 0; j < len; ++j) out[j] = detail::CandidateGraph::encode(pu, row[j], far);
+        graph.far_begin[p + 1] = static_cast<std::uint32_t>(far.size());  // within the block, for now
       }
       block_rows[blk].release();  // back to the system now (see block_rows)
     });
+    {
+      std::vector<std::uint64_t> far_at(blocks + 1, 0);
+      for (std::size_t blk = 0; blk < blocks; ++blk) far_at[blk + 1] = far_at[blk] + block_far[blk].size();
+      if (far_at[blocks] > std::numeric_limits<std::uint32_t>::max()) throw std::length_error("candidate graph: too many far candidates");
+      graph.far.resize(far_at[blocks]);
+      tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t blk) {
+        const auto base = static_cast<std::uint32_t>(far_at[blk]);
+        for (std::size_t p = blk * block_size; p < std::min(n, (blk + 1) * block_size); ++p) graph.far_begin[p + 1] += base;
+        std::copy(block_far[blk].begin(), block_far[blk].end(), graph.far.begin() + static_cast<std::ptrdiff_t>(base));
+        std::vector<std::uint32_t>().swap(block_far[blk]);
+      });
+    }
     clock.end();
 
     // ---- steps 3–5: rotation projection, angular order, Delaunay neighbours ---------------
@@ -785,7 +811,7 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
         double far_min_sq = kInf;
         std::size_t near_end = 0, far_begin = row_len, total = 0;
         for (std::uint64_t s = graph.offsets[p]; s < graph.offsets[p + 1]; ++s) {
-          const std::uint32_t q = graph.indices[s];
+          const std::uint32_t q = graph.at(static_cast<std::uint32_t>(p), s);
           const Eigen::Vector3d d = P.col(q) - pp;
           const double x = d.dot(u), y = d.dot(v);
           const double t_sq = x * x + y * y;
@@ -993,7 +1019,7 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
   st.holes_filled = rep_out.holes_filled;
   st.hole_triangles = rep_out.hole_triangles;
   st.removed_nonmanifold = rep_out.removed_nonmanifold;
-  st.candidates = graph.indices.size();
+  st.candidates = graph.entries();
   result.status.resize(n);
   result.representative = std::move(rep);
   std::size_t open_edges = 0;

@@ -274,20 +274,8 @@ class Repair {
 
   /// Where b is in a's row of the candidate graph, or kNoSlot.
   std::uint64_t graph_position(std::uint32_t a, std::uint32_t b) const {
-    // Branch-free binary search: the rows are short (a few dozen entries) and the searched
-    // vertex is unpredictable, so mispredicted branches were most of the cost.
-    const std::uint64_t lo = g_.offsets[a];
-    std::uint64_t len = g_.offsets[a + 1] - lo;
-    if (len > 0) {
-      const std::uint32_t* base = g_.indices.data() + lo;
-      while (len > 1) {
-        const std::uint64_t half = len / 2;
-        base = base[half] <= b ? base + half : base;
-        len -= half;
-      }
-      if (*base == b) return static_cast<std::uint64_t>(base - g_.indices.data());
-    }
-    return kNoSlot;
+    static_assert(CandidateGraph::kNotFound == kNoSlot);
+    return g_.find(a, b);
   }
 
   /// Compact slot of graph position p (one with its bit set in mask_).
@@ -344,14 +332,14 @@ class Repair {
   void add_extra_edge(std::uint32_t a, std::uint32_t b) {
     if (slot(a, b) != kNoSlot) return;
     touch(a), touch(b);  // slot(a, b) changes
-    for (auto [x, y] : {std::pair{a, b}, std::pair{b, a}}) new_slot(x, y, g_.indices.size() + extra_edges_++);
+    for (auto [x, y] : {std::pair{a, b}, std::pair{b, a}}) new_slot(x, y, g_.entries() + extra_edges_++);
   }
 
   /// A slot for x→y past the compact ones, `order` its place in the original numbering.
   std::uint64_t new_slot(std::uint32_t x, std::uint32_t y, std::uint64_t order) {
     if (has_extra_.empty()) has_extra_.assign(g_.size(), 0);
     has_extra_[x] = 1;
-    if (order < g_.indices.size()) {
+    if (order < g_.entries()) {
       if (given_.empty()) given_.assign(mask_.size(), 0);
       given_[order >> 6] |= std::uint64_t{1} << (order & 63);
     }
@@ -383,7 +371,7 @@ class Repair {
       out.push_back({order, w, t[0] == v ? t[2] : (t[1] == v ? t[0] : t[1]), face[s]});
     };
     for_each_compact(v, [&](std::uint64_t s, std::uint64_t p) {
-      if (face[s] != kNone) take(s, g_.indices[p], p);
+      if (face[s] != kNone) take(s, g_.at(v, p), p);
     });
     if (extra_out_.empty() || !has_extra_[v]) return;
     const auto it = extra_out_.find(v);
@@ -501,9 +489,9 @@ class Repair {
   /// a quarter of the graph's (6M of 23M directed edges): a slot per graph entry was the
   /// repair's largest array.
   void build_slots() {
-    const std::size_t words = (g_.indices.size() + 63) / 64;
+    const std::size_t words = (g_.entries() + 63) / 64;
     mask_.assign(words, all_slots_ ? ~std::uint64_t{0} : 0);
-    if (all_slots_ && g_.indices.size() % 64 != 0) mask_.back() = (std::uint64_t{1} << (g_.indices.size() % 64)) - 1;
+    if (all_slots_ && g_.entries() % 64 != 0) mask_.back() = (std::uint64_t{1} << (g_.entries() % 64)) - 1;
     const std::size_t count = faces_.size();
     // The searches in parallel, each edge's place in its row kept for step A (one byte:
     // kFarEdge when there is none or it is too far down a long row), and the marks with them.
@@ -540,9 +528,9 @@ class Repair {
         }
         if (i + kAhead < end) {
           for (std::uint32_t x : faces_[i + kAhead]) {
-            const std::uint32_t* row = g_.indices.data() + g_.offsets[x];
+            const std::int16_t* row = g_.deltas.data() + g_.offsets[x];
             __builtin_prefetch(row);
-            __builtin_prefetch(row + 16);
+            __builtin_prefetch(row + 32);
           }
         }
         const Triangle& t = faces_[i];
@@ -752,7 +740,7 @@ class Repair {
         return;
       }
       const Triangle& t = faces_[f];
-      scr.w[k] = g_.indices[p];
+      scr.w[k] = g_.at(x, p);
       scr.u[k] = t[0] == x ? t[2] : (t[1] == x ? t[0] : t[1]);
       ++k;
     });
@@ -906,8 +894,8 @@ class Repair {
         if (k + kAhead < list.size()) {
           for (std::uint32_t x : candidate(list[k + kAhead])) {
             const std::uint64_t lo = g_.offsets[x];
-            __builtin_prefetch(g_.indices.data() + lo);
-            __builtin_prefetch(g_.indices.data() + lo + 16);
+            __builtin_prefetch(g_.deltas.data() + lo);
+            __builtin_prefetch(g_.deltas.data() + lo + 32);
             __builtin_prefetch(mask_.data() + (lo >> 6));
             __builtin_prefetch(rank_.data() + (lo >> 6));
           }
@@ -993,7 +981,7 @@ class Repair {
     if (open.empty()) return;  // closed (a clean sample): no scratch to set up
     // Hole half-edges walked, one bit per slot in the original numbering (slot(); reset on
     // return); extra edges created during the pass count as walked.
-    const std::uint64_t slots_at_start = g_.indices.size() + extra_edges_;
+    const std::uint64_t slots_at_start = g_.entries() + extra_edges_;
     walked_.resize((slots_at_start + 63) / 64, 0);
     struct Reset {
       std::vector<std::uint64_t>& bits;
@@ -1308,7 +1296,7 @@ class Repair {
         if (b == kNone || loop_id[b] != la) continue;
         const std::size_t before = pairs[blk].size();
         for (std::uint64_t s = g_.offsets[b]; s < g_.offsets[b + 1]; ++s) {
-          const std::uint32_t x = g_.indices[s];
+          const std::uint32_t x = g_.at(b, s);
           const std::uint32_t lx = loop_id[x];  // kNone unless x is on a labelled loop
           if (x == a || lx >= loop_stale.size() || loop_stale[lx] || lx == la) continue;
           const std::uint32_t y = succ[x];

@@ -10,6 +10,7 @@
 #include <utility>
 #include <vector>
 
+#include "ldt/candidate_graph.hpp"
 #include "tessera/core/triangle_mesh.hpp"
 #include "tessera/core/uninitialized_allocator.hpp"
 
@@ -39,14 +40,6 @@ struct CandidateTriangles {
 /// costs address space only). Noisy overlapping scans add the most: bunny_scans_aligned adds
 /// 15% (145k faces on 992k candidates), which overran a 1/16 tail and copied the array.
 inline std::size_t candidate_capacity(std::size_t count) { return count + count / 4 + 4096; }
-
-/// Symmetric candidate graph in CSR form; every row sorted by index. All mesh edges the
-/// repair may create are edges of this graph.
-struct CandidateGraph {
-  std::vector<std::uint64_t> offsets;  ///< n + 1
-  std::vector<std::uint32_t, UninitializedAllocator<std::uint32_t>> indices;
-  std::size_t size() const { return offsets.empty() ? 0 : offsets.size() - 1; }
-};
 
 struct RepairSettings {
   bool add_back = true;

@@ -50,11 +50,9 @@ Input torus_input(int nu, int nv) {
       }
     }
   }
-  in.graph.offsets.push_back(0);
-  for (const auto& row : rows) {
-    in.graph.indices.insert(in.graph.indices.end(), row.begin(), row.end());
-    in.graph.offsets.push_back(in.graph.indices.size());
-  }
+  std::vector<std::vector<std::uint32_t>> sorted;
+  for (const auto& row : rows) sorted.emplace_back(row.begin(), row.end());
+  in.graph = CandidateGraph::from_rows(sorted);
   // The grid's own triangles, counter-clockwise seen from outside, listed by lowest vertex.
   for (int i = 0; i < nu; ++i) {
     for (int j = 0; j < nv; ++j) {
@@ -89,13 +87,13 @@ Input damaged(unsigned seed, int nu, int nv) {
     if (uni(rng) < extra) {
       // The other diagonal of the quad: shares the directed edge a→b with t.
       const std::uint32_t a = t.a, b = t.b;
-      const auto row_b = std::span(in.graph.indices).subspan(in.graph.offsets[b], in.graph.offsets[b + 1] - in.graph.offsets[b]);
+      const auto row_b = in.graph.row(b);
       const std::uint32_t x = row_b[rng() % row_b.size()];
       if (x != a) out.push_back({a, b, x, static_cast<std::uint8_t>(1 + rng() % 3)});
     }
     if (uni(rng) < extra) {
       const std::uint32_t a = vertex(rng);
-      const auto row = std::span(in.graph.indices).subspan(in.graph.offsets[a], in.graph.offsets[a + 1] - in.graph.offsets[a]);
+      const auto row = in.graph.row(a);
       out.push_back({a, row[rng() % row.size()], row[rng() % row.size()], static_cast<std::uint8_t>(1 + rng() % 3)});
     }
     if (uni(rng) < extra / 4) out.push_back({t.a, t.b, vertex(rng), 3});  // often no graph edge
@@ -105,7 +103,7 @@ Input damaged(unsigned seed, int nu, int nv) {
   in.candidates = std::move(out);
   for (int k = 0; k < 3; ++k) {
     const std::uint32_t v = vertex(rng);
-    in.positions.col(v) = in.positions.col(in.graph.indices[in.graph.offsets[v]]);
+    in.positions.col(v) = in.positions.col(in.graph.at(v, in.graph.offsets[v]));
   }
   for (auto& o : in.open_cell) o = uni(rng) < 0.05 ? 1 : 0;
   return in;
@@ -203,6 +201,50 @@ TEST(RepairPaths, DamagedInputs) {
   for (unsigned seed = 1; seed <= 24; ++seed) {
     const Input in = damaged(seed, 36 + static_cast<int>(seed % 5), 20 + static_cast<int>(seed % 7));
     expect_paths_agree(in, "damaged torus, seed " + std::to_string(seed));
+  }
+}
+
+// The same input with every vertex v renamed factor·v (the others isolated, far away): the
+// repair's order decisions are by index, so a rename that keeps the order keeps the outcome.
+// With factor 16 the torus seam's candidates are > 32k ids apart, so they are the candidate
+// graph's escaped (far) entries (candidate_graph.hpp) in every row, search and slot there.
+Input spread(const Input& in, std::uint32_t factor) {
+  const std::size_t n = in.graph.size(), m = n * factor;
+  Input out;
+  out.positions = Eigen::Matrix3Xd::Constant(3, static_cast<Eigen::Index>(m), 100.0);
+  out.normals = Eigen::Matrix3Xd::Zero(3, static_cast<Eigen::Index>(m));
+  out.normals.row(2).setOnes();
+  out.open_cell.assign(m, 0);
+  std::vector<std::vector<std::uint32_t>> rows(m);
+  for (std::uint32_t v = 0; v < n; ++v) {
+    out.positions.col(v * factor) = in.positions.col(v);
+    out.normals.col(v * factor) = in.normals.col(v);
+    out.open_cell[v * factor] = in.open_cell[v];
+    for (const std::uint32_t x : in.graph.row(v)) rows[v * factor].push_back(x * factor);
+  }
+  out.graph = CandidateGraph::from_rows(rows);
+  for (const FanTriangle& t : in.candidates) out.candidates.push_back({t.a * factor, t.b * factor, t.c * factor, t.seen});
+  return out;
+}
+
+TEST(RepairPaths, FarCandidateIdsGiveTheSameRepair) {
+  constexpr std::uint32_t kFactor = 16;
+  for (unsigned seed : {3u, 11u, 20u}) {
+    const Input in = damaged(seed, 60, 40);
+    const Input far = spread(in, kFactor);
+    ASSERT_GT(far.graph.far.size(), 1000u);  // the seam rows: escaped entries
+    const RepairOutcome base = run(in, RepairSettings{}, 2);
+    RepairOutcome got = run(far, RepairSettings{}, 2);
+    ASSERT_FALSE(base.triangles.empty());
+    for (Triangle& t : got.triangles) {
+      for (auto& v : t) {
+        ASSERT_EQ(v % kFactor, 0u);
+        v /= kFactor;
+      }
+    }
+    EXPECT_TRUE(got.triangles == base.triangles) << "seed " << seed;
+    EXPECT_EQ(got.holes_filled, base.holes_filled) << "seed " << seed;
+    EXPECT_EQ(got.added_back, base.added_back) << "seed " << seed;
   }
 }
 

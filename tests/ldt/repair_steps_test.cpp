@@ -29,12 +29,9 @@ namespace {
 using Input = RepairInput;
 
 void set_graph(Input& in, const std::vector<std::set<std::uint32_t>>& rows) {
-  in.graph.offsets.assign(1, 0);
-  in.graph.indices.clear();
-  for (const auto& row : rows) {
-    in.graph.indices.insert(in.graph.indices.end(), row.begin(), row.end());
-    in.graph.offsets.push_back(in.graph.indices.size());
-  }
+  std::vector<std::vector<std::uint32_t>> sorted;
+  for (const auto& row : rows) sorted.emplace_back(row.begin(), row.end());
+  in.graph = CandidateGraph::from_rows(sorted);
 }
 
 /// `layers` copies of a periodic nu × nv torus grid (major radius 2, minor 0.7 + 0.004·layer,
@@ -109,9 +106,7 @@ Input damaged(Input in, unsigned seed) {
   std::set<std::uint32_t> holes;
   for (int k = 0; k < 4 + static_cast<int>(seed % 5); ++k) holes.insert(vertex(rng));
   const double drop = 0.01 + 0.08 * uni(rng), extra = 0.01 + 0.05 * uni(rng);
-  auto row = [&](std::uint32_t v) {
-    return std::span(in.graph.indices).subspan(in.graph.offsets[v], in.graph.offsets[v + 1] - in.graph.offsets[v]);
-  };
+  auto row = [&](std::uint32_t v) { return in.graph.row(v); };
   std::vector<FanTriangle> out;
   for (const FanTriangle& t : in.candidates) {
     if (holes.count(t.a) || holes.count(t.b) || holes.count(t.c)) continue;
@@ -386,7 +381,7 @@ TEST(RepairSteps, IslandOutlineIsNotFilled) {
   }
   std::vector<std::set<std::uint32_t>> rows(n + 4);
   for (std::uint32_t v = 0; v < n; ++v) {
-    for (std::uint64_t e = in.graph.offsets[v]; e < in.graph.offsets[v + 1]; ++e) rows[v].insert(in.graph.indices[e]);
+    for (const std::uint32_t x : in.graph.row(v)) rows[v].insert(x);
   }
   for (std::uint32_t i = 0; i < 4; ++i) {
     for (std::uint32_t j = 0; j < 4; ++j) {
