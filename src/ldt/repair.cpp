@@ -1281,71 +1281,82 @@ class Repair {
     // of the walked vertices took 5 ms on bunny_scans_aligned).
     const std::vector<std::uint32_t>& order = starts;
     // The loop tests of the candidates x (of b = succ[a]) read labels fixed for this pass,
-    // and loops only go stale: they run first, read-only and in parallel; the pairs (x, y)
-    // that pass are kept per a, in row order, for the serial pass.
-    constexpr std::size_t kBlock = 1024;
-    const std::size_t blocks = (order.size() + kBlock - 1) / kBlock;
-    std::vector<std::vector<std::pair<std::uint32_t, std::uint32_t>>> pairs(blocks);
-    std::vector<std::uint32_t> pair_count(order.size(), 0);
-    tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t blk) {
-      for (std::size_t i = blk * kBlock, end = std::min(order.size(), (blk + 1) * kBlock); i < end; ++i) {
+    // and loops only go stale: they run first, read-only and in parallel, and the x that
+    // pass are kept per a, in row order, for the serial pass (their y is succ[x], fixed for
+    // the pass). A window of starts at a time: all of them at once held ~6 pairs per start,
+    // 5.7 MB at the repair's peak on bunny_scans_aligned. The serial pass tests staleness
+    // again, so what a later window's tests drop because of an earlier window's bridges it
+    // would have skipped anyway: the outcome does not depend on the window.
+    constexpr std::size_t kBlock = 1024, kWindowBlocks = 16;
+    std::vector<std::vector<std::uint32_t>> pairs(kWindowBlocks);
+    std::vector<std::uint32_t> pair_count(kBlock * kWindowBlocks, 0);
+    for (std::size_t window = 0; window < order.size(); window += kBlock * kWindowBlocks) {
+      const std::size_t window_end = std::min(order.size(), window + kBlock * kWindowBlocks);
+      const std::size_t blocks = (window_end - window + kBlock - 1) / kBlock;
+      tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t blk) {
+        std::vector<std::uint32_t>& out = pairs[blk];
+        out.clear();
+        for (std::size_t i = window + blk * kBlock, end = std::min(window_end, window + (blk + 1) * kBlock); i < end; ++i) {
+          std::uint32_t& count = pair_count[i - window];
+          count = 0;
+          const std::uint32_t a = order[i];
+          if (loop_id[a] >= loop_stale.size() || loop_stale[loop_id[a]]) continue;
+          const std::uint32_t la = loop_id[a];
+          const std::uint32_t b = succ[a];
+          if (b == kNone || loop_id[b] != la) continue;
+          const std::size_t before = out.size();
+          for (std::uint64_t s = g_.offsets[b]; s < g_.offsets[b + 1]; ++s) {
+            const std::uint32_t x = g_.at(b, s);
+            const std::uint32_t lx = loop_id[x];  // kNone unless x is on a labelled loop
+            if (x == a || lx >= loop_stale.size() || loop_stale[lx] || lx == la) continue;
+            const std::uint32_t y = succ[x];
+            if (y == kNone || y == a || y == b || loop_id[y] != lx) continue;
+            out.push_back(x);
+          }
+          count = static_cast<std::uint32_t>(out.size() - before);
+        }
+      });
+      for (std::size_t i = window, at = 0; i < window_end; at += pair_count[i - window], ++i) {
+        if ((i - window) % kBlock == 0) at = 0;
+        if (pair_count[i - window] == 0) continue;
         const std::uint32_t a = order[i];
-        if (loop_id[a] >= loop_stale.size() || loop_stale[loop_id[a]]) continue;
+        if (vface_[a] == 0 || vopen_[a] != 2 || loop_stale[loop_id[a]]) continue;
         const std::uint32_t la = loop_id[a];
         const std::uint32_t b = succ[a];
-        if (b == kNone || loop_id[b] != la) continue;
-        const std::size_t before = pairs[blk].size();
-        for (std::uint64_t s = g_.offsets[b]; s < g_.offsets[b + 1]; ++s) {
-          const std::uint32_t x = g_.at(b, s);
-          const std::uint32_t lx = loop_id[x];  // kNone unless x is on a labelled loop
-          if (x == a || lx >= loop_stale.size() || loop_stale[lx] || lx == la) continue;
-          const std::uint32_t y = succ[x];
-          if (y == kNone || y == a || y == b || loop_id[y] != lx) continue;
-          pairs[blk].emplace_back(x, y);
+        const Eigen::Vector3d pa = pos_.col(a), pb = pos_.col(b);
+        // Candidates x of b on a boundary, with their hole half-edge x→y, y a candidate of a.
+        std::uint32_t best_x = kNone, best_y = kNone;
+        double best_len = std::numeric_limits<double>::infinity();
+        const std::uint32_t* list = pairs[(i - window) / kBlock].data() + at;
+        for (std::uint32_t j = 0; j < pair_count[i - window]; ++j) {
+          const std::uint32_t x = list[j], y = succ[x];
+          const std::uint32_t lx = loop_id[x];
+          if (loop_stale[lx]) continue;
+          // Across loops of one component a quad would add a handle; across one loop it only
+          // splits the hole (measured: no gain, and more loops left open on a 1M-point torus).
+          // The labels are those of the mesh before the first bridge: once known, this cheap
+          // test goes first (the tests are a conjunction).
+          if (labelled && loop_component[lx] == loop_component[la]) continue;
+          if (edge_has_face(b, x) || edge_has_face(a, x)) continue;
+          if (slot(a, y) == kNoSlot || slot(a, x) == kNoSlot || edge_has_face(a, y)) continue;
+          if (!agrees_with_normals(a, b, x) || !agrees_with_normals(a, x, y)) continue;
+          components();
+          if (loop_component[lx] == loop_component[la]) continue;
+          // Shortest diagonals: the pair closest to a Delaunay split of the quad.
+          const double len = (pos_.col(x) - pa).squaredNorm() + (pos_.col(y) - pb).squaredNorm();
+          if (len < best_len) best_len = len, best_x = x, best_y = y;
         }
-        pair_count[i] = static_cast<std::uint32_t>(pairs[blk].size() - before);
+        if (best_x == kNone) continue;
+        const std::uint32_t first = static_cast<std::uint32_t>(faces_.size());
+        if (!try_add(a, b, best_x, false)) continue;
+        if (!try_add(a, best_x, best_y, true)) {
+          remove(first);
+          continue;
+        }
+        loop_stale[la] = 1;
+        loop_stale[loop_id[best_x]] = 1;
+        ++added;
       }
-    });
-    for (std::size_t i = 0, at = 0; i < order.size(); at += pair_count[i], ++i) {
-      if (i % kBlock == 0) at = 0;
-      if (pair_count[i] == 0) continue;
-      const std::uint32_t a = order[i];
-      if (vface_[a] == 0 || vopen_[a] != 2 || loop_stale[loop_id[a]]) continue;
-      const std::uint32_t la = loop_id[a];
-      const std::uint32_t b = succ[a];
-      const Eigen::Vector3d pa = pos_.col(a), pb = pos_.col(b);
-      // Candidates x of b on a boundary, with their hole half-edge x→y, y a candidate of a.
-      std::uint32_t best_x = kNone, best_y = kNone;
-      double best_len = std::numeric_limits<double>::infinity();
-      const auto* list = pairs[i / kBlock].data() + at;
-      for (std::uint32_t j = 0; j < pair_count[i]; ++j) {
-        const auto [x, y] = list[j];
-        const std::uint32_t lx = loop_id[x];
-        if (loop_stale[lx]) continue;
-        // Across loops of one component a quad would add a handle; across one loop it only
-        // splits the hole (measured: no gain, and more loops left open on a 1M-point torus).
-        // The labels are those of the mesh before the first bridge: once known, this cheap
-        // test goes first (the tests are a conjunction).
-        if (labelled && loop_component[lx] == loop_component[la]) continue;
-        if (edge_has_face(b, x) || edge_has_face(a, x)) continue;
-        if (slot(a, y) == kNoSlot || slot(a, x) == kNoSlot || edge_has_face(a, y)) continue;
-        if (!agrees_with_normals(a, b, x) || !agrees_with_normals(a, x, y)) continue;
-        components();
-        if (loop_component[lx] == loop_component[la]) continue;
-        // Shortest diagonals: the pair closest to a Delaunay split of the quad.
-        const double len = (pos_.col(x) - pa).squaredNorm() + (pos_.col(y) - pb).squaredNorm();
-        if (len < best_len) best_len = len, best_x = x, best_y = y;
-      }
-      if (best_x == kNone) continue;
-      const std::uint32_t first = static_cast<std::uint32_t>(faces_.size());
-      if (!try_add(a, b, best_x, false)) continue;
-      if (!try_add(a, best_x, best_y, true)) {
-        remove(first);
-        continue;
-      }
-      loop_stale[la] = 1;
-      loop_stale[loop_id[best_x]] = 1;
-      ++added;
     }
     return added;
   }
