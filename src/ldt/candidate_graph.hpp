@@ -11,6 +11,60 @@
 
 namespace tessera::detail {
 
+/// 16-bit rows (CandidateGraph's storage; also the candidate stage's one-sided rows): entry j
+/// of row p holds q − p, or an escape whose id is in the row's far list: far[j] for kFarBelow
+/// (at the row's start), far[far_count − (len − j)] for kFarAbove (at its end).
+struct Row16 {
+  static constexpr std::int16_t kFarBelow = std::numeric_limits<std::int16_t>::min();
+  static constexpr std::int16_t kFarAbove = std::numeric_limits<std::int16_t>::max();
+
+  /// 16-bit form of candidate q in row p; a far id is appended to far_out.
+  static std::int16_t encode(std::uint32_t p, std::uint32_t q, std::vector<std::uint32_t>& far_out) {
+    const std::int64_t d = static_cast<std::int64_t>(q) - static_cast<std::int64_t>(p);
+    if (d > kFarBelow && d < kFarAbove) return static_cast<std::int16_t>(d);
+    far_out.push_back(q);
+    return d < 0 ? kFarBelow : kFarAbove;
+  }
+  static bool escaped(std::int16_t d) { return d == kFarBelow || d == kFarAbove; }
+
+  /// The id at j of row p (len entries, far ids far[0, far_count)).
+  static std::uint32_t at(std::uint32_t p, const std::int16_t* row, std::size_t len, std::size_t j, const std::uint32_t* far,
+                          std::size_t far_count) {
+    const std::int16_t d = row[j];
+    if (d == kFarBelow) [[unlikely]] return far[j];
+    if (d == kFarAbove) [[unlikely]] return far[far_count - (len - j)];
+    return static_cast<std::uint32_t>(static_cast<std::int64_t>(p) + d);
+  }
+
+  /// Where b is in row p, or len.
+  static std::size_t find(std::uint32_t p, const std::int16_t* row, std::size_t len, std::uint32_t b, const std::uint32_t* far,
+                          std::size_t far_count) {
+    const std::int64_t d = static_cast<std::int64_t>(b) - static_cast<std::int64_t>(p);
+    if (d > kFarBelow && d < kFarAbove) [[likely]] return find_near(row, len, static_cast<std::int16_t>(d));
+    return find_far(len, b, d < 0, far, far_count);
+  }
+  /// Where the entry `want` (not an escape) is in the row, or len.
+  static std::size_t find_near(const std::int16_t* row, std::size_t len, std::int16_t want) {
+    // Branch-free binary search: the rows are short (a few dozen entries) and the searched
+    // vertex is unpredictable, so mispredicted branches were most of the cost.
+    if (len == 0) return len;
+    const std::int16_t* base = row;
+    for (std::size_t n = len; n > 1;) {
+      const std::size_t half = n / 2;
+      base = base[half] <= want ? base + half : base;
+      n -= half;
+    }
+    return *base == want ? static_cast<std::size_t>(base - row) : len;
+  }
+  /// Where the escaped id b (below the row's sample or above it) is in the row, or len.
+  static std::size_t find_far(std::size_t len, std::uint32_t b, bool below, const std::uint32_t* far, std::size_t far_count) {
+    for (std::size_t i = 0; i < far_count; ++i) {
+      if (far[i] == b) return below ? i : len - (far_count - i);
+    }
+    return len;
+  }
+};
+
 /// Symmetric candidate graph in CSR form; every row sorted by index. All mesh edges the
 /// repair may create are edges of this graph.
 ///
@@ -24,8 +78,7 @@ namespace tessera::detail {
 /// are numbered by position). As 32-bit ids the graph was the largest block under the repair
 /// (42 of its 128 MB on bunny_scans_aligned).
 struct CandidateGraph {
-  static constexpr std::int16_t kFarBelow = std::numeric_limits<std::int16_t>::min();
-  static constexpr std::int16_t kFarAbove = std::numeric_limits<std::int16_t>::max();
+  static constexpr std::int16_t kFarBelow = Row16::kFarBelow, kFarAbove = Row16::kFarAbove;
   static constexpr std::uint64_t kNotFound = ~std::uint64_t{0};
 
   std::vector<std::uint64_t> offsets;  ///< n + 1
@@ -38,19 +91,17 @@ struct CandidateGraph {
   std::size_t entries() const { return deltas.size(); }
   std::size_t row_length(std::uint32_t p) const { return offsets[p + 1] - offsets[p]; }
 
-  /// 16-bit form of candidate q in row p; far ids are appended to far_out.
   static std::int16_t encode(std::uint32_t p, std::uint32_t q, std::vector<std::uint32_t>& far_out) {
-    const std::int64_t d = static_cast<std::int64_t>(q) - static_cast<std::int64_t>(p);
-    if (d > kFarBelow && d < kFarAbove) return static_cast<std::int16_t>(d);
-    far_out.push_back(q);
-    return d < 0 ? kFarBelow : kFarAbove;
+    return Row16::encode(p, q, far_out);
   }
 
   /// The id at position s (offsets[p] ≤ s < offsets[p + 1]) of row p.
   std::uint32_t at(std::uint32_t p, std::uint64_t s) const {
     const std::int16_t d = deltas[s];
-    if (d == kFarBelow) [[unlikely]] return far[far_begin[p] + (s - offsets[p])];
-    if (d == kFarAbove) [[unlikely]] return far[far_begin[p + 1] - (offsets[p + 1] - s)];
+    if (Row16::escaped(d)) [[unlikely]] {
+      const std::uint64_t lo = offsets[p];
+      return Row16::at(p, deltas.data() + lo, offsets[p + 1] - lo, s - lo, far.data() + far_begin[p], far_begin[p + 1] - far_begin[p]);
+    }
     return static_cast<std::uint32_t>(static_cast<std::int64_t>(p) + d);
   }
 
@@ -66,28 +117,16 @@ struct CandidateGraph {
 
   /// The position of b in a's row, or kNotFound.
   std::uint64_t find(std::uint32_t a, std::uint32_t b) const {
-    const std::uint64_t lo = offsets[a], hi = offsets[a + 1];
+    const std::uint64_t lo = offsets[a], len = offsets[a + 1] - lo;
     const std::int64_t d = static_cast<std::int64_t>(b) - static_cast<std::int64_t>(a);
+    std::size_t j;
     if (d > kFarBelow && d < kFarAbove) [[likely]] {
-      // Branch-free binary search: the rows are short (a few dozen entries) and the searched
-      // vertex is unpredictable, so mispredicted branches were most of the cost.
-      std::uint64_t len = hi - lo;
-      if (len == 0) return kNotFound;
-      const std::int16_t want = static_cast<std::int16_t>(d);
-      const std::int16_t* base = deltas.data() + lo;
-      while (len > 1) {
-        const std::uint64_t half = len / 2;
-        base = base[half] <= want ? base + half : base;
-        len -= half;
-      }
-      return *base == want ? static_cast<std::uint64_t>(base - deltas.data()) : kNotFound;
+      j = Row16::find_near(deltas.data() + lo, len, static_cast<std::int16_t>(d));
+    } else {
+      if (far_begin.empty()) return kNotFound;
+      j = Row16::find_far(len, b, d < 0, far.data() + far_begin[a], far_begin[a + 1] - far_begin[a]);
     }
-    if (far_begin.empty()) return kNotFound;
-    const std::uint32_t fb = far_begin[a], fe = far_begin[a + 1];
-    for (std::uint32_t i = fb; i < fe; ++i) {
-      if (far[i] == b) return d < 0 ? lo + (i - fb) : hi - (fe - i);
-    }
-    return kNotFound;
+    return j == len ? kNotFound : lo + j;
   }
 
   /// The graph of the given rows (each sorted, no self entries): for tests and small inputs.

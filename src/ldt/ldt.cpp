@@ -397,9 +397,14 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
     // graph (~100 MB) were alive in full together, the stage's peak.
     // (In the heap below 256k points, as the block size: there the mappings cost more than
     // they save.)
-    std::vector<detail::MappedArray<std::uint32_t>> block_rows;
+    // Rows in 16 bits, as the graph's (candidate_graph.hpp: q − p, or an escape whose id is in
+    // the block's row_far list; row p's escaped ids start at row_far_at[p] there): half the
+    // bytes at the stage's peak, where the rows and the ball grid are alive together.
+    std::vector<detail::MappedArray<std::int16_t>> block_rows;
     block_rows.reserve(blocks);
     for (std::size_t blk = 0; blk < blocks; ++blk) block_rows.emplace_back(large);
+    std::vector<std::vector<std::uint32_t>> row_far(blocks);
+    std::vector<std::uint32_t> row_far_at(n, 0);
     tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t blk) {
       std::vector<std::uint32_t> ridx;
       std::vector<double> rd;
@@ -415,10 +420,17 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
       std::vector<std::uint32_t> passing;
       std::vector<std::uint32_t> out(maxc), sort_tmp(std::min(maxc, detail::kRankSortMax));
       auto& rows_out = block_rows[blk];
+      auto& far = row_far[blk];
+      auto append_row = [&](std::size_t p, const std::uint32_t* ids, std::uint32_t count) {
+        std::int16_t* dst = rows_out.tail(count);
+        for (std::uint32_t j = 0; j < count; ++j) dst[j] = detail::Row16::encode(static_cast<std::uint32_t>(p), ids[j], far);
+        rows_out.commit(count);
+      };
       // About what it will hold (~20 candidates per sample on clean samples), so that it
       // rarely moves: growing by copies from a small start was a tenth of the stage.
       rows_out.reserve((std::min(n, (blk + 1) * block_size) - blk * block_size) * std::min<std::size_t>(maxc, 24));
       for (std::size_t p = blk * block_size; p < std::min(n, (blk + 1) * block_size); ++p) {
+        row_far_at[p] = static_cast<std::uint32_t>(far.size());
         if (flags[p] & (kFlagDuplicate | kFlagDegenerate)) continue;
         const Eigen::Vector3d pp = P.col(static_cast<Eigen::Index>(p));
         const double limit = m_sq * spacing_sq[p];
@@ -432,8 +444,8 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
           // max_candidates passing: P_p is every usable sample that passes (below).
           const std::size_t in_ball = ball_grid.ball_tested(pp.data(), anisotropic ? N.col(static_cast<Eigen::Index>(p)).data() : nullptr, limit, hits, ball_block) - 1;  // p itself is in
           if (in_ball < K || K == n - 1) {
-            // Written straight at the block list's end (no copy when it is the row).
-            std::uint32_t* const row = rows_out.tail(hits.count);
+            if (passing.size() < hits.count) passing.resize(2 * hits.count);
+            std::uint32_t* const row = passing.data();
             std::uint32_t count = 0;
             for (std::size_t i = 0; i < hits.count; ++i) {
               const std::uint32_t q = hits.ids[i];
@@ -445,7 +457,7 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
               exact_row[p] = 1;
               cand_count[p] = count;
               detail::sort_candidate_row(row, count, sort_tmp.data());
-              rows_out.commit(count);
+              append_row(p, row, count);
               continue;
             }
           }
@@ -484,7 +496,7 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
           exact_row[p] = 1;
           cand_count[p] = count;
           detail::sort_candidate_row(passing.data(), count, sort_tmp.data());
-          rows_out.append(passing.data(), count);
+          append_row(p, passing.data(), count);
           continue;
         }
         near.clear();
@@ -543,7 +555,7 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
         for (std::uint32_t i = 0; i < count; ++i) out[i] = near[i].q;
         cand_count[p] = count;
         detail::sort_candidate_row(out.data(), count, sort_tmp.data());
-        rows_out.append(out.data(), count);
+        append_row(p, out.data(), count);
       }
       rows_out.release_unused();  // the reservation's pages that the rows did not fill
     });
@@ -563,6 +575,13 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
       }
     });
     auto row_of = [&](std::size_t q) { return block_rows[q >> block_shift].data() + row_at[q]; };
+    // Row q's escaped ids and how many: up to the next row's start in its block's list.
+    auto far_of = [&](std::size_t q) {
+      const std::vector<std::uint32_t>& list = row_far[q >> block_shift];
+      const bool last = q + 1 == n || ((q + 1) & (block_size - 1)) == 0;
+      const std::size_t end = last ? list.size() : row_far_at[q + 1];
+      return std::pair<const std::uint32_t*, std::size_t>(list.data() + row_far_at[q], end - row_far_at[q]);
+    };
     // Symmetrise: q ∈ P_p ⇒ p ∈ P_q. Most pairs are mutual already (~3/4 at 1M, uniform
     // torus); the one-sided ones are collected per block of points and routed, in block order, to the block of the row
     // they widen, so each row's additions arrive in ascending order whatever the schedule.
@@ -584,14 +603,15 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
       const std::uint8_t* exact = exact_row.data();
       const std::uint32_t* count = cand_count.data();
       const std::size_t lo = blk * block_size, hi = std::min(n, (blk + 1) * block_size);
-      const std::uint32_t* own = row_of(lo);  // a block's rows are contiguous, in order
+      const std::int16_t* own = row_of(lo);  // a block's rows are contiguous, in order
       std::vector<std::uint32_t> needs(maxc);
       for (std::size_t p = lo; p < hi; own += count[p], ++p) {
         const auto pu = static_cast<std::uint32_t>(p);
         const double* pp = pos + 3 * p;
+        const auto [own_far, own_far_count] = far_of(p);
         std::uint32_t k = 0;
         for (std::uint32_t j = 0; j < count[p]; ++j) {
-          const std::uint32_t q = own[j];
+          const std::uint32_t q = detail::Row16::at(pu, own, count[p], j, own_far, own_far_count);
           bool mutual;
           if (exact[q] && !prune) {
             // passes(q, p, row_dist_sq(P, q, p)), term by term.
@@ -606,9 +626,8 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
           } else if (exact[q]) {
             mutual = passes(q, pu, row_dist_sq(P, q, pu));
           } else {
-            const std::uint32_t* row = row_of(q);
-            const std::size_t at = detail::count_less(row, count[q], pu);  // lower_bound
-            mutual = at < count[q] && row[at] == pu;
+            const auto [q_far, q_far_count] = far_of(q);
+            mutual = detail::Row16::find(q, row_of(q), count[q], pu, q_far, q_far_count) < count[q];
           }
           needs[k] = q;  // kept only when one-sided (a quarter at 1M: a branch mispredicted)
           k += mutual ? 0 : 1;
@@ -695,31 +714,37 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
         }
       }
       std::vector<Span>().swap(incoming[blk]);
-      std::vector<std::uint32_t> merged;
+      std::vector<std::uint32_t> own_ids, merged;
       auto& far = block_far[blk];
       for (std::size_t p = lo; p < hi; ++p) {
-        const std::uint32_t* own = row_of(p);
+        const auto pu = static_cast<std::uint32_t>(p);
+        const std::int16_t* own = row_of(p);
+        const auto [own_far, own_far_count] = far_of(p);
         const std::uint32_t* add = adds.data() + add_at[p - lo];
         const std::uint32_t* add_end = adds.data() + add_at[p - lo + 1];
         const std::size_t len = graph.offsets[p + 1] - graph.offsets[p];
-        const std::uint32_t* row = own;
-        if (add != add_end) {
+        std::int16_t* out = graph.deltas.data() + graph.offsets[p];
+        if (add == add_end) {  // the same row, in the same 16-bit form
+          std::copy(own, own + len, out);
+          far.insert(far.end(), own_far, own_far + own_far_count);
+        } else {
+          own_ids.resize(cand_count[p]);
+          for (std::uint32_t j = 0; j < cand_count[p]; ++j) own_ids[j] = detail::Row16::at(pu, own, cand_count[p], j, own_far, own_far_count);
           merged.resize(len);
           if (std::is_sorted(add, add_end)) {
-            std::merge(own, own + cand_count[p], add, add_end, merged.begin());  // distinct ids: a p ∈ P_q adds nothing
+            std::merge(own_ids.begin(), own_ids.end(), add, add_end, merged.begin());  // distinct ids: a p ∈ P_q adds nothing
           } else {  // not expected (see above)
-            std::copy(add, add_end, std::copy(own, own + cand_count[p], merged.begin()));
+            std::copy(add, add_end, std::copy(own_ids.begin(), own_ids.end(), merged.begin()));
             std::sort(merged.begin(), merged.end());
           }
-          row = merged.data();
+          for (std::size_t j = 0; j < len; ++j) out[j] = detail::Row16::encode(pu, merged[j], far);
         }
-        std::int16_t* out = graph.deltas.data() + graph.offsets[p];
-        const auto pu = static_cast<std::uint32_t>(p);
-        for (std::size_t j = 0; j < len; ++j) out[j] = detail::CandidateGraph::encode(pu, row[j], far);
         graph.far_begin[p + 1] = static_cast<std::uint32_t>(far.size());  // within the block, for now
       }
       block_rows[blk].release();  // back to the system now (see block_rows)
+      std::vector<std::uint32_t>().swap(row_far[blk]);
     });
+    std::vector<std::uint32_t>().swap(row_far_at);
     {
       std::vector<std::uint64_t> far_at(blocks + 1, 0);
       for (std::size_t blk = 0; blk < blocks; ++blk) far_at[blk + 1] = far_at[blk] + block_far[blk].size();
