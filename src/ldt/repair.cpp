@@ -979,36 +979,20 @@ class Repair {
     // are added at loop vertices only, which are on the boundary already).
     const std::vector<std::uint32_t> open = collect_if(g_.size(), [&](std::size_t v) { return vface_[v] > 0 && vopen_[v] > 0; });
     if (open.empty()) return;  // closed (a clean sample): no scratch to set up
-    // Hole half-edges walked, one bit per slot in the original numbering (slot(); reset on
-    // return); extra edges created during the pass count as walked.
+    // Hole half-edges walked, one bit per slot in the original numbering (slot()); extra
+    // edges created during the pass count as walked. The scratch of this step (and of step
+    // G) lives for the call only: kept between calls, it was alive at the repair's peak, which
+    // is here (bunny_scans_aligned: 9 MB, with the list of walked slots that reset the bits).
     const std::uint64_t slots_at_start = g_.entries() + extra_edges_;
-    walked_.resize((slots_at_start + 63) / 64, 0);
-    struct Reset {
-      std::vector<std::uint64_t>& bits;
-      std::vector<std::uint64_t>& set;
-      ~Reset() {
-        for (std::uint64_t s : set) bits[s / 64] = 0;
-        set.clear();
-      }
-    } reset{walked_, walked_set_};
-    auto visited = [&](std::uint64_t s) { return s >= slots_at_start || (walked_[s / 64] >> (s % 64) & 1) != 0; };
-    auto walk = [&](std::uint64_t s) {
-      walked_[s / 64] |= std::uint64_t{1} << (s % 64);
-      walked_set_.push_back(s);
-    };
+    std::vector<std::uint64_t> walked((slots_at_start + 63) / 64, 0);
+    auto visited = [&](std::uint64_t s) { return s >= slots_at_start || (walked[s / 64] >> (s % 64) & 1) != 0; };
+    auto walk = [&](std::uint64_t s) { walked[s / 64] |= std::uint64_t{1} << (s % 64); };
     // The hole half-edges of every open vertex, read-only, in parallel: its only one (the
     // common case), or none when it has several. A vertex changed since (stamp_) is read
-    // again when the walk reaches it. open_at_ maps a vertex to its place in `open`.
+    // again when the walk reaches it. open_at maps a vertex to its place in `open`.
     const std::uint32_t pass_start = clock_;
     std::vector<std::pair<std::uint64_t, std::uint32_t>> single(open.size());
-    if (open_at_.size() != g_.size()) open_at_.assign(g_.size(), kNone);
-    struct ResetAt {
-      std::vector<std::uint32_t>& at;
-      const std::vector<std::uint32_t>& open;
-      ~ResetAt() {
-        for (std::uint32_t v : open) at[v] = kNone;
-      }
-    } reset_at{open_at_, open};
+    std::vector<std::uint32_t> open_at(g_.size(), kNone);
     tbb::parallel_for(tbb::blocked_range<std::size_t>(0, open.size(), 1024), [&](const auto& range) {
       std::vector<Corner> corners;
       std::vector<std::pair<std::uint64_t, std::uint32_t>> outs;
@@ -1016,13 +1000,13 @@ class Repair {
         gather_corners(open[i], corners);
         hole_out(open[i], corners, outs);
         single[i] = outs.size() == 1 ? outs[0] : std::pair{kNoSlot, kNone};
-        open_at_[open[i]] = static_cast<std::uint32_t>(i);
+        open_at[open[i]] = static_cast<std::uint32_t>(i);
       }
     });
     std::vector<Corner> corners;
     // The hole half-edges at v now: those of the parallel pass when v is unchanged.
     auto current = [&](std::uint32_t v, std::vector<std::pair<std::uint64_t, std::uint32_t>>& outs) {
-      const std::uint32_t i = open_at_[v];
+      const std::uint32_t i = open_at[v];
       if (i != kNone && single[i].second != kNone && unchanged_since(v, pass_start)) {
         outs.assign(1, single[i]);
         return;
@@ -1218,22 +1202,12 @@ class Repair {
     // Loop labels and components: a quad joins the loops of two different components (the
     // pieces a crack cut apart). Labels go stale after a bridge: the loops it touched are
     // skipped for the rest of this pass (the next round relabels).
-    // loop_id_ and succ_ (hole_next, valid while the loop is not stale) are kNone except at
-    // the starts (every walk below visits starts only), and are reset there on return.
+    // loop_id and succ (hole_next, valid while the loop is not stale) are kNone except at
+    // the starts (every walk below visits starts only). For this call only (see fill_holes).
     // Walks start at boundary vertices with one hole (the mesh does not change here).
     const std::vector<std::uint32_t> starts = collect_if(n, [&](std::size_t v) { return vface_[v] > 0 && vopen_[v] == 2; });
     if (starts.empty()) return 0;
-    if (loop_id_.size() != n) loop_id_.assign(n, kNone), succ_.assign(n, kNone);
-    std::vector<std::uint32_t>& loop_id = loop_id_;
-    std::vector<std::uint32_t>& succ = succ_;
-    struct Reset {
-      std::vector<std::uint32_t>& id;
-      std::vector<std::uint32_t>& next;
-      const std::vector<std::uint32_t>& at;
-      ~Reset() {
-        for (std::uint32_t v : at) id[v] = kNone, next[v] = kNone;
-      }
-    } reset{loop_id, succ, starts};
+    std::vector<std::uint32_t> loop_id(n, kNone), succ(n, kNone);
     std::vector<std::uint32_t> loop_component;
     std::vector<std::uint8_t> loop_stale;
     std::vector<std::uint32_t> walk;
@@ -1739,12 +1713,9 @@ class Repair {
   std::vector<std::uint32_t> vface_, vopen_;
   std::vector<std::uint32_t> fan_order_, fan_id_, fan_size_;  ///< fix_vertex scratch
   std::vector<std::uint8_t> dirty_flag_;
-  std::vector<std::uint32_t> loop_id_, succ_;  ///< step G scratch, kNone between calls
   std::vector<std::vector<Triangle>> islands_;  ///< step I: the released islands' faces
   std::size_t island_start_ = 0;                ///< step I: first face added after the release
   std::vector<Corner> fan_corners_;                 ///< fix_vertex scratch
-  std::vector<std::uint64_t> walked_, walked_set_;  ///< step D scratch: walked slots (bits), zero between calls
-  std::vector<std::uint32_t> open_at_;              ///< step D scratch, kNone between calls
   std::size_t max_row_ = 0;                    ///< longest row of the candidate graph
   std::vector<std::uint32_t> add_back_[2];     ///< see add_back()
   std::vector<std::uint32_t> dirty_;
