@@ -49,15 +49,19 @@ class ConcurrentSets {
       if (at(a).compare_exchange_weak(expected, b, std::memory_order_relaxed)) return;
     }
   }
-  /// Each point's root (its set's lowest member); call after all unions.
-  std::vector<std::uint32_t> roots(int threads) {
-    std::vector<std::uint32_t> root(parent_.size());
+  /// Each point's root (its set's lowest member); call after all unions. Consumes the sets:
+  /// the roots are written over the parents (a root is an ancestor, so finds running
+  /// beside the writes stay right) instead of into a second array of n.
+  std::vector<std::uint32_t> roots(int threads) && {
     run(threads, [&] {
-      tbb::parallel_for(tbb::blocked_range<std::size_t>(0, root.size(), 1 << 14), [&](const tbb::blocked_range<std::size_t>& r) {
-        for (std::size_t i = r.begin(); i != r.end(); ++i) root[i] = find(static_cast<std::uint32_t>(i));
+      tbb::parallel_for(tbb::blocked_range<std::size_t>(0, parent_.size(), 1 << 14), [&](const tbb::blocked_range<std::size_t>& r) {
+        for (std::size_t i = r.begin(); i != r.end(); ++i) {
+          const std::uint32_t root = find(static_cast<std::uint32_t>(i));
+          at(static_cast<std::uint32_t>(i)).store(root, std::memory_order_relaxed);
+        }
       });
     });
-    return root;
+    return std::move(parent_);
   }
 
  private:

@@ -1039,7 +1039,7 @@ std::size_t repair_patches(const GraphEdges& g, const Eigen::Matrix3Xd& normals,
       any_disagreeing = false;
       return 0;
     }
-    const std::vector<std::uint32_t> root = pieces.roots(threads);
+    const std::vector<std::uint32_t> root = std::move(pieces).roots(threads);
     // Boundary edges (kept, between two pieces) by slot, ascending.
     std::vector<std::vector<std::uint64_t>> found(g.block_count());
     g.for_blocks_indexed([&](std::size_t b, std::size_t s0, std::size_t s1) {
@@ -1621,7 +1621,7 @@ OrientResult orient_normals_with_graph(const PointCloud& cloud, const KnnGraph& 
         if (marked[u] && marked[v]) clusters.unite(u, v);
       });
     });
-    const std::vector<std::uint32_t> root = clusters.roots(threads);
+    const std::vector<std::uint32_t> root = std::move(clusters).roots(threads);
     std::vector<std::uint32_t> size(n, 0);
     for (std::size_t i = 0; i < n; ++i) ++size[root[i]];
     for (std::uint32_t i = 0; i < n; ++i) {
