@@ -186,6 +186,8 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
   const double diag = (P.rowwise().maxCoeff() - P.rowwise().minCoeff()).norm();
   const double abs_eps_sq = (1e-12 * diag) * (1e-12 * diag);
 
+  // Free heap pages are handed back between the stages above this much (repair.hpp).
+  const std::size_t release_min = n >= (std::size_t{1} << 18) ? detail::kReleaseMinBytesLarge : detail::kReleaseMinBytes;
   std::vector<std::uint8_t> flags(n, 0);
   std::vector<std::uint32_t> rep(n);
   std::vector<double> spacing_sq(n, 0.0);
@@ -766,7 +768,7 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
     // the bytes of storing each triangle's two far corners. (Rows sized like the candidate
     // rows cost 8 bytes per candidate, a joined copy the lists' size again.)
     clock.begin("ldt.fans");
-    detail::release_free_memory();  // what the candidate stage freed (repair.hpp)
+    detail::release_free_memory(release_min);  // what the candidate stage freed (repair.hpp)
     block_fans.resize(blocks);
     tbb::parallel_for(std::size_t{0}, blocks, [&](std::size_t blk) {
       detail::LocalFanScratch scratch;
@@ -1001,7 +1003,7 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
     // The conflicts are summed now (an integer sum: any order) rather than held to the end.
     for (std::size_t p = 0; p < n; ++p) result.stats.orientation_conflicts += conflict[p];
     conflict.reset();
-    detail::release_free_memory();
+    detail::release_free_memory(release_min);
     // Joined in block order, each block copied in parallel to its place.
     std::vector<std::size_t> first(blocks + 1, 0);
     for (std::size_t blk = 0; blk < blocks; ++blk) first[blk + 1] = first[blk] + block_tris[blk].faces.size();
@@ -1027,7 +1029,7 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
 
   // ---- reconciliation: oriented 2-manifold (repair.cpp) ----------------------------------
   clock.begin("ldt.repair");
-  detail::release_free_memory();  // the triangle stage's per-block lists
+  detail::release_free_memory(release_min);  // the triangle stage's per-block lists
   std::vector<std::uint8_t> open_cell(n);
   for (std::size_t p = 0; p < n; ++p) open_cell[p] = (flags[p] & kFlagOpen) ? 1 : 0;
   detail::RepairOutcome rep_out;
@@ -1115,8 +1117,11 @@ LdtResult detail::reconstruct_ldt_consuming(const PointCloud& cloud, const LdtOp
     }
   }
   const auto t0 = Clock::now();
-  // The fixed total order of the samples: Morton rank (the same order KnnIndex uses).
-  const std::vector<std::uint32_t> order = reuse.index != nullptr ? reuse.index->spatial_order() : spatial_order(cloud.positions, options.threads);
+  // The fixed total order of the samples: Morton rank (the same order KnnIndex uses). The
+  // index's own when there is one (not copied: in the pipeline it is the identity, and a copy
+  // stayed alive through every stage).
+  const std::vector<std::uint32_t> own_order = reuse.index != nullptr ? std::vector<std::uint32_t>{} : spatial_order(cloud.positions, options.threads);
+  const std::vector<std::uint32_t>& order = reuse.index != nullptr ? reuse.index->spatial_order() : own_order;
   bool identity = true;
   for (std::size_t s = 0; s < n && identity; ++s) identity = order[s] == s;
 

@@ -1349,7 +1349,7 @@ class Repair {
         sets.unite(t[0], t[2]);
       }
     });
-    return sets.roots(-1);
+    return std::move(sets).roots(-1);
   }
 
   /// Step I (see the header comment), first half: remove the faces of the islands (as step H
@@ -1792,15 +1792,18 @@ RepairOutcome repair_mesh(const CandidateGraph& graph, CandidateTriangles&& cand
   return r.finish(std::move(out));
 }
 
-void release_free_memory() {
+void release_free_memory(std::size_t min_free) {
 #if defined(__GLIBC__) && __GLIBC_PREREQ(2, 33)
   // A trim hands back every free page, and the next stage faults them in again; on virtual
   // machines a page fault costs microseconds (the 36k-point bunny spent a third of its run
   // re-faulting what three trims gave back). Only worth it when much is free: ~40-64 MB at
   // 1M points, a few MB on the bunny.
-  if (mallinfo2().fordblks >= kReleaseMinBytes) malloc_trim(0);
+  if (mallinfo2().fordblks >= min_free) malloc_trim(0);
 #elif defined(__GLIBC__)
+  (void)min_free;
   malloc_trim(0);
+#else
+  (void)min_free;
 #endif
 }
 

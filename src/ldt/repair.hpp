@@ -89,11 +89,14 @@ RepairOutcome repair_mesh(const CandidateGraph& graph, CandidateTriangles&& cand
                           std::span<const std::uint8_t> open_cell, const RepairSettings& settings);
 
 /// Hands the heap's free pages back to the system (glibc: malloc_trim; elsewhere nothing)
-/// when at least kReleaseMinBytes are free. The per-block lists of the candidate stage are
+/// when at least `min_free` bytes are free. The per-block lists of the candidate stage are
 /// freed in the middle of the heap, where free() keeps their pages: at 1M points ~40-60 MB
 /// stayed resident under the stages after it. Below the bound the pages are kept for the
-/// next stage, which would otherwise fault them in again.
+/// next stage, which would otherwise fault them in again: on small clouds that costs more
+/// than the pages (the bunny's run took 0.07 → 0.12 s with a 4 MB bound), on large ones the
+/// pages are the peak (bunny_scans_aligned: 5 MiB of ~110 kept under the repair at 32 MB).
 inline constexpr std::size_t kReleaseMinBytes = std::size_t{32} << 20;
-void release_free_memory();
+inline constexpr std::size_t kReleaseMinBytesLarge = std::size_t{4} << 20;
+void release_free_memory(std::size_t min_free = kReleaseMinBytes);
 
 }  // namespace tessera::detail
