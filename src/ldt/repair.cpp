@@ -150,6 +150,14 @@ constexpr double kJoinMaxOpen = 0.125;
 /// Step F: b's faces plus the ear must turn 2π about b within this (curved surfaces have an
 /// angle defect; an ear that overlaps b's faces is off by far more).
 constexpr double kFanTurnToleranceRad = 30.0 * 3.14159265358979323846 / 180.0;
+/// Step D's slits (is_slit()): loops up to this long are walked in the last D, and those
+/// that are slits filled by fill_shortest() (O(k³): 400 edges take ~10 ms).
+constexpr std::size_t kMaxSlitEdges = 400;
+/// A slit: at least this share of its vertices has a candidate on the loop, at least
+/// kSlitMinSteps places away along it, within kSlitAcross mean loop edges.
+constexpr double kSlitMinThin = 0.6;
+constexpr std::size_t kSlitMinSteps = 4;
+constexpr double kSlitAcross = 1.5;
 
 /// build_slots(): a candidate edge whose place in its row is not kept.
 constexpr std::uint64_t kFarEdge = 255;
@@ -979,6 +987,12 @@ class Repair {
     // are added at loop vertices only, which are on the boundary already).
     const std::vector<std::uint32_t> open = collect_if(g_.size(), [&](std::size_t v) { return vface_[v] > 0 && vopen_[v] > 0; });
     if (open.empty()) return;  // closed (a clean sample): no scratch to set up
+    // The last D also walks longer loops, for is_slit(), where at most kJoinMaxOpen of the
+    // samples are on a boundary (as step I): on noisy overlapping scans a third are, and
+    // their ~300 thin gaps took 0.1 s of fill_shortest() on bunny_scans_aligned (1,930 →
+    // 1,695 loops; its --smooth mode is the one for such scans).
+    const bool slits = in_3d && static_cast<double>(open.size()) <= kJoinMaxOpen * static_cast<double>(g_.size());
+    const std::size_t walk_limit = slits ? std::max(max_edges, kMaxSlitEdges) : max_edges;
     // Hole half-edges walked, one bit per slot in the original numbering (slot()); extra
     // edges created during the pass count as walked. The scratch of this step (and of step
     // G) lives for the call only: kept between calls, it was alive at the repair's peak, which
@@ -1031,7 +1045,7 @@ class Repair {
         bool ok = true;
         while (cur != a) {
           loop.push_back(cur);
-          if (loop.size() > max_edges) {
+          if (loop.size() > walk_limit) {
             ok = false;  // too long to be a small hole; later starts stop at visited slots
             break;
           }
@@ -1043,7 +1057,7 @@ class Repair {
           walk(outs[0].first);
           cur = outs[0].second;
         }
-        if (!ok || loop.size() < 3 || loop.size() > max_edges) continue;
+        if (!ok || loop.size() < 3) continue;
         {
           std::vector<std::uint32_t> sorted = loop;
           std::sort(sorted.begin(), sorted.end());
@@ -1056,6 +1070,16 @@ class Repair {
         std::size_t open = 0;
         for (std::uint32_t v : loop) open += open_cell_[v] ? 1 : 0;
         if (2 * open >= loop.size()) continue;  // a sampled boundary: keep it open
+        if (loop.size() > max_edges) {  // only with `slits` (walk_limit)
+          const std::size_t added = is_slit(loop) ? fill_shortest(loop) : 0;
+          if (added > 0) {
+            ++out.holes_filled;
+            ++out.holes_filled_3d;
+            ++out.slits_filled;
+            out.hole_triangles += added;
+          }
+          continue;
+        }
         std::size_t added = clip_ears(loop);
         if (added == 0 && in_3d) {
           added = fill_shortest(loop);
@@ -1584,6 +1608,41 @@ class Repair {
     return add_planned(planned);
   }
 
+  /// Step D, last round: whether a loop longer than max_hole_edges is a slit, a gap whose
+  /// two sides run within about a sample spacing of each other (kSlitMinThin of its vertices
+  /// have a candidate on the loop across it, kSlitMinSteps places away along it or more).
+  /// These are the cracks along sharp creases (CAD parts): there the fans of the samples on
+  /// the two faces project the crease differently and disagree, and the gap left is one long
+  /// loop (fandisk: loops of 348, 112 and 72 edges whose sides are 0.9 mean edges apart; the
+  /// rows along its creases are much closer than its samples along them, so the gaps' sides
+  /// are not ears that step F could close). fill_shortest() closes a slit in 3D with its
+  /// short diagonals across. A round hole or a scan's rim is not thin and stays open.
+  bool is_slit(const std::vector<std::uint32_t>& loop) const {
+    const std::size_t k = loop.size();
+    double mean = 0.0;
+    for (std::size_t i = 0; i < k; ++i) mean += (pos_.col(loop[i]) - pos_.col(loop[(i + 1) % k])).norm();
+    mean /= static_cast<double>(k);
+    if (!(mean > 0.0)) return false;
+    std::unordered_map<std::uint32_t, std::uint32_t> place;
+    place.reserve(2 * k);
+    for (std::size_t i = 0; i < k; ++i) place.emplace(loop[i], static_cast<std::uint32_t>(i));
+    const double across_sq = (kSlitAcross * mean) * (kSlitAcross * mean);
+    std::size_t thin = 0;
+    for (std::size_t i = 0; i < k; ++i) {
+      const std::uint32_t v = loop[i];
+      for (std::uint64_t e = g_.offsets[v]; e < g_.offsets[v + 1]; ++e) {
+        const auto it = place.find(g_.at(v, e));
+        if (it == place.end()) continue;
+        const std::size_t j = it->second, d = i > j ? i - j : j - i;
+        if (std::min(d, k - d) >= kSlitMinSteps && (pos_.col(v) - pos_.col(it->first)).squaredNorm() <= across_sq) {
+          ++thin;
+          break;
+        }
+      }
+    }
+    return static_cast<double>(thin) >= kSlitMinThin * static_cast<double>(k);
+  }
+
   /// Adds a hole's planned triangles (each closing v_a→v_b→v_c with the diagonal v_c–v_a),
   /// all or nothing: when one conflicts after all, the ones added are rolled back. Returns
   /// the triangles added.
@@ -1601,7 +1660,8 @@ class Repair {
 
   /// Step D's fallback when ear clipping finds no triangulation (the loop does not project to
   /// a simple polygon): the triangulation of the loop in 3D whose diagonals are shortest in
-  /// total, by dynamic programming over its sub-chains (O(k³), k ≤ max_hole_edges). Diagonals
+  /// total, by dynamic programming over its sub-chains (O(k³), k ≤ max_hole_edges, or
+  /// kMaxSlitEdges for a slit). Diagonals
   /// as in clip_ears(). Only a loop that faces the way of the faces along it: the loop of an
   /// island runs the other way round (its faces are inside it), and filling it would add the
   /// island's faces reversed. All-or-nothing; returns the triangles added.
@@ -1624,6 +1684,15 @@ class Repair {
     if (!(around.dot(area) > 0.0)) return 0;
     max_diagonal_sq *= 4.0;  // as in clip_ears()
     constexpr double kInf = std::numeric_limits<double>::infinity();
+    // Each loop vertex's farthest candidate: a pair farther apart is no candidate edge (the
+    // graph is symmetric), so most long pairs need no search (slits of hundreds of edges).
+    std::vector<double> reach_sq(k, 0.0);
+    for (std::size_t i = 0; i < k; ++i) {
+      const std::uint32_t v = loop[i];
+      for (std::uint64_t e = g_.offsets[v]; e < g_.offsets[v + 1]; ++e) {
+        reach_sq[i] = std::max(reach_sq[i], (pos_.col(g_.at(v, e)) - pos_.col(v)).squaredNorm());
+      }
+    }
     // length[i·k + j] (i < j): the length of diagonal v_i–v_j, kInf where it may not be one.
     std::vector<double> length(k * k, kInf);
     for (std::size_t i = 0; i < k; ++i) {
@@ -1631,7 +1700,11 @@ class Repair {
         if (i == 0 && j == k - 1) continue;  // the loop edge v_{k-1}→v_0
         const std::uint32_t a = loop[i], c = loop[j];
         const double d_sq = (pos_.col(a) - pos_.col(c)).squaredNorm();
-        if (edge_has_face(a, c) || (slot(c, a) == kNoSlot && d_sq > max_diagonal_sq)) continue;
+        if (d_sq > max_diagonal_sq) {  // then only a candidate edge, or one with an extra slot
+          const bool may_be_edge = d_sq <= reach_sq[j] || (!has_extra_.empty() && has_extra_[c] != 0);
+          if (!may_be_edge || slot(c, a) == kNoSlot) continue;
+        }
+        if (edge_has_face(a, c)) continue;
         length[i * k + j] = std::sqrt(d_sq);
       }
     }

@@ -68,6 +68,7 @@ struct RepairOutcome {
   std::size_t three_edge_holes = 0;
   std::size_t holes_filled = 0;
   std::size_t holes_filled_3d = 0;   ///< of holes_filled: by step D's 3D fallback (fill_shortest)
+  std::size_t slits_filled = 0;      ///< of holes_filled_3d: slits longer than max_hole_edges (is_slit)
   std::size_t hole_triangles = 0;    ///< includes notch_triangles
   std::size_t notch_triangles = 0;   ///< step F: sharp concave boundary corners closed
   std::size_t removed_debris = 0;    ///< step H: faces of tiny components next to a large one

@@ -93,28 +93,36 @@ void check(const Bounds& b) {
 }
 
 // The pure pipeline (default options) on clean samples: meshes' vertices and single scans.
-// Bounds: the counts measured 2026-12-15 (session 8, repair steps D-in-3D and I).
+// Bounds: the counts measured 2026-12-15 (session 9: step D fills slits; session 8: steps
+// D-in-3D and I).
 TEST(LdtRealData, Bunny) { check({"bunny", "bunny", 0, 1, 3, 0, 0.0160, 1.0}); }
 TEST(LdtRealData, BunnyScan000) { check({"bunny_scan000", "bunny_scan000", 0, 9, 9, -1, 0.0500, 0.9999}); }
 TEST(LdtRealData, Face) { check({"face", "face", 0, 1, 1, 0, 0.0052, 1.0}); }
 TEST(LdtRealData, LionStatue) { check({"lionstatue", "lionstatue", 0, 1, 1, 3, 0.0025, 1.0}); }
-TEST(LdtRealData, SrbDc) { check({"srb_dc", "srb_dc", 0, 2, 2, 8, 0.0040, 0.9990}); }
+TEST(LdtRealData, SrbDc) { check({"srb_dc", "srb_dc", 0, 2, 1, 8, 0.0040, 0.9990}); }
 TEST(LdtRealData, SrbLordQuas) { check({"srb_lord_quas", "srb_lord_quas", 0, 1, 0, 0, 0.0042, 0.9990}); }
 // Armadillo: a 3-face island over the closed surface until repair step I joined it.
 TEST(LdtRealData, Armadillo) { check({"armadillo", "armadillo", 0, 1, 0, 0, 0.0075, 1.0}); }
 // srb_anchor's vertices form square grids on its flat faces: every cell is (nearly)
 // cocircular. The shared tie rule of local_delaunay.hpp took it from 250 components to 75 and
 // to the reference genus; the rest are cracks along feature edges.
-TEST(LdtRealData, SrbAnchorGridDegenerate) { check({"srb_anchor", "srb_anchor", 0, 63, 76, 4, 0.0042, 0.9995}); }
+TEST(LdtRealData, SrbAnchorGridDegenerate) { check({"srb_anchor", "srb_anchor", 0, 63, 69, 4, 0.0042, 0.9995}); }
+
+// fandisk: a CAD part, its vertices dense across its sharp creases and sparse along them.
+// The fans on either side of a crease disagree, leaving long thin cracks (11 loops, up to
+// 348 edges, before step D filled slits).
+TEST(LdtRealData, FandiskCreases) { check({"fandisk", "fandisk", 0, 9, 9, 0, 0.0140, 1.0}); }
+// nefertiti: two cracks of 69 and 65 edges closed as slits.
+TEST(LdtRealData, Nefertiti) { check({"nefertiti", "nefertiti", 0, 2, 1, -1, 0.0100, 0.9999}); }
 
 // Overlapping noisy scans: the scale-space pass (--smooth 2).
 TEST(LdtRealData, BunnyScansAlignedSmoothed) {
-  check({"bunny_scans_aligned", "bunny", 2, 1, 21, 0, 0.0140, 0.9990});
+  check({"bunny_scans_aligned", "bunny", 2, 1, 19, 0, 0.0140, 0.9990});
 }
-TEST(LdtRealData, SrbAnchorScanSmoothed) { check({"srb_anchor_scan", "srb_anchor", 2, 1, 8, 4, 0.0800, 0.9990}); }
+TEST(LdtRealData, SrbAnchorScanSmoothed) { check({"srb_anchor_scan", "srb_anchor", 2, 1, 5, 4, 0.0800, 0.9990}); }
 
 // srb_daratech (default: genus 6 of 7, 1 component, 3 loops) and srb_dc_scan (--smooth 2:
-// 1 component, 11 loops, genus 7 of 8) are left out for the time budget; their numbers are
+// 1 component, 7 loops, genus 7 of 8) are left out for the time budget; their numbers are
 // in docs/ldt.md.
 
 // The repair (notches, bridges, hole filling) is serial and in a fixed order: the mesh does

@@ -143,7 +143,7 @@ RepairOutcome run(const Input& in, RepairSettings settings, int threads) {
 std::string describe(const RepairOutcome& r) {
   return "faces " + std::to_string(r.triangles.size()) + " added_back " + std::to_string(r.added_back) + " three " +
          std::to_string(r.three_edge_holes) + " holes " + std::to_string(r.holes_filled) + " in 3d " +
-         std::to_string(r.holes_filled_3d) + " hole_tris " +
+         std::to_string(r.holes_filled_3d) + " slits " + std::to_string(r.slits_filled) + " hole_tris " +
          std::to_string(r.hole_triangles) + " notches " + std::to_string(r.notch_triangles) + " debris " +
          std::to_string(r.removed_debris) + " joined " + std::to_string(r.islands_joined) + " bridges " + std::to_string(r.bridges) + " removed " +
          std::to_string(r.removed_nonmanifold);
@@ -341,6 +341,53 @@ TEST(RepairSteps, LongLoopsAndSampledBoundariesAreLeftToNotches) {
   r = run(in, s, 2);
   EXPECT_EQ(r.hole_triangles, 0u);
   EXPECT_EQ(open_vertices(r), 6u);
+}
+
+/// A 60 × 20 torus without the quads (i, j) for i in [10, 40), j in [5, 5 + width): a gap
+/// of 30 quads along the surface. The normals of its rim samples are tilted 70° away from
+/// the gap, as PCA blends them across a crease: step F's ears then agree with none of them.
+Input torus_with_gap(int width) {
+  constexpr int nu = 60, nv = 20;
+  Input in = torus_layers(nu, nv, 1);
+  auto id = [&](int i, int j) { return static_cast<std::uint32_t>(i * nv + j); };
+  std::set<std::uint32_t> corner;  // the removed quads' first corners
+  for (int i = 10; i < 40; ++i) {
+    for (int j = 5; j < 5 + width; ++j) corner.insert(id(i, j));
+  }
+  std::erase_if(in.candidates, [&](const FanTriangle& t) { return corner.count(std::min({t.a, t.b, t.c})) > 0; });
+  for (int i = 10; i <= 40; ++i) {
+    for (const int j : {5, 5 + width}) {
+      const std::uint32_t v = id(i, j);
+      const Eigen::Vector3d across = (in.positions.col(id(i, j + 1)) - in.positions.col(id(i, j - 1))).normalized();
+      const double side = j == 5 ? -1.0 : 1.0;  // away from the gap
+      in.normals.col(v) = (std::cos(70.0 * std::numbers::pi / 180.0) * in.normals.col(v) +
+                           side * std::sin(70.0 * std::numbers::pi / 180.0) * across).normalized();
+    }
+  }
+  return in;
+}
+
+TEST(RepairSteps, SlitLongerThanTheHoleLimitIsFilledIn3d) {
+  // One quad wide: a loop of 62 edges (over max_hole_edges) whose sides are one grid step
+  // apart. The last step D fills it as a slit, in 3D.
+  const Input in = torus_with_gap(1);
+  const RepairOutcome r = run(in, {}, 2);
+  EXPECT_EQ(r.slits_filled, 1u) << describe(r);
+  EXPECT_EQ(r.holes_filled_3d, 1u) << describe(r);
+  EXPECT_EQ(open_vertices(r), 0u) << describe(r);  // closed again
+  EXPECT_EQ(r.triangles.size(), 2u * 60 * 20) << describe(r);
+  expect_oriented_manifold(r, in.graph.size(), "slit");
+  expect_matches_reference(in, "slit");
+}
+
+TEST(RepairSteps, WideGapIsNoSlit) {
+  // Three quads wide: its sides are three grid steps apart, not a slit; it stays open.
+  const Input in = torus_with_gap(3);
+  const RepairOutcome r = run(in, {}, 2);
+  EXPECT_EQ(r.slits_filled, 0u) << describe(r);
+  EXPECT_GT(open_vertices(r), 40u) << describe(r);
+  expect_oriented_manifold(r, in.graph.size(), "wide gap");
+  expect_matches_reference(in, "wide gap");
 }
 
 TEST(RepairSteps, HoleThatDoesNotProjectIsFilledIn3d) {
