@@ -29,7 +29,9 @@
 //      project to a simple polygon: holes around tips, across folds) is triangulated in 3D
 //      instead, with the shortest diagonals in total (fill_shortest), when it faces the way
 //      of the faces around it (an island's own outline faces the other way; filling it would
-//      make a two-sided bubble);
+//      make a two-sided bubble); and a loop longer than max_hole_edges that is a slit, its two
+//      sides within about a sample spacing of each other (the cracks along sharp creases,
+//      where the fans on the two faces disagree), is filled the same way (is_slit());
 //   G. (in each round, before D) bridge strip-shaped gaps between two components: for a hole
 //      half-edge a→b and a hole half-edge x→y of another component's loop facing it (x a
 //      candidate of b, y of a), add the quad (a, b, x), (a, x, y). One triangle alone would
