@@ -22,6 +22,7 @@
 #include <limits>
 #include <memory>
 #include <new>
+#include <numeric>
 #include <optional>
 #include <stdexcept>
 #include <string>
@@ -1032,6 +1033,15 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
   detail::release_free_memory(release_min);  // the triangle stage's per-block lists
   std::vector<std::uint8_t> open_cell(n);
   for (std::size_t p = 0; p < n; ++p) open_cell[p] = (flags[p] & kFlagOpen) ? 1 : 0;
+  // Under the repair (the pipeline's peak on noisy scans) only the duplicates' representatives
+  // are kept (rep[p] = p for the others), and the truncation marks as a count.
+  std::vector<std::pair<std::uint32_t, std::uint32_t>> duplicate_of;
+  for (std::size_t p = 0; p < n; ++p) {
+    if (rep[p] != p) duplicate_of.emplace_back(static_cast<std::uint32_t>(p), rep[p]);
+  }
+  std::vector<std::uint32_t>().swap(rep);
+  const auto truncated_count = static_cast<std::size_t>(std::count(truncated.begin(), truncated.end(), std::uint8_t{1}));
+  std::vector<std::uint8_t>().swap(truncated);
   detail::RepairOutcome rep_out;
   detail::with_threads(options.threads, [&] {
     rep_out = detail::repair_mesh(graph, std::move(tris), P, N, open_cell,
@@ -1048,7 +1058,10 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
   st.removed_nonmanifold = rep_out.removed_nonmanifold;
   st.candidates = graph.entries();
   result.status.resize(n);
-  result.representative = std::move(rep);
+  result.representative.resize(n);
+  std::iota(result.representative.begin(), result.representative.end(), std::uint32_t{0});
+  for (const auto& [p, r] : duplicate_of) result.representative[p] = r;
+  st.truncated_candidates = truncated_count;
   std::size_t open_edges = 0;
   for (std::size_t p = 0; p < n; ++p) {
     PointStatus s;
@@ -1059,7 +1072,6 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
     else s = PointStatus::kInterior, ++st.interior;
     result.status[p] = s;
     if (flags[p] & kFlagOpen) ++st.open_cells;
-    if (truncated[p]) ++st.truncated_candidates;
     open_edges += rep_out.vertex_open[p];
   }
   st.boundary_edges = open_edges / 2;

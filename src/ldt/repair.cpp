@@ -1007,7 +1007,9 @@ class Repair {
     // common case), or none when it has several. A vertex changed since (stamp_) is read
     // again when the walk reaches it. open_at maps a vertex to its place in `open`.
     const std::uint32_t pass_start = clock_;
-    std::vector<std::pair<std::uint64_t, std::uint32_t>> single(open.size());
+    // (As two arrays: a pair is padded to 16 bytes, and this is alive at the repair's peak.)
+    std::vector<std::uint64_t> single_slot(open.size());
+    std::vector<std::uint32_t> single_to(open.size());
     std::vector<std::uint32_t> open_at(g_.size(), kNone);
     tbb::parallel_for(tbb::blocked_range<std::size_t>(0, open.size(), 1024), [&](const auto& range) {
       std::vector<Corner> corners;
@@ -1015,7 +1017,8 @@ class Repair {
       for (std::size_t i = range.begin(); i != range.end(); ++i) {
         gather_corners(open[i], corners);
         hole_out(open[i], corners, outs);
-        single[i] = outs.size() == 1 ? outs[0] : std::pair{kNoSlot, kNone};
+        single_slot[i] = outs.size() == 1 ? outs[0].first : kNoSlot;
+        single_to[i] = outs.size() == 1 ? outs[0].second : kNone;
         open_at[open[i]] = static_cast<std::uint32_t>(i);
       }
     });
@@ -1023,8 +1026,8 @@ class Repair {
     // The hole half-edges at v now: those of the parallel pass when v is unchanged.
     auto current = [&](std::uint32_t v, std::vector<std::pair<std::uint64_t, std::uint32_t>>& outs) {
       const std::uint32_t i = open_at[v];
-      if (i != kNone && single[i].second != kNone && unchanged_since(v, pass_start)) {
-        outs.assign(1, single[i]);
+      if (i != kNone && single_to[i] != kNone && unchanged_since(v, pass_start)) {
+        outs.assign(1, {single_slot[i], single_to[i]});
         return;
       }
       gather_corners(v, corners);
