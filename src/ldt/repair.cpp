@@ -36,7 +36,7 @@
 //      half-edge a→b and a hole half-edge x→y of another component's loop facing it (x a
 //      candidate of b, y of a), add the quad (a, b, x), (a, x, y). One triangle alone would
 //      pinch x; the pair attaches to both sides. Both triangles must face the way of their
-//      vertices' normals (within 60°) and be no slivers. Two loops of one component are never
+//      vertices' normals (within ~87°; 60° in the scale-space mode) and be no slivers. Two loops of one component are never
 //      bridged (that would add a handle), nor is one loop split (measured: no gain);
 //   then B, C, G, D, E twice more, since removals open room for new triangles;
 //   F. close notches: a boundary vertex b between hole half-edges a→b, b→c gets the ear
@@ -134,7 +134,15 @@ constexpr std::uint64_t kSpare = std::uint64_t{1} << 63;
 /// sharp (a mild bend of a sampled boundary, or a round hole of more than ~4 samples, is
 /// never this sharp, so real boundaries keep their shape).
 constexpr double kMaxEarAngleRad = 100.0 * 3.14159265358979323846 / 180.0;
-constexpr double kBridgeMinCos = 0.5;    ///< step G: triangle vs vertex normals, within 60°
+constexpr double kBridgeMinCos = 0.5;    ///< steps F, G: triangle vs vertex normals, within 60°
+/// Step G without the scale-space mode: within ~87° (a bridge still never joins two sheets that
+/// face apart). The pieces a crease or a tip cut off meet the surface at a fold, where the
+/// bridges' normals are 60–90° from some vertex normals: falconstatue 39 → 25 pieces,
+/// happy_vrip_res3 38 → 35, dragon_vrip_res3 18 → 12, horse 5 → 2, demosthenes 4 → 2, the
+/// LiDAR frame 2,960 → 2,304 (at 90° fandisk gained a piece). In the scale-space mode the
+/// small pieces are flaps between layers, which step H drops; bridging them in there left
+/// more loops (bunny_scans_aligned --smooth 2: 19 → 23).
+constexpr double kBridgeMinCosClean = 0.05;
 constexpr double kBridgeMinShape = 0.2;  ///< step G: 2·area / longest edge² (0.5 for a right isosceles)
 /// Step H: components of at most this many faces are debris when another component has at
 /// least kDebrisRatio times as many (overlapping scans leave flaps and tiny closed bubbles
@@ -281,6 +289,9 @@ class Repair {
     stamp_.assign(n, 0);
     for (std::size_t v = 0; v < n; ++v) max_row_ = std::max<std::size_t>(max_row_, g_.offsets[v + 1] - g_.offsets[v]);
   }
+
+  /// RepairSettings::remove_debris: step G bridges within 60° of the vertex normals only.
+  void set_scale_space_mode() { bridge_min_cos_ = kBridgeMinCos; }
 
   /// Where b is in a's row of the candidate graph, or kNoSlot.
   std::uint64_t graph_position(std::uint32_t a, std::uint32_t b) const {
@@ -1209,7 +1220,7 @@ class Repair {
     return !(ab.cross(ac).norm() > min_shape * longest_sq);
   }
 
-  bool agrees_with_normals(std::uint32_t a, std::uint32_t b, std::uint32_t c) const {
+  bool agrees_with_normals(std::uint32_t a, std::uint32_t b, std::uint32_t c, double min_cos = kBridgeMinCos) const {
     const Eigen::Vector3d t = (pos_.col(b) - pos_.col(a)).cross(pos_.col(c) - pos_.col(a));
     const double len = t.norm();
     const double longest_sq = std::max({(pos_.col(b) - pos_.col(a)).squaredNorm(), (pos_.col(c) - pos_.col(b)).squaredNorm(),
@@ -1217,7 +1228,7 @@ class Repair {
     // Slivers (smallest angle under ~10°) would hide a fold: refuse them.
     if (!(len > kBridgeMinShape * longest_sq)) return false;
     for (std::uint32_t v : {a, b, c}) {
-      if (t.dot(nrm_.col(v)) < kBridgeMinCos * len) return false;
+      if (t.dot(nrm_.col(v)) < min_cos * len) return false;
     }
     return true;
   }
@@ -1342,7 +1353,7 @@ class Repair {
           if (labelled && loop_component[lx] == loop_component[la]) continue;
           if (edge_has_face(b, x) || edge_has_face(a, x)) continue;
           if (slot(a, y) == kNoSlot || slot(a, x) == kNoSlot || edge_has_face(a, y)) continue;
-          if (!agrees_with_normals(a, b, x) || !agrees_with_normals(a, x, y)) continue;
+          if (!agrees_with_normals(a, b, x, bridge_min_cos_) || !agrees_with_normals(a, x, y, bridge_min_cos_)) continue;
           components();
           if (loop_component[lx] == loop_component[la]) continue;
           // Shortest diagonals: the pair closest to a Delaunay split of the quad.
@@ -1803,6 +1814,7 @@ class Repair {
   std::uint32_t clock_ = 1;
   bool reference_ = false;  ///< RepairSettings::reference_steps
   bool all_slots_ = false;  ///< RepairSettings::all_slots
+  double bridge_min_cos_ = kBridgeMinCosClean;  ///< step G (set_scale_space_mode())
   std::vector<std::uint32_t> tried_[2];
   std::vector<std::uint64_t> mask_, rank_;  ///< graph positions with a compact slot (build_slots())
   std::vector<std::uint64_t> given_;        ///< graph positions given a slot later (new_slot())
@@ -1837,6 +1849,7 @@ RepairOutcome repair_mesh(const CandidateGraph& graph, CandidateTriangles&& cand
                           const Eigen::Matrix3Xd& positions, const Eigen::Matrix3Xd& normals,
                           std::span<const std::uint8_t> open_cell, const RepairSettings& settings) {
   Repair r(graph, positions, normals, open_cell, settings.reference_steps, settings.all_slots);
+  if (settings.remove_debris) r.set_scale_space_mode();
   RepairOutcome out;
   const std::size_t count = candidates.faces.size();
   r.adopt(std::move(candidates));

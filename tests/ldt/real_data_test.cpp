@@ -110,10 +110,13 @@ TEST(LdtRealData, SrbAnchorGridDegenerate) { check({"srb_anchor", "srb_anchor", 
 
 // fandisk: a CAD part, its vertices dense across its sharp creases and sparse along them.
 // The fans on either side of a crease disagree, leaving long thin cracks (11 loops, up to
-// 348 edges, before step D filled slits).
-TEST(LdtRealData, FandiskCreases) { check({"fandisk", "fandisk", 0, 9, 9, 0, 0.0140, 1.0}); }
-// nefertiti: two cracks of 69 and 65 edges closed as slits.
-TEST(LdtRealData, Nefertiti) { check({"nefertiti", "nefertiti", 0, 2, 1, -1, 0.0100, 0.9999}); }
+// 348 edges, before step D filled slits). (The CLI, whose normals come from the sorted copy,
+// gets 9 / 9: the crease samples are sensitive to the neighbours' tie order.)
+TEST(LdtRealData, FandiskCreases) { check({"fandisk", "fandisk", 0, 10, 10, 0, 0.0100, 1.0}); }
+// nefertiti: two cracks of 69 and 65 edges closed as slits, an island bridged (step G).
+TEST(LdtRealData, Nefertiti) { check({"nefertiti", "nefertiti", 0, 1, 1, 0, 0.0100, 0.9999}); }
+// horse: pieces cut off at its tips bridged to the surface (step G within ~87°): 5 → 2.
+TEST(LdtRealData, Horse) { check({"horse", "horse", 0, 2, 3, 0, 0.0100, 0.9998}); }
 
 // Overlapping noisy scans: the scale-space pass (--smooth 2).
 TEST(LdtRealData, BunnyScansAlignedSmoothed) {
