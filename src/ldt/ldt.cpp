@@ -1045,7 +1045,10 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
   detail::RepairOutcome rep_out;
   detail::with_threads(options.threads, [&] {
     rep_out = detail::repair_mesh(graph, std::move(tris), P, N, open_cell,
-                                  {.add_back = options.repair, .max_hole_edges = options.max_hole_edges, .remove_debris = options.smoothing_iterations > 0});
+                                  {.add_back = options.repair,
+                                   .max_hole_edges = options.max_hole_edges,
+                                   .remove_debris = options.smoothing_iterations > 0,
+                                   .release_free_bytes = release_min});
   });
   clock.end();
 

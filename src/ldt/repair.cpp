@@ -1859,11 +1859,15 @@ RepairOutcome repair_mesh(const CandidateGraph& graph, CandidateTriangles&& cand
   } else {
     r.add_consistent();
   }
+  // Step A's per-candidate arrays (and the slots' place table) are free now: their pages go
+  // back, rather than staying resident under the growth of the steps after.
+  if (settings.release_free_bytes > 0) release_free_memory(settings.release_free_bytes);
   out.removed_nonmanifold += r.fix_dirty_vertices();
   if (settings.add_back) {
     for (int round = 0; round < 3; ++round) {
       out.added_back += r.add_back_round();
       out.bridges += r.bridge_strips();
+      if (settings.release_free_bytes > 0) release_free_memory(settings.release_free_bytes);  // step G's labels
       r.fill_holes(std::max<std::size_t>(settings.max_hole_edges, 3), out);
       const std::size_t removed = r.fix_dirty_vertices();
       out.removed_nonmanifold += removed;

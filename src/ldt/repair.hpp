@@ -58,6 +58,10 @@ struct RepairSettings {
   /// Test oracle: a slot for every directed candidate edge (the layout before compact slots,
   /// repair.cpp build_slots()), so no edge waits for one. The default gives the same outcome.
   bool all_slots = false;
+  /// Hand the heap's free pages back (release_free_memory) after step A and after each step
+  /// G when at least this many bytes are free; 0: never. The LDT passes its between-stage
+  /// bound (bunny_scans_aligned: the repair's peak 110 → 108 MB, now that of the orientation).
+  std::size_t release_free_bytes = 0;
 };
 
 struct RepairOutcome {
