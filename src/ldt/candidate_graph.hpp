@@ -78,7 +78,6 @@ struct Row16 {
 /// are numbered by position). As 32-bit ids the graph was the largest block under the repair
 /// (42 of its 128 MB on bunny_scans_aligned).
 struct CandidateGraph {
-  static constexpr std::int16_t kFarBelow = Row16::kFarBelow, kFarAbove = Row16::kFarAbove;
   static constexpr std::uint64_t kNotFound = ~std::uint64_t{0};
 
   std::vector<std::uint64_t> offsets;  ///< n + 1
@@ -90,10 +89,6 @@ struct CandidateGraph {
   /// Directed edges (entries of all rows).
   std::size_t entries() const { return deltas.size(); }
   std::size_t row_length(std::uint32_t p) const { return offsets[p + 1] - offsets[p]; }
-
-  static std::int16_t encode(std::uint32_t p, std::uint32_t q, std::vector<std::uint32_t>& far_out) {
-    return Row16::encode(p, q, far_out);
-  }
 
   /// The id at position s (offsets[p] ≤ s < offsets[p + 1]) of row p.
   std::uint32_t at(std::uint32_t p, std::uint64_t s) const {
@@ -120,7 +115,7 @@ struct CandidateGraph {
     const std::uint64_t lo = offsets[a], len = offsets[a + 1] - lo;
     const std::int64_t d = static_cast<std::int64_t>(b) - static_cast<std::int64_t>(a);
     std::size_t j;
-    if (d > kFarBelow && d < kFarAbove) [[likely]] {
+    if (d > Row16::kFarBelow && d < Row16::kFarAbove) [[likely]] {
       j = Row16::find_near(deltas.data() + lo, len, static_cast<std::int16_t>(d));
     } else {
       if (far_begin.empty()) return kNotFound;
@@ -135,7 +130,7 @@ struct CandidateGraph {
     g.offsets.assign(1, 0);
     g.far_begin.assign(1, 0);
     for (std::size_t p = 0; p < rows.size(); ++p) {
-      for (const std::uint32_t q : rows[p]) g.deltas.push_back(encode(static_cast<std::uint32_t>(p), q, g.far));
+      for (const std::uint32_t q : rows[p]) g.deltas.push_back(Row16::encode(static_cast<std::uint32_t>(p), q, g.far));
       g.offsets.push_back(g.deltas.size());
       g.far_begin.push_back(static_cast<std::uint32_t>(g.far.size()));
     }

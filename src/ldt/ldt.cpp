@@ -187,8 +187,10 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
   const double diag = (P.rowwise().maxCoeff() - P.rowwise().minCoeff()).norm();
   const double abs_eps_sq = (1e-12 * diag) * (1e-12 * diag);
 
-  // Free heap pages are handed back between the stages above this much (repair.hpp).
-  const std::size_t release_min = n >= (std::size_t{1} << 18) ? detail::kReleaseMinBytesLarge : detail::kReleaseMinBytes;
+  // From 256k points on: larger blocks, rows in mappings of their own, and free heap pages
+  // handed back between the stages from kReleaseMinBytesLarge free (repair.hpp).
+  const bool large = n >= (std::size_t{1} << 18);
+  const std::size_t release_min = large ? detail::kReleaseMinBytesLarge : detail::kReleaseMinBytes;
   std::vector<std::uint8_t> flags(n, 0);
   std::vector<std::uint32_t> rep(n);
   std::vector<double> spacing_sq(n, 0.0);
@@ -391,7 +393,6 @@ LdtResult reconstruct_sorted(const PointCloud& cloud, const LdtOptions& options,
     // Blocks of 4,096 points; of 1,024 below 256k points, so that small clouds still make
     // enough blocks to keep every thread busy (the bunny made nine). The output does not
     // depend on the block size: rows, fans and triangles are per point, joined in point order.
-    const bool large = n >= (std::size_t{1} << 18);
     const unsigned block_shift = large ? 12 : 10;
     const std::size_t block_size = std::size_t{1} << block_shift;
     const std::size_t blocks = (n + block_size - 1) >> block_shift;

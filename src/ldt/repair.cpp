@@ -36,8 +36,9 @@
 //      half-edge a→b and a hole half-edge x→y of another component's loop facing it (x a
 //      candidate of b, y of a), add the quad (a, b, x), (a, x, y). One triangle alone would
 //      pinch x; the pair attaches to both sides. Both triangles must face the way of their
-//      vertices' normals (within ~87°; 60° in the scale-space mode) and be no slivers. Two loops of one component are never
-//      bridged (that would add a handle), nor is one loop split (measured: no gain);
+//      vertices' normals (within ~87°; 60° in the scale-space mode) and be no slivers. Two
+//      loops of one component are never bridged (that would add a handle), nor is one loop
+//      split (measured: no gain);
 //   then B, C, G, D, E twice more, since removals open room for new triangles;
 //   F. close notches: a boundary vertex b between hole half-edges a→b, b→c gets the ear
 //      (a, b, c) when the ear is sharp (∠abc ≤ 100°), b's faces plus the ear turn 2π about b
@@ -154,8 +155,9 @@ constexpr std::uint32_t kDebrisRatio = 64;
 /// under ~6°; measured: a 1:6 sliver across a thin part of dragon_vrip_res3 raised its
 /// Hausdorff distance by 40%).
 constexpr double kJoinMinShape = 0.1;
-/// Step I runs when at most this share of the samples are on a boundary (clean scans of
-/// closed objects: under 1%; fandisk 10%; bunny_scans_aligned 33%, mobius with noise 52%).
+/// Steps I and D's slits run when at most this share of the samples are on a boundary (clean
+/// scans of closed objects: under 1%; fandisk 10%; bunny_scans_aligned 33%, mobius with noise
+/// 52%): few_open().
 constexpr double kJoinMaxOpen = 0.125;
 /// Step F: b's faces plus the ear must turn 2π about b within this (curved surfaces have an
 /// angle defect; an ear that overlaps b's faces is off by far more).
@@ -289,6 +291,9 @@ class Repair {
     stamp_.assign(n, 0);
     for (std::size_t v = 0; v < n; ++v) max_row_ = std::max<std::size_t>(max_row_, g_.offsets[v + 1] - g_.offsets[v]);
   }
+
+  /// At most kJoinMaxOpen of the samples are boundary vertices (`open` of them).
+  bool few_open(std::size_t open) const { return static_cast<double>(open) <= kJoinMaxOpen * static_cast<double>(g_.size()); }
 
   /// RepairSettings::remove_debris: step G bridges within 60° of the vertex normals only.
   void set_scale_space_mode() { bridge_min_cos_ = kBridgeMinCos; }
@@ -1004,7 +1009,7 @@ class Repair {
     // samples are on a boundary (as step I): on noisy overlapping scans a third are, and
     // their ~300 thin gaps took 0.1 s of fill_shortest() on bunny_scans_aligned (1,930 →
     // 1,695 loops; its --smooth mode is the one for such scans).
-    const bool slits = in_3d && static_cast<double>(open.size()) <= kJoinMaxOpen * static_cast<double>(g_.size());
+    const bool slits = in_3d && few_open(open.size());
     const std::size_t walk_limit = slits ? std::max(max_edges, kMaxSlitEdges) : max_edges;
     // Hole half-edges walked, one bit per slot in the original numbering (slot()); extra
     // edges created during the pass count as walked. The scratch of this step (and of step
@@ -1402,7 +1407,7 @@ class Repair {
     // (a pass over all faces for the components, one over the add-back lists) was 8% of the
     // repair on bunny_scans_aligned: it runs where at most kJoinMaxOpen of them are.
     const std::size_t open = static_cast<std::size_t>(std::count_if(vopen_.begin(), vopen_.end(), [](std::uint32_t o) { return o > 0; }));
-    if (open == 0 || open > kJoinMaxOpen * static_cast<double>(n)) return 0;
+    if (open == 0 || !few_open(open)) return 0;
     const Debris debris = find_debris();
     if (debris.faces.empty()) return 0;
     // Islands numbered by their lowest face id, each with its faces in id order.
